@@ -1,0 +1,132 @@
+"""Projections: the dataset's graphics camera, weak perspective into crops.
+
+Frames (``docs/conventions.md``):
+
+* head-model space: metres, y up, face toward +z (FLAME);
+* the dataset's graphics camera: ``MV`` (4x4) maps model space to a camera
+  looking down -z with y up; ``P`` (4x4) maps that straight to pixels with a
+  BOTTOM-left origin after the perspective divide;
+* image pixels: x right, y DOWN, origin at the top-left CORNER of the image
+  (the centre of pixel column ``i``, row ``j`` is ``(i + 0.5, j + 0.5)``);
+* crop pixels: the same, for the network's square input.
+
+Column vectors throughout: ``c = P @ MV @ [v, 1]``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from .rotations import _check_last
+
+__all__ = [
+    "GRAPHICS_TO_VISION",
+    "model_to_graphics_camera",
+    "model_view_to_vision_rotation",
+    "project_to_image",
+    "weak_perspective_to_crop",
+]
+
+#: diag(1, -1, -1): the graphics camera (y up, looking down -z) to the vision
+#: camera (y down, looking down +z).
+GRAPHICS_TO_VISION = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
+
+
+def _homogeneous(points: Tensor) -> Tensor:
+    return torch.cat((points, torch.ones_like(points[..., :1])), dim=-1)
+
+
+def model_to_graphics_camera(vertices: Tensor, model_view: Tensor) -> Tensor:
+    """Model-space points into the dataset's graphics camera frame ("MV space").
+
+    Args:
+        vertices: ``(*, N, 3)`` model space.
+        model_view: ``(*, 4, 4)``.
+
+    Returns:
+        ``(*, N, 3)``: ``(MV @ [v, 1])[:3]``; the camera looks down -z, so
+        points in front of it have negative z.
+    """
+    _check_last(vertices, (vertices.shape[-2], 3), "vertices")
+    _check_last(model_view, (4, 4), "model_view")
+    h = _homogeneous(vertices)
+    return (h @ model_view.transpose(-1, -2))[..., :3]
+
+
+def project_to_image(
+    vertices: Tensor,
+    model_view: Tensor,
+    projection: Tensor,
+    image_height: Tensor | float,
+) -> tuple[Tensor, Tensor]:
+    """Project model-space vertices to y-down image pixels, as the dataset defines.
+
+    ``c = P @ MV @ [v, 1]``; ``x = c0 / c3``; ``y = H - c1 / c3``.
+
+    Args:
+        vertices: ``(*, N, 3)`` model space.
+        model_view: ``(*, 4, 4)``.
+        projection: ``(*, 4, 4)``.
+        image_height: ``H``, the full original image height in pixels: a float
+            or a tensor of shape ``(*)``.
+
+    Returns:
+        ``(pixels, w)``: ``(*, N, 2)`` pixel coordinates (x right, y down) and
+        ``(*, N)`` the homogeneous ``c3`` (for a perspective ``P``, the depth
+        in front of the camera).
+    """
+    _check_last(projection, (4, 4), "projection")
+    _check_last(model_view, (4, 4), "model_view")
+    h = _homogeneous(vertices)
+    clip = h @ (projection @ model_view).transpose(-1, -2)
+    w = clip[..., 3]
+    x = clip[..., 0] / w
+    y_up = clip[..., 1] / w
+    height = torch.as_tensor(image_height, dtype=vertices.dtype, device=vertices.device)
+    if height.dim() > 0:
+        height = height[..., None]
+    return torch.stack((x, height - y_up), dim=-1), w
+
+
+def model_view_to_vision_rotation(model_view: Tensor) -> Tensor:
+    """The GT head rotation of the benchmark: ``(diag(1, -1, -1, 1) @ MV)[:3, :3]``.
+
+    Args:
+        model_view: ``(*, 4, 4)``.
+
+    Returns:
+        ``(*, 3, 3)``, mapping model space into the vision camera frame. It is
+        a rotation only if ``MV``'s upper 3x3 block is (no scale).
+    """
+    _check_last(model_view, (4, 4), "model_view")
+    flip = GRAPHICS_TO_VISION.to(dtype=model_view.dtype, device=model_view.device)
+    return flip @ model_view[..., :3, :3]
+
+
+def weak_perspective_to_crop(
+    points: Tensor, scale: Tensor, translation: Tensor, crop_size: float
+) -> Tensor:
+    """DAD-3DNet's weak-perspective camera, into crop pixels.
+
+    ``p = ((points * (1 + scale)) + [tx, ty, 0] + 1) / 2 * crop_size``: points
+    already rotated into the vision frame (x right, y down); ``[-1, 1]`` maps
+    onto the crop's ``[0, crop_size]``. The z output is the depth in the same
+    pixel units (larger is farther).
+
+    Args:
+        points: ``(*, N, 3)`` rotated model points (vision frame).
+        scale: ``(*, 1)`` (the network's ``s``; the factor is ``1 + s``).
+        translation: ``(*, 2)`` or ``(*, 3)`` (only x, y are used).
+        crop_size: side of the square crop in pixels.
+
+    Returns:
+        ``(*, N, 3)``: x, y in crop pixels and scaled depth.
+    """
+    _check_last(points, (points.shape[-2], 3), "points")
+    _check_last(scale, (1,), "scale")
+    if translation.shape[-1] not in (2, 3):
+        raise ValueError(f"translation must be (*, 2) or (*, 3), got {tuple(translation.shape)}")
+    t = torch.nn.functional.pad(translation[..., :2], (0, 1))[..., None, :]
+    scaled = points * (1.0 + scale[..., None, :]) + t
+    return (scaled + 1.0) / 2.0 * crop_size
