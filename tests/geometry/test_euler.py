@@ -33,9 +33,7 @@ def random_angles(n, seed, middle_limit=math.pi / 2 - 0.05):
 def test_tait_bryan_matches_product_and_scipy(axes):
     ang = random_angles(64, seed=len(axes) + ord(axes[0]))
     R = tait_bryan_to_matrix(ang, axes)
-    naive = torch.stack(
-        [ROT[axes[0]](a[0]) @ ROT[axes[1]](a[1]) @ ROT[axes[2]](a[2]) for a in ang]
-    )
+    naive = torch.stack([ROT[axes[0]](a[0]) @ ROT[axes[1]](a[1]) @ ROT[axes[2]](a[2]) for a in ang])
     torch.testing.assert_close(R, naive)
     # scipy: uppercase = intrinsic sequence
     ref = Rotation.from_euler(axes, ang.numpy()).as_matrix()

@@ -69,7 +69,9 @@ def test_vision_rotation_of_frontal_model_view():
 def test_weak_perspective_known_values():
     pts = torch.tensor([[[-1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.5]]])
     out = weak_perspective_to_crop(pts, torch.zeros(1, 1), torch.zeros(1, 3), 256)
-    torch.testing.assert_close(out[0, :, :2], torch.tensor([[0.0, 0.0], [256.0, 256.0], [128.0, 128.0]]))
+    torch.testing.assert_close(
+        out[0, :, :2], torch.tensor([[0.0, 0.0], [256.0, 256.0], [128.0, 128.0]])
+    )
     out = weak_perspective_to_crop(pts, torch.tensor([[1.0]]), torch.tensor([[0.5, -0.5]]), 100)
     # ((p * 2) + t + 1) / 2 * 100
     torch.testing.assert_close(out[0, 2, :2], torch.tensor([75.0, 25.0]))
@@ -160,7 +162,9 @@ def test_head_crop_transform_maps_box_to_centred_square():
     # longest side fills the crop; the short side is centred: (256 - 128) / 2 = 64
     torch.testing.assert_close(T.apply(corners), torch.tensor([[0.0, 64.0], [256.0, 192.0]]))
     # resizing is a pure scale in corner-origin pixels: the box centre maps to the crop centre
-    torch.testing.assert_close(T.apply(torch.tensor([[200.0, 100.0]])), torch.tensor([[128.0, 128.0]]))
+    torch.testing.assert_close(
+        T.apply(torch.tensor([[200.0, 100.0]])), torch.tensor([[128.0, 128.0]])
+    )
 
 
 def test_extend_bbox_clamps_and_rejects():

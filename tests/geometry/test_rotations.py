@@ -20,8 +20,6 @@ from dad3dheads.geometry import (
 )
 
 
-
-
 def random_rotations(*shape, seed=0):
     rng = np.random.default_rng(seed)
     n = int(np.prod(shape)) if shape else 1

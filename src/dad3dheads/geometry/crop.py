@@ -132,10 +132,10 @@ def extend_bbox(
         raise ValueError(f"bbox must be finite [x, y, w, h] with w, h > 0, got {bbox_xywh}")
     W, H = image_size
     left, top, right, bottom = fractions
-    x0 = max(0, int(math.floor(x - left * w)))
-    y0 = max(0, int(math.floor(y - top * h)))
-    x1 = min(W, int(math.ceil(x + w + right * w)))
-    y1 = min(H, int(math.ceil(y + h + bottom * h)))
+    x0 = max(0, math.floor(x - left * w))
+    y0 = max(0, math.floor(y - top * h))
+    x1 = min(W, math.ceil(x + w + right * w))
+    y1 = min(H, math.ceil(y + h + bottom * h))
     if x1 <= x0 or y1 <= y0:
         raise ValueError(f"bbox {bbox_xywh} does not overlap the {W}x{H} image")
     return CropBox(x0, y0, x1, y1)

@@ -198,9 +198,7 @@ class EulerConvention:
 EULER_CONVENTIONS: dict[str, EulerConvention] = {
     c.name: c
     for c in (
-        EulerConvention(
-            "dad3d", ("yaw", "pitch", "roll"), _dad3d_to, _dad3d_from, "this project"
-        ),
+        EulerConvention("dad3d", ("yaw", "pitch", "roll"), _dad3d_to, _dad3d_from, "this project"),
         EulerConvention(
             "aflw2000",
             ("pitch", "yaw", "roll"),

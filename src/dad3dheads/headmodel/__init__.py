@@ -1,0 +1,48 @@
+"""Morphable head models in the FLAME layout: data, loaders, the layer, topology assets."""
+
+from .assets import (
+    ALIGNMENT_KEYPOINTS_68,
+    ASSETS_ENV,
+    HeadAssets,
+    LandmarkEmbedding,
+    assets_from_model,
+    assets_to_extras,
+)
+from .errors import HeadModelFileError
+from .export import save_mesh, save_obj, save_ply
+from .layer import HeadModelLayer, HeadModelOutput
+from .model import (
+    FLAME_ENV,
+    FLAME_JOINT_NAMES,
+    HeadModelData,
+    load_flame_pickle,
+    load_head_model,
+    load_npz,
+    save_npz,
+)
+from .safe_pickle import UnsafePickleError, load_npy_pickle, safe_load_pickle
+
+__all__ = [
+    "ALIGNMENT_KEYPOINTS_68",
+    "ASSETS_ENV",
+    "FLAME_ENV",
+    "FLAME_JOINT_NAMES",
+    "HeadAssets",
+    "HeadModelData",
+    "HeadModelFileError",
+    "HeadModelLayer",
+    "HeadModelOutput",
+    "LandmarkEmbedding",
+    "UnsafePickleError",
+    "assets_from_model",
+    "assets_to_extras",
+    "load_flame_pickle",
+    "load_head_model",
+    "load_npy_pickle",
+    "load_npz",
+    "safe_load_pickle",
+    "save_mesh",
+    "save_npz",
+    "save_obj",
+    "save_ply",
+]
