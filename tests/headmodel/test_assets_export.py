@@ -59,6 +59,7 @@ def test_vertex_sets_and_keypoints(assets_dir):
         a.landmarks68(torch.zeros(1, 100, 3))
 
 
+@pytest.mark.assets
 def test_missing_or_bad_asset_files_name_the_file(tmp_path, monkeypatch, assets_dir):
     monkeypatch.delenv("DAD3D_ASSETS", raising=False)
     with pytest.raises(HeadModelFileError, match="DAD3D_ASSETS is not set"):

@@ -83,7 +83,7 @@ def test_layer_is_stateless_differentiable_and_batch_consistent(flame_pickle):
     path, _ = flame_pickle
     layer = HeadModelLayer(load_flame_pickle(path), num_shape=20, num_expression=10)
     assert len(list(layer.parameters())) == 0
-    assert {n for n, _ in layer.named_buffers()} >= {"v_template", "blend_dirs", "lbs_weights"}
+    assert {n for n, _ in layer.named_buffers()} >= {"v_template", "blend_dirs", "lbs_weights_t"}
     p = random_params(3, 20, 10, torch.float32, seed=1)
     for v in p.values():
         v.requires_grad_(True)

@@ -55,13 +55,16 @@ class HeadModelLayer(nn.Module):
         dtype: floating dtype of the buffers.
     """
 
-    v_template: Tensor
-    blend_dirs: Tensor
+    v_template: Tensor  # (3, V), planar
+    blend_dirs: Tensor  # (S + E + P, 3V), planar columns
     joint_template: Tensor
     joint_dirs: Tensor
-    lbs_weights: Tensor
+    lbs_weights_t: Tensor  # (J, V)
     parents: Tensor
     faces: Tensor
+
+    #: batch chunk for skinning (keeps each blended-transform block in cache)
+    SKIN_CHUNK = 16
 
     def __init__(
         self,
@@ -89,15 +92,19 @@ class HeadModelLayer(nn.Module):
         self.joint_names = tuple(data.joint_names)
         V, J = self.num_vertices, self.num_joints
         P = 9 * (J - 1)
-        # (K, V*3) with K = S + E + P, rows: shape | expression | pose correctives
+        # (K, 3V) with K = S + E + P, rows: shape | expression | pose correctives.
+        # Columns are PLANAR (all x, then all y, then all z) so that skinning
+        # below works on contiguous coordinate planes.
         dirs = np.concatenate(
             [data.shapedirs[:, :, :S], data.exprdirs[:, :, :E], data.posedirs], axis=2
         )
-        blend = dirs.reshape(V * 3, S + E + P).T
+        blend = dirs.transpose(1, 0, 2).reshape(3 * V, S + E + P).T
         # joints regressed from the shaped mesh: J = Jreg @ (T + dirs @ c)
         joint_template = data.j_regressor @ data.v_template  # (J, 3)
         joint_dirs = np.einsum("jv,vck->kjc", data.j_regressor, dirs[:, :, : S + E])
-        self.register_buffer("v_template", torch.as_tensor(data.v_template, dtype=dtype))
+        self.register_buffer(
+            "v_template", torch.as_tensor(np.ascontiguousarray(data.v_template.T), dtype=dtype)
+        )
         self.register_buffer(
             "blend_dirs", torch.as_tensor(np.ascontiguousarray(blend), dtype=dtype)
         )
@@ -105,7 +112,11 @@ class HeadModelLayer(nn.Module):
         self.register_buffer(
             "joint_dirs", torch.as_tensor(joint_dirs.reshape(S + E, J * 3), dtype=dtype)
         )
-        self.register_buffer("lbs_weights", torch.as_tensor(data.lbs_weights, dtype=dtype))
+        # (J, V): skinning weights, transposed for the planar blend
+        self.register_buffer(
+            "lbs_weights_t",
+            torch.as_tensor(np.ascontiguousarray(data.lbs_weights.T), dtype=dtype),
+        )
         self.register_buffer("parents", torch.as_tensor(data.parents, dtype=torch.long))
         self.register_buffer("faces", torch.as_tensor(data.faces, dtype=torch.long))
         self._parents_list = [int(p) for p in data.parents]
@@ -200,7 +211,7 @@ class HeadModelLayer(nn.Module):
         pose_feature = (rot[:, 1:] - eye).reshape(B, -1)
         coeffs = torch.cat([coefficients, pose_feature], dim=1)
         v_posed = torch.addmm(self.v_template.reshape(1, -1), coeffs, self.blend_dirs)
-        v_posed = v_posed.view(B, V, 3)
+        v_posed = v_posed.view(B, 3, V)  # planar
         joints = torch.addmm(self.joint_template.reshape(1, -1), coefficients, self.joint_dirs)
         joints = joints.view(B, J, 3)
 
@@ -220,7 +231,19 @@ class HeadModelLayer(nn.Module):
         t = torch.stack(glob_t, dim=1)  # (B, J, 3): posed joint locations
         # Skinning transforms relative to the rest pose: x -> R x + (t - R j_rest)
         t_rel = t - (R @ joints[..., None])[..., 0]
-        A = torch.cat([R, t_rel[..., None]], dim=-1).reshape(B, J, 12)
-        T = torch.matmul(self.lbs_weights, A).view(B, V, 3, 4)
-        verts = (T[..., :3] @ v_posed[..., None])[..., 0] + T[..., 3]
+        # (B, 12, J): the 3x4 rows of every joint's transform, blended per
+        # vertex as T = A @ W^T in chunks of the batch (cache-sized pieces).
+        A = torch.cat([R, t_rel[..., None]], dim=-1).permute(0, 2, 3, 1).reshape(B, 12, J)
+        pieces = []
+        for start in range(0, B, self.SKIN_CHUNK):
+            a = A[start : start + self.SKIN_CHUNK]
+            T = (a @ self.lbs_weights_t).view(-1, 3, 4, V)
+            v = v_posed[start : start + self.SKIN_CHUNK, None]  # (c, 1, 3, V)
+            pieces.append(
+                T[:, :, 0] * v[:, :, 0]
+                + T[:, :, 1] * v[:, :, 1]
+                + T[:, :, 2] * v[:, :, 2]
+                + T[:, :, 3]
+            )
+        verts = torch.cat(pieces, dim=0).transpose(1, 2).contiguous()
         return HeadModelOutput(vertices=verts, joints=t)

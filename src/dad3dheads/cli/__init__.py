@@ -1,0 +1,1 @@
+"""The ``dad3d`` command line."""
