@@ -129,3 +129,12 @@ def test_angle_between_and_frobenius_error():
 def test_bad_shapes_raise(fn, bad):
     with pytest.raises(ValueError, match="shape"):
         fn(bad)
+
+
+def test_6d_decoding_equals_release_cross_product_completion():
+    # The release completes the frame as b3 = n(b1 x a2), b2 = -(b1 x b3).
+    d6 = torch.randn(50, 6)
+    b1 = torch.nn.functional.normalize(d6[:, :3], dim=-1)
+    b3 = torch.nn.functional.normalize(torch.linalg.cross(b1, d6[:, 3:]), dim=-1)
+    b2 = -torch.linalg.cross(b1, b3)
+    torch.testing.assert_close(rotation_6d_to_matrix(d6), torch.stack((b1, b2, b3), dim=-1))
