@@ -119,7 +119,7 @@ class HeadModelLayer(nn.Module):
         )
         self.register_buffer("parents", torch.as_tensor(data.parents, dtype=torch.long))
         self.register_buffer("faces", torch.as_tensor(data.faces, dtype=torch.long))
-        self._parents_list = [int(p) for p in data.parents]
+        self._levels = _tree_levels([int(p) for p in data.parents])
 
     def extra_repr(self) -> str:
         return (
@@ -210,40 +210,46 @@ class HeadModelLayer(nn.Module):
         eye = torch.eye(3, dtype=rot.dtype, device=rot.device)
         pose_feature = (rot[:, 1:] - eye).reshape(B, -1)
         coeffs = torch.cat([coefficients, pose_feature], dim=1)
-        v_posed = torch.addmm(self.v_template.reshape(1, -1), coeffs, self.blend_dirs)
+        v_posed = (coeffs @ self.blend_dirs).add_(self.v_template.reshape(1, -1))
         v_posed = v_posed.view(B, 3, V)  # planar
         joints = torch.addmm(self.joint_template.reshape(1, -1), coefficients, self.joint_dirs)
         joints = joints.view(B, J, 3)
 
-        # Global transforms along the tree (parents precede children).
+        # Global transforms along the tree, one depth level at a time (FLAME:
+        # root; neck; jaw and both eyes), so every level is one batched product.
         rel = joints.clone()
         rel[:, 1:] = joints[:, 1:] - joints[:, self.parents[1:]]
-        glob_R: list[Tensor] = []
-        glob_t: list[Tensor] = []
-        for j, p in enumerate(self._parents_list):
-            if p < 0:
-                glob_R.append(rot[:, j])
-                glob_t.append(rel[:, j])
-            else:
-                glob_R.append(glob_R[p] @ rot[:, j])
-                glob_t.append((glob_R[p] @ rel[:, j, :, None])[..., 0] + glob_t[p])
-        R = torch.stack(glob_R, dim=1)  # (B, J, 3, 3)
-        t = torch.stack(glob_t, dim=1)  # (B, J, 3): posed joint locations
+        R = rot.clone()
+        t = rel
+        for level, level_parents in self._levels:
+            R_parent = R[:, level_parents]
+            t = t.clone()
+            t[:, level] = (R_parent @ rel[:, level, :, None])[..., 0] + t[:, level_parents]
+            R[:, level] = R_parent @ rot[:, level]
+        # now R: (B, J, 3, 3) global rotations, t: (B, J, 3) posed joint locations
         # Skinning transforms relative to the rest pose: x -> R x + (t - R j_rest)
         t_rel = t - (R @ joints[..., None])[..., 0]
         # (B, 12, J): the 3x4 rows of every joint's transform, blended per
         # vertex as T = A @ W^T in chunks of the batch (cache-sized pieces).
         A = torch.cat([R, t_rel[..., None]], dim=-1).permute(0, 2, 3, 1).reshape(B, 12, J)
-        pieces = []
+        verts = v_posed.new_empty(B, V, 3)
+        W_t = self.lbs_weights_t
         for start in range(0, B, self.SKIN_CHUNK):
-            a = A[start : start + self.SKIN_CHUNK]
-            T = (a @ self.lbs_weights_t).view(-1, 3, 4, V)
-            v = v_posed[start : start + self.SKIN_CHUNK, None]  # (c, 1, 3, V)
-            pieces.append(
-                T[:, :, 0] * v[:, :, 0]
-                + T[:, :, 1] * v[:, :, 1]
-                + T[:, :, 2] * v[:, :, 2]
-                + T[:, :, 3]
-            )
-        verts = torch.cat(pieces, dim=0).transpose(1, 2).contiguous()
+            stop = min(start + self.SKIN_CHUNK, B)
+            T = (A[start:stop].reshape(-1, J) @ W_t).view(-1, 3, 4, V)
+            v = v_posed[start:stop, None]  # (c, 1, 3, V)
+            planes = (T[:, :, :3] * v).sum(2) + T[:, :, 3]  # (c, 3, V)
+            verts[start:stop] = planes.transpose(1, 2)
         return HeadModelOutput(vertices=verts, joints=t)
+
+
+def _tree_levels(parents: list[int]) -> list[tuple[list[int], list[int]]]:
+    """Non-root joints grouped by depth: ``[(joints, their parents), ...]``, root first."""
+    depth = [0] * len(parents)
+    for j, p in enumerate(parents):
+        depth[j] = 0 if p < 0 else depth[p] + 1
+    levels = []
+    for d in range(1, max(depth, default=0) + 1):
+        joints = [j for j in range(len(parents)) if depth[j] == d]
+        levels.append((joints, [parents[j] for j in joints]))
+    return levels
