@@ -282,6 +282,7 @@ _EXTRA_SET = "vertex_set:"
 _EXTRA_LMK_FACE = "landmarks68:face_index"
 _EXTRA_LMK_BARY = "landmarks68:barycentric"
 _EXTRA_KP = "keypoints:"
+_EXTRA_REGION = "region"
 
 
 def assets_to_extras(assets: HeadAssets) -> dict[str, np.ndarray]:
@@ -293,6 +294,10 @@ def assets_to_extras(assets: HeadAssets) -> dict[str, np.ndarray]:
         out[f"{_EXTRA_KP}191"] = assets.keypoints_191
     if assets.keypoints_445 is not None:
         out[f"{_EXTRA_KP}445"] = assets.keypoints_445
+    for key, idx in assets.regions_191.items():
+        out[f"{_EXTRA_REGION}191:{key}"] = idx
+    for key, idx in assets.regions_445.items():
+        out[f"{_EXTRA_REGION}445:{key}"] = idx
     return out
 
 
@@ -322,6 +327,12 @@ def assets_from_model(data: HeadModelData) -> HeadAssets:
         for k in ("191", "445")
         if f"{_EXTRA_KP}{k}" in ex
     }
+    regions: dict[str, dict[str, np.ndarray]] = {"191": {}, "445": {}}
+    for key, value in ex.items():
+        for n in ("191", "445"):
+            prefix = f"{_EXTRA_REGION}{n}:"
+            if key.startswith(prefix):
+                regions[n][key[len(prefix) :]] = np.asarray(value, np.int64)
     return HeadAssets(
         num_vertices=data.num_vertices,
         faces=np.asarray(data.faces, np.int64),
@@ -329,5 +340,7 @@ def assets_from_model(data: HeadModelData) -> HeadAssets:
         landmarks_68=lmk,
         keypoints_191=kp.get("191"),
         keypoints_445=kp.get("445"),
+        regions_191=regions["191"],
+        regions_445=regions["445"],
         source=data.source or data.name,
     )

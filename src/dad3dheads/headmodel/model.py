@@ -242,10 +242,23 @@ def load_flame_pickle(
     return data
 
 
-def save_npz(data: HeadModelData, path: str | Path, *, compressed: bool = True) -> None:
-    """Write the project's ``.npz`` head-model format (atomically)."""
+def save_npz(
+    data: HeadModelData,
+    path: str | Path,
+    *,
+    compressed: bool = True,
+    float_dtype: type = np.float64,
+) -> None:
+    """Write the project's ``.npz`` head-model format (atomically).
+
+    ``float_dtype=np.float32`` halves the file; :func:`load_npz` always
+    returns float64.
+    """
     path = Path(path)
-    arrays: dict[str, np.ndarray] = {key: getattr(data, key) for key in _NPZ_ARRAYS}
+    arrays: dict[str, np.ndarray] = {}
+    for key in _NPZ_ARRAYS:
+        value = getattr(data, key)
+        arrays[key] = value.astype(float_dtype) if value.dtype.kind == "f" else value
     meta = {
         "format_version": NPZ_FORMAT_VERSION,
         "name": data.name,
@@ -305,12 +318,17 @@ def load_npz(path: str | Path) -> HeadModelData:
 
 
 def load_head_model(spec: str | Path) -> HeadModelData:
-    """Load a head model from a spec: ``flame:PATH``, ``npz:PATH``, ``flame`` or a path.
+    """Load a head model: ``open``, ``flame:PATH``, ``npz:PATH``, ``flame`` or a path.
 
+    ``open`` is the built-in open head model shipped with the package.
     ``flame`` alone reads the path from the ``DAD3D_FLAME`` environment
     variable. A bare path is read by its extension (``.pkl`` FLAME, ``.npz``).
     """
     text = str(spec)
+    if text == "open":
+        from ..openhead import load_open_model
+
+        return load_open_model()
     kind, _, rest = text.partition(":")
     if kind == "flame" and not rest:
         env = os.environ.get(FLAME_ENV)
@@ -329,6 +347,6 @@ def load_head_model(spec: str | Path) -> HeadModelData:
     if path.suffix == ".npz":
         return load_npz(path)
     raise ValueError(
-        f"unknown head model {text!r}: expected flame:PATH, npz:PATH, 'flame' (with {FLAME_ENV} "
-        "set) or a .pkl / .npz path"
+        f"unknown head model {text!r}: expected open, flame:PATH, npz:PATH, "
+        f"'flame' (with {FLAME_ENV} set) or a .pkl / .npz path"
     )
