@@ -46,7 +46,13 @@ NECK_WEIGHT = 0.3
 class SurfaceTools:
     """Queries on the skin surface of a mesh: rays, loops, embeddings, mirror map."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, skin_faces: np.ndarray) -> None:
+    def __init__(
+        self,
+        vertices: np.ndarray,
+        faces: np.ndarray,
+        skin_faces: np.ndarray,
+        mirror_reference: np.ndarray | None = None,
+    ) -> None:
         self.v = vertices
         self.f = faces
         self.skin = skin_faces  # indices into faces
@@ -54,14 +60,16 @@ class SurfaceTools:
         for fi in skin_faces:
             for vi in faces[fi]:
                 self.vertex_faces[int(vi)].append(int(fi))
-        self.mirror = self._mirror_map()
+        self.mirror = self._mirror_map(vertices if mirror_reference is None else mirror_reference)
         self._face_lookup = {frozenset(map(int, faces[fi])): int(fi) for fi in skin_faces}
 
-    def _mirror_map(self) -> np.ndarray:
+    @staticmethod
+    def _mirror_map(reference: np.ndarray) -> np.ndarray:
+        """Vertex -> its mirror-image vertex, found on a symmetric reference mesh."""
         from scipy.spatial import cKDTree
 
-        tree = cKDTree(self.v)
-        mirrored = self.v * np.array([-1.0, 1.0, 1.0])
+        tree = cKDTree(reference)
+        mirrored = reference * np.array([-1.0, 1.0, 1.0])
         dist, idx = tree.query(mirrored)
         log.info("mirror map: max pair distance %.3g mm", dist.max() * 1e3)
         return idx
@@ -387,7 +395,9 @@ def add_topology(
     v = data.v_template
     V = len(v)
     skin_faces = np.nonzero(src.face_labels["head"])[0]
-    tools = SurfaceTools(v, data.faces, skin_faces)
+    # anny's default head is symmetric: it fixes the left/right vertex pairing
+    reference = src.neutral_vertices @ np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]).T
+    tools = SurfaceTools(v, data.faces, skin_faces, mirror_reference=reference)
     masks = {
         name: _vertex_mask_values(src.uv, src.faces_uv, src.faces, img, V)
         for name, img in src.masks.items()
