@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from .. import __version__
-from . import assets_cmd, headmodel_cmd
+from . import assets_cmd, dataset_cmd, headmodel_cmd, synth_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,6 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     assets_cmd.register(sub)
     headmodel_cmd.register(sub)
+    dataset_cmd.register(sub)
+    synth_cmd.register(sub)
     return parser
 
 

@@ -1,0 +1,199 @@
+"""The torch ``Dataset`` of DAD-3DHeads-format data, with the published preprocessing.
+
+Per sample (``docs/conventions.md`` for the frames):
+
+1. the head ``bbox`` is extended on each side by ``0.05 + 0.1 * U(0, 1)`` of
+   its width / height when training (fixed at the mean, 0.1, at evaluation),
+   clamped to the image and cropped;
+2. the crop's longest side is resized to ``S`` (256 by default) and the short
+   side zero-padded symmetrically (``geometry.head_crop_transform``); the
+   image is warped with exactly that transform (bilinear, corner-origin
+   pixels), after an integer box pre-filter when shrinking more than 2x;
+3. ImageNet normalisation.
+
+Targets: model-space GT vertices, GT vertices and the 68 landmarks projected
+by the dataset's MV / P and mapped into crop pixels, in-crop flags for the
+landmarks, Gaussian heatmaps at stride 4, the GT vision-frame rotation and
+the crop transform to map predictions back.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
+from ..geometry.projection import model_view_to_vision_rotation, project_to_image
+from ..headmodel.assets import HeadAssets
+from .format import ATTRIBUTES, Record, read_annotation, read_split, resolve_root
+
+__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "DAD3DHeadsDataset", "crop_image", "gaussian_heatmaps"]
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+EVAL_EXTENSION = 0.1  # the mean of 0.05 + 0.1 * U(0, 1)
+
+
+def crop_image(image: np.ndarray, transform: CropTransform, size: int) -> np.ndarray:
+    """Warp ``(H, W, 3)`` uint8 into the ``size x size`` crop of ``transform`` (float32 0..1).
+
+    Output pixel centre ``(i + 0.5, j + 0.5)`` samples the input at
+    ``transform.invert(...)`` with bilinear interpolation (input pixel centres
+    at ``k + 0.5``); outside the image is zero.
+    """
+    img = torch.from_numpy(np.array(image, dtype=np.float32)).permute(2, 0, 1)[None] / 255.0
+    scale = transform.scale
+    origin = np.array(transform.origin, np.float64)
+    factor = int(np.floor(1.0 / scale)) if scale < 0.5 else 1
+    if factor > 1:  # box pre-filter: p -> p / factor exactly in corner-origin pixels
+        H, W = img.shape[-2:]
+        img = torch.nn.functional.avg_pool2d(
+            img[..., : H - H % factor, : W - W % factor], factor, factor
+        )
+        scale, origin = scale * factor, origin / factor
+    H, W = img.shape[-2:]
+    centres = torch.arange(size, dtype=torch.float64) + 0.5
+    xs = (centres - transform.pad[0]) / scale + origin[0]
+    ys = (centres - transform.pad[1]) / scale + origin[1]
+    gx = (2.0 * xs / W - 1.0).float()
+    gy = (2.0 * ys / H - 1.0).float()
+    grid = torch.stack(torch.meshgrid(gy, gx, indexing="ij")[::-1], dim=-1)[None]
+    out = torch.nn.functional.grid_sample(
+        img, grid, mode="bilinear", padding_mode="zeros", align_corners=False
+    )
+    return out[0].permute(1, 2, 0).numpy()
+
+
+def gaussian_heatmaps(
+    points: np.ndarray, visible: np.ndarray, size: int, stride: int, sigma: float
+) -> np.ndarray:
+    """``(L, size/stride, size/stride)`` Gaussians at ``points / stride`` (0 when not visible)."""
+    n = size // stride
+    c = (np.arange(n) + 0.5)[None, :]
+    px = points[:, 0:1] / stride
+    py = points[:, 1:2] / stride
+    gx = np.exp(-((c - px) ** 2) / (2 * sigma**2))
+    gy = np.exp(-((c - py) ** 2) / (2 * sigma**2))
+    hm = gy[:, :, None] * gx[:, None, :]
+    return (hm * visible[:, None, None]).astype(np.float32)
+
+
+class DAD3DHeadsDataset(Dataset):
+    """DAD-3DHeads-format samples, preprocessed as the published DAD-3DNet.
+
+    Args:
+        root: ``ROOT`` or ``ROOT/DAD-3DHeadsDataset``.
+        split: ``train``, ``val`` or ``test`` (test needs annotations to give targets).
+        assets: the head model's topology (68 landmarks); its vertex count is
+            checked against every annotation.
+        image_size: ``S``.
+        train: random bbox extension (otherwise fixed at 0.1 per side).
+        heatmap_stride, heatmap_sigma: heatmap targets (64 x 64 for S = 256).
+        seed: base seed of the random extension (sample ``i`` of epoch ``e``
+            uses ``seed + i + e * len``); ``None`` draws from numpy's global RNG.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str,
+        assets: HeadAssets,
+        *,
+        image_size: int = 256,
+        train: bool = False,
+        heatmap_stride: int = 4,
+        heatmap_sigma: float = 2.0,
+        seed: int | None = 0,
+    ) -> None:
+        self.dataset_dir = resolve_root(root)
+        self.split = split
+        self.records: list[Record] = read_split(self.dataset_dir, split)
+        self.assets = assets
+        self.image_size = image_size
+        self.train = train
+        self.heatmap_stride = heatmap_stride
+        self.heatmap_sigma = heatmap_sigma
+        self.seed = seed
+        self.epoch = 0
+        self._mean = np.array(IMAGENET_MEAN, np.float32)
+        self._std = np.array(IMAGENET_STD, np.float32)
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def _extension(self, index: int) -> tuple[float, float, float, float]:
+        if not self.train:
+            return (EVAL_EXTENSION,) * 4
+        if self.seed is None:
+            u = np.random.uniform(size=4)
+        else:
+            u = np.random.default_rng(self.seed + index + self.epoch * len(self)).uniform(size=4)
+        return tuple(float(v) for v in 0.05 + 0.1 * u)  # type: ignore[return-value]
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        from PIL import Image
+
+        rec = self.records[index]
+        img_path = self.dataset_dir / rec.img_path
+        with Image.open(img_path) as im:
+            image = np.asarray(im.convert("RGB"))
+        H, W = image.shape[:2]
+        box = extend_bbox(rec.bbox, self._extension(index), (W, H))
+        transform = head_crop_transform(box, self.image_size)
+        crop = crop_image(image, transform, self.image_size)
+        normed = (crop - self._mean) / self._std
+        out: dict[str, Any] = {
+            "item_id": rec.item_id,
+            "image": torch.from_numpy(normed.transpose(2, 0, 1).copy()),
+            "crop": torch.tensor(
+                [transform.origin[0], transform.origin[1], transform.scale, *transform.pad],
+                dtype=torch.float64,
+            ),
+            "bbox": torch.tensor(rec.bbox, dtype=torch.float64),
+            "image_height": H,
+            "attributes": {k: str((rec.attributes or {}).get(k, "")).lower() for k in ATTRIBUTES},
+        }
+        if rec.annotation_path is None:
+            return out
+        ann = read_annotation(self.dataset_dir / rec.annotation_path, self.assets.num_vertices)
+        v = torch.from_numpy(ann.vertices)
+        mv = torch.from_numpy(ann.model_view)
+        P = torch.from_numpy(ann.projection)
+        px, _ = project_to_image(v, mv, P, float(H))
+        lmk3d = self.assets.landmarks68(v[None])[0]
+        lmk_px, _ = project_to_image(lmk3d, mv, P, float(H))
+        v_crop = transform.apply(px)
+        l_crop = transform.apply(lmk_px)
+        S = self.image_size
+        visible = (l_crop[:, 0] > 0) & (l_crop[:, 0] < S) & (l_crop[:, 1] > 0) & (l_crop[:, 1] < S)
+        heat = gaussian_heatmaps(
+            l_crop.numpy(),
+            visible.numpy().astype(np.float32),
+            S,
+            self.heatmap_stride,
+            self.heatmap_sigma,
+        )
+        out.update(
+            vertices=v.float(),
+            vertices_crop=v_crop.float(),
+            landmarks_crop=l_crop.float(),
+            landmarks_visible=visible,
+            heatmaps=torch.from_numpy(heat),
+            rotation=model_view_to_vision_rotation(mv).float(),
+            model_view=mv.float(),
+            projection=P.float(),
+        )
+        return out
+
+
+def crop_transform_from_tensor(crop: torch.Tensor) -> CropTransform:
+    """Rebuild the :class:`CropTransform` stored in a sample's ``crop`` (5,) tensor."""
+    ox, oy, s, px, py = (float(x) for x in crop)
+    return CropTransform(origin=(ox, oy), scale=s, pad=(px, py))
