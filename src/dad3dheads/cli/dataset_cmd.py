@@ -32,6 +32,17 @@ def register(sub: Any) -> None:
     s.add_argument("--out", type=Path, required=True)
     s.add_argument("--split", choices=SPLITS, action="append")
     s.set_defaults(func=run_stats)
+    sh = verbs.add_parser(
+        "sheet",
+        help="contact sheet: images with projected 68 landmarks, head box, pose, attributes",
+    )
+    sh.add_argument("root", type=Path)
+    sh.add_argument("--out", type=Path, required=True)
+    sh.add_argument("--split", choices=SPLITS, default="train")
+    sh.add_argument("--count", type=int, default=16)
+    sh.add_argument("--head-model", default="open", help="its 68-landmark embedding is used")
+    sh.add_argument("--assets", help="the authors' index files (for FLAME annotations)")
+    sh.set_defaults(func=run_sheet)
 
 
 def run_check(args: argparse.Namespace) -> int:
@@ -51,4 +62,17 @@ def run_stats(args: argparse.Namespace) -> int:
     stats = dataset_stats(args.root, args.split)
     for path in plot_stats(stats, args.out):
         print(f"wrote {path}")
+    return 0
+
+
+def run_sheet(args: argparse.Namespace) -> int:
+    from ..data.sheet import dataset_sheet
+    from ..headmodel import HeadAssets, assets_from_model
+
+    if args.assets:
+        assets = HeadAssets.from_directory(args.assets)
+    else:
+        assets = assets_from_model(load_head_model(args.head_model))
+    out = dataset_sheet(args.root, args.split, assets, args.out, count=args.count)
+    print(f"wrote {out}")
     return 0

@@ -1,0 +1,166 @@
+"""``dad3d synth``: whole synthetic datasets in the published layout, in parallel."""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..data.format import Record
+from ..data.writer import prepare_dataset_dir, write_sample, write_split
+from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
+from .compose import HeadModelBundle, compose
+from .scene import sample_scene
+
+log = logging.getLogger(__name__)
+
+__all__ = ["SynthConfig", "make_bundle", "model_info", "synthesize"]
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    head_model: str = "open"
+    assets_dir: str | None = None
+    width: int = 384
+    height: int = 384
+    seed: int = 0
+    antialias: int = 2
+
+
+def _assets(data: Any, assets_dir: str | None) -> HeadAssets:
+    if assets_dir is not None:
+        a = HeadAssets.from_directory(assets_dir)
+        a.check_model(data.num_vertices, data.name)
+        return a
+    return assets_from_model(data)
+
+
+def make_bundle(cfg: SynthConfig) -> tuple[HeadModelBundle, dict[str, Any], HeadAssets]:
+    """The head model prepared for composing, its sampling info, and its assets."""
+    from ..openhead.appearance import vertex_colors
+
+    data = load_head_model(cfg.head_model)
+    assets = _assets(data, cfg.assets_dir)
+    layer = HeadModelLayer(data, dtype=torch.float64)
+    sets = assets.vertex_sets
+    head = sets.get("head", np.arange(data.num_vertices))
+    face = sets.get("face", head)
+    in_face = np.zeros(data.num_vertices, bool)
+    in_face[face] = True
+    face_tris = in_face[data.faces].all(1)
+    v = data.v_template
+    has_appearance = "appearance:lips" in data.extras
+    if has_appearance:
+
+        def colors(tone: np.ndarray, seed: int) -> np.ndarray:
+            return vertex_colors(data, tone=tone, seed=seed)
+    else:
+
+        def colors(tone: np.ndarray, seed: int) -> np.ndarray:
+            return np.broadcast_to(tone, (data.num_vertices, 3)).copy()
+
+    lo, hi = v[head].min(0), v[head].max(0)
+    bundle = HeadModelBundle(
+        layer=layer,
+        faces=data.faces,
+        bbox_vertices=head,
+        face_triangles=face_tris,
+        colors=colors,
+        head_height_m=float(hi[1] - lo[1]),
+        centre=(lo + hi) / 2,
+    )
+    return bundle, model_info(data), assets
+
+
+def model_info(data: Any) -> dict[str, Any]:
+    """What the scene sampler needs to know about a head model."""
+    from ..openhead import AGE_GROUPS, GENDERS, sample_identity
+    from ..openhead.appearance import SKIN_TONES
+
+    names = list(data.metadata.get("expression_names", []))
+    if "identity_group_means" in data.extras:
+
+        def identity(rng: np.random.Generator) -> tuple[np.ndarray, str | None, str]:
+            age = str(rng.choice(AGE_GROUPS))
+            gender = str(rng.choice(GENDERS))
+            return sample_identity(data, age, gender, 1, rng)[0], age, gender
+    else:  # e.g. FLAME: Gaussian identities, no age / gender labels
+
+        def identity(rng: np.random.Generator) -> tuple[np.ndarray, str | None, str]:
+            return rng.normal(0, 0.8, data.num_shape), None, "undefined"
+
+    return {
+        "num_shape": data.num_shape,
+        "num_expression": data.num_expression,
+        "expression_names": names,
+        "jaw_open_angle": float(data.metadata.get("jaw_open_angle_rad", 0.35)),
+        "identity": identity,
+        "skin_tones": SKIN_TONES,
+    }
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_pool_worker(cfg: SynthConfig, dataset_dir: Path) -> None:
+    torch.set_num_threads(1)  # one process per core
+    _init_worker(cfg, dataset_dir)
+
+
+def _init_worker(cfg: SynthConfig, dataset_dir: Path) -> None:
+    bundle, info, _ = make_bundle(cfg)
+    _WORKER.update(cfg=cfg, bundle=bundle, info=info, dir=dataset_dir)
+
+
+def _make_one(job: tuple[str, int]) -> Record:
+    split, index = job
+    cfg: SynthConfig = _WORKER["cfg"]
+    scene = sample_scene(cfg.seed, split, index, model_info=_WORKER["info"])
+    res = compose(scene, _WORKER["bundle"], cfg.width, cfg.height, antialias=cfg.antialias)
+    item_id = f"{split}_{cfg.seed:04d}_{index:06d}"
+    return write_sample(
+        _WORKER["dir"], split, item_id, res.image, res.annotation, res.bbox, res.attributes
+    )
+
+
+def synthesize(
+    out: str | Path,
+    counts: dict[str, int],
+    cfg: SynthConfig,
+    *,
+    workers: int = 1,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> dict[str, Path]:
+    """Write ``counts[split]`` samples per split under ``out``; return the split files."""
+    splits = [s for s, n in counts.items() if n > 0]
+    dataset_dir = prepare_dataset_dir(out, splits, overwrite=overwrite)
+    jobs = [(s, i) for s in splits for i in range(counts[s])]
+    records: dict[str, list[Record]] = {s: [] for s in splits}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc="synth", unit="img")
+    if workers <= 1:
+        _init_worker(cfg, dataset_dir)
+        results = map(_make_one, jobs)
+        for rec in results:
+            records[rec.item_id.split("_")[0]].append(rec)
+            if bar:
+                bar.update()
+    else:
+        ctx = mp.get_context("fork")
+        with ctx.Pool(workers, initializer=_init_pool_worker, initargs=(cfg, dataset_dir)) as pool:
+            for rec in pool.imap(_make_one, jobs, chunksize=4):
+                records[rec.item_id.split("_")[0]].append(rec)
+                if bar:
+                    bar.update()
+    if bar:
+        bar.close()
+    return {s: write_split(dataset_dir, s, records[s]) for s in splits}
