@@ -186,3 +186,54 @@ def test_synth_with_a_flame_format_model(tmp_path, flame_pickle, assets_dir):
     assert problems == [] and counts == {"train": 2}
     rec = read_split(tmp_path, "train")[0]
     assert rec.attributes["gender"] == "undefined" and "age" not in rec.attributes
+
+
+def test_make_gt_from_a_dataset(synth_root, tmp_path):
+    import json
+
+    from dad3dheads.cli.main import main
+
+    out = tmp_path / "gt.json"
+    assert (
+        main(
+            [
+                "benchmark",
+                "make-gt",
+                "--dataset",
+                str(synth_root),
+                "--split",
+                "val",
+                "--out",
+                str(out),
+                "--with-attributes",
+            ]
+        )
+        == 0
+    )
+    entries = json.loads(out.read_text())
+    assert [e["id"] for e in entries] == ["val_0011_000000", "val_0011_000001"]
+    assert set(entries[0]) == {
+        "id",
+        "bbox",
+        "vertices",
+        "model_view_matrix",
+        "projection_matrix",
+        "image_height",
+        "attributes",
+    }
+    assert entries[0]["image_height"] == CFG.height
+    assert (
+        main(
+            [
+                "benchmark",
+                "make-gt",
+                "--dataset",
+                str(synth_root),
+                "--split",
+                "val",
+                "--out",
+                str(tmp_path / "gt.npz"),
+            ]
+        )
+        == 0
+    )

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from .. import __version__
-from . import assets_cmd, dataset_cmd, headmodel_cmd, synth_cmd
+from . import assets_cmd, benchmark_cmd, dataset_cmd, headmodel_cmd, synth_cmd
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     headmodel_cmd.register(sub)
     dataset_cmd.register(sub)
     synth_cmd.register(sub)
+    benchmark_cmd.register(sub)
     return parser
 
 

@@ -1,0 +1,312 @@
+"""Scoring: per sample, then overall, per paper subset and per attribute value.
+
+Aggregation as published: the mean over samples; per attribute value, the
+mean over the samples with that value. Unlike the published script, a
+missing or malformed prediction is never skipped silently: it is listed
+(``missing`` / ``malformed``) and each metric's sample count is reported;
+``strict=True`` makes it an error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..headmodel.assets import ALIGNMENT_KEYPOINTS_68, HeadAssets
+from .io import GroundTruth, SubmissionError, validate_prediction
+from .metrics import (
+    ZN_CURVE_N,
+    chamfer,
+    gt_rotation,
+    nme,
+    pose_angle_deg,
+    pose_error,
+    project_points,
+    zn_accuracy,
+)
+
+__all__ = ["METRICS", "SUBSETS", "BenchmarkResult", "Topology", "make_ground_truth", "score"]
+
+METRICS = ("nme_reprojection", "z5_accuracy", "chamfer", "pose_error", "pose_angle_deg")
+#: the paper's subsets: (attribute, value)
+SUBSETS = {
+    "pose": ("pose", "atypical"),
+    "expression": ("expression", True),
+    "occlusions": ("occlusions", True),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Topology:
+    """The head-model topology the GT and predictions use (FLAME or the open model)."""
+
+    name: str
+    num_vertices: int
+    head_indices: np.ndarray
+    face_indices: np.ndarray
+    lmk_vertices: np.ndarray  # (68, 3) vertex indices of each landmark's triangle
+    lmk_weights: np.ndarray  # (68, 3) barycentric weights
+
+    @classmethod
+    def from_assets(cls, assets: HeadAssets, name: str) -> Topology:
+        idx, w = assets.landmarks_68.vertex_weights(assets.faces)
+        return cls(
+            name=name,
+            num_vertices=assets.num_vertices,
+            head_indices=assets.vertex_set("head"),
+            face_indices=assets.vertex_set("face"),
+            lmk_vertices=np.asarray(idx, np.int64),
+            lmk_weights=np.asarray(w, np.float64),
+        )
+
+    def landmarks68(self, vertices: np.ndarray) -> np.ndarray:
+        return np.einsum("lk,lkc->lc", self.lmk_weights, vertices[self.lmk_vertices])
+
+    def keypoints7(self, vertices: np.ndarray) -> np.ndarray:
+        return self.landmarks68(vertices)[list(ALIGNMENT_KEYPOINTS_68)]
+
+
+def score_sample(
+    gt: GroundTruth,
+    pred_entry: Any,
+    topo: Topology,
+    *,
+    zn_mode: str = "official",
+    zn_ns: tuple[int, ...] = (5,),
+) -> dict[str, float | None]:
+    """All metrics of one sample (raises :class:`SubmissionError` if the entry is malformed)."""
+    pred = validate_prediction(pred_entry, gt.id)
+    if gt.vertices.shape[0] != topo.num_vertices:
+        raise SubmissionError(
+            f"GT [{gt.id}] vertices: {gt.vertices.shape[0]}, the topology {topo.name} has "
+            f"{topo.num_vertices}"
+        )
+    gt_2d = project_points(
+        topo.landmarks68(gt.vertices), gt.model_view, gt.projection, gt.image_height
+    )
+    h = np.concatenate([gt.vertices, np.ones((len(gt.vertices), 1))], 1)
+    gt_mv = (h @ gt.model_view.T)[:, :3]
+    R_gt = gt_rotation(gt.model_view)
+    out: dict[str, float | None] = {
+        "nme_reprojection": nme(gt_2d, pred.landmarks_2d, gt.bbox),
+        "chamfer": chamfer(
+            gt_mv, pred.vertices, pred.keypoints_7, topo.keypoints7, topo.face_indices
+        ),
+        "pose_error": pose_error(pred.rotation, R_gt),
+        "pose_angle_deg": pose_angle_deg(pred.rotation, R_gt),
+    }
+    if pred.vertices.shape[0] == topo.num_vertices:
+        # float32 MV space, as the released code computes it, for the official pairing
+        h32 = h.astype(np.float32)
+        gt_mv32 = (h32 @ gt.model_view.astype(np.float32).T)[:, :3]
+        gt_head = (
+            -gt_mv32[topo.head_indices] if zn_mode == "official" else -gt_mv[topo.head_indices]
+        )
+        zn = zn_accuracy(gt_head, pred.vertices[topo.head_indices], zn_ns, zn_mode)
+        for n, v in zn.items():
+            out[f"z{n}_accuracy"] = v
+    else:  # Z_n needs the topology's vertex order (as in the paper: not applicable)
+        for n in zn_ns:
+            out[f"z{n}_accuracy"] = None
+    return out
+
+
+def _key(value: Any) -> str:
+    return json_key(value)
+
+
+def json_key(value: Any) -> str:
+    """Attribute values as JSON object keys: booleans as ``true`` / ``false``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def _mean(values: Iterable[float | None]) -> tuple[float | None, int]:
+    vals = [v for v in values if v is not None]
+    return (float(np.mean(vals)) if vals else None), len(vals)
+
+
+@dataclass
+class BenchmarkResult:
+    overall: dict[str, float | None]
+    subsets: dict[str, dict[str, float | None]]
+    attributes: dict[str, dict[str, dict[str, float | None]]]
+    counts: dict[str, Any]
+    missing: list[str]
+    malformed: list[dict[str, str]]
+    per_sample: list[dict[str, Any]] = field(default_factory=list)
+    zn_curve: dict[str, float | None] = field(default_factory=dict)
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "overall": self.overall,
+            "subsets": self.subsets,
+            "attributes": self.attributes,
+            "counts": self.counts,
+            "missing": self.missing,
+            "malformed": self.malformed,
+            "zn_curve": self.zn_curve,
+            "settings": self.settings,
+        }
+
+
+_SHARED: dict[str, Any] = {}
+
+
+def _score_range(bounds: tuple[int, int]) -> list[dict[str, Any]]:
+    """Score ground-truth entries ``[start, stop)``: rows, or ``{"error": ...}`` entries."""
+    import torch
+
+    if _SHARED.get("child"):
+        torch.set_num_threads(1)
+    gts, sub, topo = _SHARED["gt"], _SHARED["sub"], _SHARED["topo"]
+    out = []
+    for gt in gts[bounds[0] : bounds[1]]:
+        if gt.id not in sub:
+            out.append({"id": gt.id, "missing": True})
+            continue
+        try:
+            m = score_sample(gt, sub[gt.id], topo, zn_mode=_SHARED["mode"], zn_ns=_SHARED["ns"])
+        except SubmissionError as exc:
+            out.append({"id": gt.id, "error": str(exc)})
+            continue
+        out.append({"id": gt.id, "attributes": gt.attributes or {}, **m})
+    return out
+
+
+def score(
+    ground_truth: list[GroundTruth],
+    submission: dict[str, Any],
+    topo: Topology,
+    *,
+    zn_mode: str = "official",
+    n: int = 5,
+    strict: bool = False,
+    zn_curve: bool = False,
+    workers: int = 1,
+) -> BenchmarkResult:
+    """Score a submission (``{item_id: entry}``) against GT entries.
+
+    ``workers > 1`` scores in forked processes (the parsed inputs are shared
+    copy-on-write, only the per-sample numbers come back).
+    """
+    ns = tuple(sorted(set((n, *(ZN_CURVE_N if zn_curve else ())))))
+    zkey = f"z{n}_accuracy"
+    metrics = ("nme_reprojection", zkey, "chamfer", "pose_error", "pose_angle_deg")
+    if strict:
+        absent = [g.id for g in ground_truth if g.id not in submission]
+        if absent:
+            raise SubmissionError(f"submission: no prediction for {', '.join(absent[:5])}")
+    _SHARED.update(gt=ground_truth, sub=submission, topo=topo, mode=zn_mode, ns=ns, child=False)
+    try:
+        N = len(ground_truth)
+        if workers > 1 and N > 1:
+            import multiprocessing as mp
+
+            step = max(1, -(-N // (workers * 4)))
+            chunks = [(i, min(i + step, N)) for i in range(0, N, step)]
+            _SHARED["child"] = True
+            with mp.get_context("fork").Pool(workers) as pool:
+                parts = pool.map(_score_range, chunks)
+            _SHARED["child"] = False
+            scored = [r for part in parts for r in part]
+        else:
+            scored = _score_range((0, N))
+    finally:
+        _SHARED.clear()
+    rows, missing, malformed = [], [], []
+    for r in scored:
+        if r.get("missing"):
+            missing.append(r["id"])
+        elif "error" in r:
+            if strict:
+                raise SubmissionError(r["error"])
+            malformed.append({"id": r["id"], "error": r["error"]})
+        else:
+            rows.append(r)
+    overall, counts = (
+        {},
+        {
+            "ground_truth": len(ground_truth),
+            "scored": len(rows),
+            "missing": len(missing),
+            "malformed": len(malformed),
+        },
+    )
+    for k in metrics:
+        overall[k], counts[k] = _mean(r[k] for r in rows)
+    subsets = {}
+    for name, (attr, value) in SUBSETS.items():
+        sel = [
+            r
+            for r in rows
+            if attr in r["attributes"] and _key(r["attributes"][attr]) == _key(value)
+        ]
+        subsets[name] = {k: _mean(r[k] for r in sel)[0] for k in metrics}
+        subsets[name]["samples"] = len(sel)
+    attributes: dict[str, dict[str, dict[str, float | None]]] = defaultdict(dict)
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        for attr, value in r["attributes"].items():
+            groups[(attr, _key(value))].append(r)
+    for (attr, value), sel in sorted(groups.items()):
+        attributes[attr][value] = {k: _mean(x[k] for x in sel)[0] for k in metrics}
+        attributes[attr][value]["samples"] = len(sel)
+    curve = {}
+    if zn_curve:
+        for k in ZN_CURVE_N:
+            curve[str(k)] = _mean(r.get(f"z{k}_accuracy") for r in rows)[0]
+    unknown = sorted(set(submission) - {g.id for g in ground_truth})
+    counts["unknown_ids"] = len(unknown)
+    return BenchmarkResult(
+        overall=overall,
+        subsets=subsets,
+        attributes=dict(attributes),
+        counts=counts,
+        missing=missing,
+        malformed=malformed,
+        per_sample=rows,
+        zn_curve=curve,
+        settings={"zn_mode": zn_mode, "n": n, "topology": topo.name, "strict": strict},
+    )
+
+
+def make_ground_truth(
+    root: str | Path, split: str, with_attributes: bool = False
+) -> list[dict[str, Any]]:
+    """The published GT-file entries for a dataset split (image height read from each image)."""
+    from PIL import Image
+
+    from ..data.format import iter_samples, resolve_root
+
+    dataset_dir = resolve_root(root)
+    out = []
+    for rec, ann in iter_samples(dataset_dir, split):
+        if ann is None:
+            raise SubmissionError(f"{dataset_dir / split}: {rec.item_id} has no annotation")
+        with Image.open(dataset_dir / rec.img_path) as im:
+            height = im.size[1]
+        entry = {
+            "id": rec.item_id,
+            "bbox": list(rec.bbox),
+            "vertices": ann.vertices.tolist(),
+            "model_view_matrix": ann.model_view.tolist(),
+            "projection_matrix": ann.projection.tolist(),
+            "image_height": height,
+        }
+        if with_attributes and rec.attributes is not None:
+            entry["attributes"] = rec.attributes
+        out.append(entry)
+    return out
+
+
+def finite_or_none(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else x
