@@ -1,0 +1,234 @@
+"""DAD-3DNet: encoder, BiFPN landmark heatmaps, fusion, regression heads, head-model decoder.
+
+As released (``../shared/docs/dad3dheads-reference.md`` §3), with the encoder
+generic (any timm model with ``features_only``; channels read from
+``feature_info``):
+
+* encoder stages 1-3 (strides 4, 8, 16) feed a BiFPN over five levels (the
+  three stages and two down-sampled extra levels), ``feature_size`` channels,
+  ``bifpn_blocks`` repeats;
+* 68 landmark heatmaps from the stride-4 BiFPN level;
+* fusion: heatmaps resized to the stride-16 size through a sigmoid,
+  concatenated with the stage-3 features and the stride-16 BiFPN level, a 1x1
+  conv back to the stage-3 width, multiplied with the stage-3 features, then
+  the encoder's remaining stage (stage 4);
+* heads (avg-pool, Linear-512, ReLU, Dropout 0.3, Linear): the parameter
+  vector (:class:`~dad3dheads.model.spec.ParameterSpec`) and 68 2D landmarks
+  in [0, 1] of the crop;
+* decoding by the head-model layer: ``posed = R (v + [0, 0, 0.05])``, crop
+  pixels by the weak-perspective camera (``docs/conventions.md`` §4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from ..geometry.projection import weak_perspective_to_crop
+from ..geometry.rotations import rotation_6d_to_matrix
+from ..headmodel.layer import HeadModelLayer
+from .spec import HeadParams, ParameterSpec
+
+__all__ = ["DAD3DNet", "DAD3DNetOutput", "decode"]
+
+MESH_OFFSET = (0.0, 0.0, 0.05)  # the release's MESH_OFFSET_Z: rotate about the skull centre
+
+
+@dataclass
+class DAD3DNetOutput:
+    """Network outputs. Shapes: ``params (B, P)``, ``landmarks (B, 68, 2)`` in [0, 1],
+    ``heatmaps (B, 68, S/4, S/4)`` (logits)."""
+
+    params: Tensor
+    landmarks: Tensor
+    heatmaps: Tensor
+
+
+class _ConvBNAct(nn.Sequential):
+    def __init__(self, cin: int, cout: int, k: int = 3, stride: int = 1) -> None:
+        super().__init__(
+            nn.Conv2d(cin, cin, k, stride, k // 2, groups=cin, bias=False),
+            nn.Conv2d(cin, cout, 1, bias=False),
+            nn.BatchNorm2d(cout),
+            nn.SiLU(inplace=True),
+        )
+
+
+class BiFPNBlock(nn.Module):
+    """One BiFPN repeat (top-down then bottom-up, fast normalised fusion).
+
+    ``outputs`` levels come out of the bottom-up path (the last block only
+    builds the levels that are used, so every weight gets a gradient).
+    """
+
+    def __init__(self, channels: int, levels: int, outputs: int | None = None) -> None:
+        super().__init__()
+        self.levels = levels
+        self.outputs = levels if outputs is None else outputs
+        self.td = nn.ModuleList(_ConvBNAct(channels, channels) for _ in range(levels - 1))
+        self.bu = nn.ModuleList(_ConvBNAct(channels, channels) for _ in range(self.outputs - 1))
+        self.w_td = nn.Parameter(torch.ones(levels - 1, 2))
+        self.w_bu = nn.Parameter(torch.ones(max(self.outputs - 1, 1), 3))
+
+    @staticmethod
+    def _fuse(weights: Tensor, inputs: list[Tensor]) -> Tensor:
+        w = F.relu(weights)
+        w = w / (w.sum() + 1e-4)
+        return sum(wi * x for wi, x in zip(w, inputs, strict=True))  # type: ignore[return-value]
+
+    def forward(self, feats: list[Tensor]) -> list[Tensor]:
+        L = self.levels
+        td = [feats[-1]]
+        for i in range(L - 2, -1, -1):  # top-down, finest level last
+            up = F.interpolate(td[-1], size=feats[i].shape[-2:], mode="nearest")
+            td.append(self.td[i](self._fuse(self.w_td[i], [feats[i], up])))
+        td = td[::-1]  # index by level again
+        out = [td[0]]
+        for i in range(1, self.outputs):  # bottom-up
+            down = F.adaptive_max_pool2d(out[-1], td[i].shape[-2:])
+            mid = td[i] if i < L - 1 else feats[i]
+            out.append(self.bu[i - 1](self._fuse(self.w_bu[i - 1], [feats[i], mid, down])))
+        return out
+
+
+def _head(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Linear(cin, 512), nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(512, cout)
+    )
+
+
+class DAD3DNet(nn.Module):
+    """The network (see the module docstring).
+
+    Args:
+        spec: the parameter vector layout (from the head model).
+        encoder: a timm model name (``resnet50`` for the paper preset,
+            ``mobilenetv2_100`` for the mobile one).
+        feature_size, bifpn_blocks: BiFPN width and repeats (256 / 2 in the paper).
+        num_landmarks: 68.
+        pretrained_state: an optional encoder state dict (e.g. ImageNet weights).
+    """
+
+    def __init__(
+        self,
+        spec: ParameterSpec,
+        encoder: str = "resnet50",
+        *,
+        feature_size: int = 256,
+        bifpn_blocks: int = 2,
+        num_landmarks: int = 68,
+        pretrained_state: dict[str, Tensor] | None = None,
+    ) -> None:
+        super().__init__()
+        import timm
+
+        self.spec = spec
+        self.num_landmarks = num_landmarks
+        # ResNets: no zero-initialised last BN per block, so that every weight
+        # trains from the first step (and gets a gradient in the model tests)
+        extra = {"zero_init_last": False} if encoder.startswith(("resnet", "resnext")) else {}
+        backbone = timm.create_model(
+            encoder, pretrained=False, features_only=True, out_indices=(1, 2, 3, 4), **extra
+        )
+        flattened = False
+        if not hasattr(backbone, "keys"):  # e.g. EfficientNetFeatures: rebuild as a module list
+            from timm.models import FeatureListNet
+
+            backbone = FeatureListNet(
+                timm.create_model(encoder, pretrained=False),
+                out_indices=(1, 2, 3, 4),
+                flatten_sequential=True,
+            )
+            flattened = True
+        if pretrained_state is not None:
+            missing, _ = backbone.load_state_dict(pretrained_state, strict=False)
+            if len(missing) > len(pretrained_state) // 2:
+                raise ValueError(
+                    f"the pretrained state does not fit {encoder} ({len(missing)} missing)"
+                )
+        info = backbone.feature_info
+        self.channels = info.channels()  # strides 4, 8, 16, 32
+        # split the backbone: modules up to stage 3, then the rest (stage 4)
+        names = list(backbone.keys())
+
+        def key(module_name: str) -> str:
+            return module_name.replace(".", "_") if flattened else module_name.split(".")[0]
+
+        taps = [names.index(key(m)) for m in info.module_name()[:3]]
+        cut = taps[-1] + 1
+        modules = dict(backbone.items())  # type: ignore[operator]
+        self.stem = nn.ModuleList(modules[n] for n in names[:cut])
+        self.tail = nn.ModuleList(modules[n] for n in names[cut:])
+        self._taps = set(taps)
+        c1, c2, c3, c4 = self.channels
+        self.lateral = nn.ModuleList(nn.Conv2d(c, feature_size, 1) for c in (c1, c2, c3))
+        self.extra = nn.ModuleList(
+            [_ConvBNAct(feature_size, feature_size, stride=2) for _ in range(2)]
+        )
+        # the heads use the stride-4 and stride-16 levels: the last block stops there
+        self.bifpn = nn.Sequential(
+            *[
+                BiFPNBlock(feature_size, 5, outputs=5 if k < bifpn_blocks - 1 else 3)
+                for k in range(bifpn_blocks)
+            ]
+        )
+        self.heatmap_head = nn.Sequential(
+            _ConvBNAct(feature_size, feature_size), nn.Conv2d(feature_size, num_landmarks, 1)
+        )
+        self.fusion = nn.Conv2d(c3 + feature_size + num_landmarks, c3, 1)
+        self.params_head = _head(c4, spec.size)
+        self.landmarks_head = _head(c4, 2 * num_landmarks)
+
+    def forward(self, image: Tensor) -> DAD3DNetOutput:
+        """``image (B, 3, S, S)`` normalised -> :class:`DAD3DNetOutput`."""
+        x, taps = image, []
+        for i, module in enumerate(self.stem):
+            x = module(x)
+            if i in self._taps:
+                taps.append(x)
+        s3 = taps[2]
+        levels = [lat(t) for lat, t in zip(self.lateral, taps, strict=True)]
+        levels.append(self.extra[0](levels[-1]))
+        levels.append(self.extra[1](levels[-1]))
+        levels = self.bifpn(levels)
+        heatmaps = self.heatmap_head(levels[0])
+        hm = torch.sigmoid(
+            F.interpolate(heatmaps, size=s3.shape[-2:], mode="bilinear", align_corners=False)
+        )
+        fused = self.fusion(torch.cat([s3, levels[2], hm], dim=1)) * s3
+        y = fused
+        for module in self.tail:
+            y = module(y)
+        pooled = y.mean(dim=(2, 3))
+        params = self.params_head(pooled)
+        landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
+        return DAD3DNetOutput(params=params, landmarks=landmarks, heatmaps=heatmaps)
+
+
+def decode(
+    params: Tensor,
+    spec: ParameterSpec,
+    layer: HeadModelLayer,
+    crop_size: int,
+    *,
+    zero_rotation: bool = False,
+) -> tuple[Tensor, Tensor, HeadParams]:
+    """Parameter vectors to model-space vertices and crop-pixel vertices.
+
+    Returns:
+        ``vertices (B, V, 3)`` posed by shape / expression / jaw only (model
+        space), ``crop (B, V, 3)`` in crop pixels (``x, y`` and scaled depth),
+        and the unpacked parameters.
+    """
+    p = spec.unpack(params)
+    out = layer(shape=p.shape, expression=p.expression, jaw_pose=p.jaw)
+    v = out.vertices
+    offset = torch.tensor(MESH_OFFSET, dtype=v.dtype, device=v.device)
+    R = rotation_6d_to_matrix(p.rotation)
+    moved = v + offset
+    posed = moved if zero_rotation else moved @ R.transpose(-1, -2)
+    crop = weak_perspective_to_crop(posed, p.scale, p.translation, crop_size)
+    return v, crop, p

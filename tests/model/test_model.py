@@ -1,0 +1,69 @@
+import pytest
+import torch
+
+from dad3dheads.headmodel import HeadModelLayer, load_head_model
+from dad3dheads.model import DAD3DNet, ParameterSpec, decode
+
+SPEC = ParameterSpec.for_head_model(20, 10)
+
+
+def test_spec_round_trip_and_release_permutation():
+    spec = ParameterSpec.for_head_model(300, 100)
+    assert spec.size == 413
+    v = torch.randn(3, spec.size)
+    p = spec.unpack(v)
+    assert p.shape.shape == (3, 300) and p.rotation.shape == (3, 6) and p.scale.shape == (3, 1)
+    torch.testing.assert_close(spec.pack(p), v)
+    # the release packs rotation before jaw
+    release = ("shape", "expression", "rotation", "jaw", "translation", "scale")
+    theirs = torch.cat([getattr(p, n) for n in release], dim=1)
+    torch.testing.assert_close(theirs[:, spec.permutation_from(release)], v)
+    with pytest.raises(ValueError, match="413"):
+        spec.unpack(torch.zeros(2, 400))
+
+
+@pytest.mark.parametrize("encoder", ["resnet18", "mobilenetv2_100"])
+def test_forward_backward_every_parameter_gets_a_gradient(encoder):
+    torch.manual_seed(0)
+    net = DAD3DNet(SPEC, encoder, feature_size=32, bifpn_blocks=1)
+    x = torch.randn(2, 3, 64, 64)
+    out = net(x)
+    assert out.params.shape == (2, SPEC.size)
+    assert out.landmarks.shape == (2, 68, 2) and out.heatmaps.shape == (2, 68, 16, 16)
+    assert all(torch.isfinite(t).all() for t in (out.params, out.landmarks, out.heatmaps))
+    loss = out.params.square().mean() + out.landmarks.mean() + out.heatmaps.square().mean()
+    loss.backward()
+    missing = [
+        n
+        for n, p in net.named_parameters()
+        if p.requires_grad and (p.grad is None or not torch.isfinite(p.grad).all())
+    ]
+    assert missing == []
+    zero = [n for n, p in net.named_parameters() if p.grad.abs().sum() == 0]
+    assert zero == []
+
+
+def test_batch_equals_single_samples_in_eval_mode():
+    torch.manual_seed(1)
+    net = DAD3DNet(SPEC, "resnet18", feature_size=32, bifpn_blocks=1).eval()
+    x = torch.randn(3, 3, 64, 64)
+    with torch.no_grad():
+        batch = net(x)
+        singles = [net(x[i : i + 1]) for i in range(3)]
+    for i, s in enumerate(singles):
+        torch.testing.assert_close(batch.params[i], s.params[0], atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(batch.heatmaps[i], s.heatmaps[0], atol=1e-5, rtol=1e-4)
+
+
+def test_decode_known_values():
+    model = load_head_model("open")
+    layer = HeadModelLayer(model, num_shape=20, num_expression=10, dtype=torch.float64)
+    p = torch.zeros(1, SPEC.size, dtype=torch.float64)
+    s = SPEC.slices()
+    p[0, s["rotation"]] = torch.tensor(
+        [1.0, 0, 0, 0, -1, 0], dtype=torch.float64
+    )  # F = diag(1,-1,-1)
+    v, crop, _ = decode(p, SPEC, layer, 256)
+    torch.testing.assert_close(v[0], torch.as_tensor(model.v_template))
+    posed = (v[0] + torch.tensor([0, 0, 0.05], dtype=torch.float64)) * torch.tensor([1.0, -1, -1])
+    torch.testing.assert_close(crop[0, :, :2], (posed[:, :2] + 1) / 2 * 256)
