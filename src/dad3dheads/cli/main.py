@@ -8,7 +8,15 @@ import sys
 from collections.abc import Sequence
 
 from .. import __version__
-from . import assets_cmd, benchmark_cmd, dataset_cmd, headmodel_cmd, synth_cmd
+from . import (
+    assets_cmd,
+    benchmark_cmd,
+    dataset_cmd,
+    headmodel_cmd,
+    predict_cmd,
+    synth_cmd,
+    train_cmd,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     dataset_cmd.register(sub)
     synth_cmd.register(sub)
     benchmark_cmd.register(sub)
+    train_cmd.register(sub)
+    predict_cmd.register(sub)
     return parser
 
 

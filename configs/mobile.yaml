@@ -1,0 +1,29 @@
+# The CPU preset: a small encoder at 128 px on the open head model.
+name: mobile
+model:
+  encoder: mobilenetv2_100
+  image_size: 128
+  feature_size: 64
+  bifpn_blocks: 1
+  head_model: open
+  num_shape: 60
+  num_expression: 52
+data:
+  root: data/synth
+  batch_size: 32
+  num_workers: 2
+loss:
+  vertices_3d: 50.0
+  landmarks: 1.0
+  reprojection: 0.05
+  heatmap: 1.0
+  heatmap_loss: soft_iou
+optim:
+  lr: 0.001
+  plateau_factor: 0.5
+  plateau_patience: 2
+trainer:
+  max_epochs: 30
+  max_time_minutes: 60
+  out_dir: runs/mobile
+  seed: 0

@@ -1,0 +1,23 @@
+# The paper's setting: ResNet-50 at 256 px, BiFPN 256 x 2, FLAME 300 / 100 (or the open model).
+name: paper
+model:
+  encoder: resnet50
+  image_size: 256
+  feature_size: 256
+  bifpn_blocks: 2
+  head_model: open      # flame:PATH with assets: DIR for FLAME
+  num_shape: 120
+  num_expression: 52
+data:
+  root: data/DAD-3DHeads
+  batch_size: 256
+  num_workers: 8
+loss:
+  heatmap_loss: awing
+optim:
+  lr: 0.0001
+trainer:
+  max_epochs: 100
+  out_dir: runs/paper
+  devices: auto
+  strategy: auto

@@ -1,0 +1,29 @@
+"""``dad3d train --config FILE [section.key=value ...]``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train DAD-3DNet (Lightning): one YAML config per experiment, dotted overrides",
+        description="Example: dad3d train --config configs/mobile.yaml trainer.max_epochs=5",
+    )
+    p.add_argument("--config", type=Path, help="YAML experiment config (defaults otherwise)")
+    p.add_argument("overrides", nargs="*", help="section.key=value")
+    p.add_argument("--resume", help="checkpoint to resume from")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..train import fit, load_config
+
+    cfg = load_config(args.config, args.overrides)
+    best = fit(cfg, resume=args.resume, progress=not args.no_progress)
+    print(f"best checkpoint: {best}")
+    return 0

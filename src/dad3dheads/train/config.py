@@ -1,0 +1,180 @@
+"""Experiment configuration: frozen dataclasses per domain, YAML with dotted overrides.
+
+``dad3d train --config configs/mobile.yaml trainer.max_epochs=5 optim.lr=3e-4``:
+the YAML file is read, each ``key.sub=value`` override is applied (values
+parsed as YAML scalars), unknown keys are errors, and the resolved config is
+saved next to every checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "DataConfig",
+    "ExperimentConfig",
+    "LossConfig",
+    "ModelConfig",
+    "OptimConfig",
+    "TrainerConfig",
+    "load_config",
+]
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    encoder: str = "mobilenetv2_100"
+    image_size: int = 128
+    feature_size: int = 64
+    bifpn_blocks: int = 1
+    head_model: str = "open"
+    assets: str | None = None
+    num_shape: int = 60
+    num_expression: int = 52
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    root: str = "data/synth"
+    train_split: str = "train"
+    val_split: str = "val"
+    batch_size: int = 32
+    num_workers: int = 2
+    heatmap_sigma: float = 2.0
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    vertices_3d: float = 50.0
+    landmarks: float = 1.0
+    reprojection: float = 0.05
+    heatmap: float = 1.0
+    heatmap_loss: str = "soft_iou"  # or "awing"
+    smooth_reprojection: bool = False
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    plateau_factor: float = 0.5
+    plateau_patience: int = 2
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    max_epochs: int = 10
+    max_time_minutes: float | None = None
+    accelerator: str = "auto"
+    devices: Any = "auto"
+    num_nodes: int = 1
+    strategy: str = "auto"
+    precision: str = "32-true"
+    out_dir: str = "runs/mobile"
+    seed: int = 0
+    log_every_n_steps: int = 10
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    name: str = "mobile"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_SECTIONS = {
+    "model": ModelConfig,
+    "data": DataConfig,
+    "loss": LossConfig,
+    "optim": OptimConfig,
+    "trainer": TrainerConfig,
+}
+
+
+def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
+    unknown = set(raw) - {"name", *_SECTIONS}
+    if unknown:
+        raise ValueError(f"{where}: unknown sections {sorted(unknown)}; known: {sorted(_SECTIONS)}")
+    parts: dict[str, Any] = {}
+    for name, cls in _SECTIONS.items():
+        values = raw.get(name) or {}
+        if not isinstance(values, dict):
+            raise ValueError(f"{where}: section {name!r} must be a mapping")
+        names = {f.name for f in dataclasses.fields(cls)}
+        bad = set(values) - names
+        if bad:
+            raise ValueError(
+                f"{where}: unknown keys {sorted(bad)} in {name!r}; known: {sorted(names)}"
+            )
+        parts[name] = cls(**_coerce(cls, values, where))
+    cfg = ExperimentConfig(name=str(raw.get("name", "experiment")), **parts)
+    if cfg.model.image_size % 32:
+        raise ValueError(f"{where}: model.image_size must be a multiple of 32")
+    if cfg.optim.lr <= 0:
+        raise ValueError(f"{where}: optim.lr must be positive")
+    return cfg
+
+
+def _scalar(text: str) -> Any:
+    """A YAML scalar, with numbers such as ``3e-4`` (YAML 1.1 reads them as strings) as floats."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
+def _coerce(cls: type, values: dict[str, Any], where: str) -> dict[str, Any]:
+    out = dict(values)
+    for f in dataclasses.fields(cls):
+        if f.name not in out or f.default is dataclasses.MISSING:
+            continue
+        default, value = f.default, out[f.name]
+        if isinstance(default, bool) or default is None or value is None:
+            continue
+        if isinstance(default, float) and isinstance(value, int | float | str):
+            try:
+                out[f.name] = float(value)
+            except ValueError:
+                raise ValueError(
+                    f"{where}: {cls.__name__}.{f.name} must be a number, got {value!r}"
+                ) from None
+        elif isinstance(default, int) and not isinstance(value, int):
+            raise ValueError(f"{where}: {cls.__name__}.{f.name} must be an integer, got {value!r}")
+    return out
+
+
+def load_config(path: str | Path | None, overrides: list[str] = ()) -> ExperimentConfig:  # type: ignore[assignment]
+    """Read a YAML config (or the defaults), apply ``section.key=value`` overrides, validate."""
+    raw: dict[str, Any] = {}
+    where = str(path) if path else "defaults"
+    if path:
+        try:
+            raw = yaml.safe_load(Path(path).read_text()) or {}
+        except OSError as exc:
+            raise ValueError(f"{path}: cannot read ({exc.strerror})") from exc
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: invalid YAML ({exc})") from exc
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or "." not in key:
+            raise ValueError(f"override {item!r}: expected section.key=value")
+        section, _, name = key.partition(".")
+        raw.setdefault(section, {})
+        if not isinstance(raw[section], dict):
+            raise ValueError(f"override {item!r}: {section!r} is not a section")
+        raw[section][name] = _scalar(value)
+    return _build(raw, where)

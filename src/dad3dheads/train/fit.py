@@ -1,0 +1,59 @@
+"""Running an experiment: ``dad3d train``."""
+
+from __future__ import annotations
+
+import json
+import logging
+from datetime import timedelta
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+
+from .config import ExperimentConfig
+from .module import DAD3DDataModule, DAD3DLightning
+
+log = logging.getLogger(__name__)
+
+__all__ = ["fit"]
+
+
+def fit(cfg: ExperimentConfig, resume: str | None = None, progress: bool = True) -> Path:
+    """Train; returns the best checkpoint's path. The resolved config is saved beside it."""
+    L.seed_everything(cfg.trainer.seed, workers=True)
+    out = Path(cfg.trainer.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    module = DAD3DLightning(cfg.to_dict())
+    data = DAD3DDataModule(cfg)
+    ckpt = L.pytorch.callbacks.ModelCheckpoint(
+        dirpath=out / "checkpoints",
+        filename="best",
+        monitor="val_loss",
+        mode="min",
+        save_last=True,
+    )
+    loggers: list[Any] = [L.pytorch.loggers.CSVLogger(out, name="logs")]
+    try:
+        import tensorboard  # noqa: F401
+
+        loggers.append(L.pytorch.loggers.TensorBoardLogger(out, name="tb"))
+    except ImportError:
+        log.info("tensorboard not installed: CSV logs only")
+    t = cfg.trainer
+    trainer = L.Trainer(
+        max_epochs=t.max_epochs,
+        max_time=timedelta(minutes=t.max_time_minutes) if t.max_time_minutes else None,
+        accelerator=t.accelerator,
+        devices=t.devices,
+        num_nodes=t.num_nodes,
+        strategy=t.strategy,
+        precision=t.precision,  # type: ignore[arg-type]
+        default_root_dir=out,
+        callbacks=[ckpt, L.pytorch.callbacks.LearningRateMonitor()],
+        logger=loggers,
+        log_every_n_steps=t.log_every_n_steps,
+        enable_progress_bar=progress,
+    )
+    trainer.fit(module, datamodule=data, ckpt_path=resume)
+    return Path(ckpt.best_model_path or ckpt.last_model_path)

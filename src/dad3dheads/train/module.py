@@ -1,0 +1,188 @@
+"""The Lightning module and data module of DAD-3DNet training.
+
+Nothing global: every setting comes from the :class:`ExperimentConfig`;
+samplers and devices are left to Lightning (DDP through ``trainer.devices`` /
+``num_nodes`` / ``strategy``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..benchmark.metrics import zn_accuracy
+from ..data.torch_dataset import DAD3DHeadsDataset
+from ..geometry.rotations import rotation_6d_to_matrix, rotation_frobenius_error
+from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
+from ..losses import (
+    awing_loss,
+    landmark_loss,
+    reprojection_loss,
+    soft_iou_loss,
+    vertices_3d_loss,
+)
+from ..model import DAD3DNet, ParameterSpec, decode
+from .config import ExperimentConfig
+
+__all__ = ["DAD3DDataModule", "DAD3DLightning", "load_assets"]
+
+
+def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
+    data = load_head_model(cfg.model.head_model)
+    if cfg.model.assets:
+        assets = HeadAssets.from_directory(cfg.model.assets)
+        assets.check_model(data.num_vertices, data.name)
+    else:
+        assets = assets_from_model(data)
+    return data, assets
+
+
+class DAD3DLightning(L.LightningModule):
+    """DAD-3DNet with its losses, optimiser and benchmark-metric validation."""
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        super().__init__()
+        from .config import _build
+
+        self.cfg = _build(config, "checkpoint config")
+        self.save_hyperparameters({"config": self.cfg.to_dict()})
+        data, assets = load_assets(self.cfg)
+        m = self.cfg.model
+        self.head_model_name = data.name
+        self.head_model_hash = str(data.metadata.get("content_sha256", ""))
+        self.layer = HeadModelLayer(data, num_shape=m.num_shape, num_expression=m.num_expression)
+        self.spec = ParameterSpec.for_head_model(self.layer.num_shape, self.layer.num_expression)
+        self.net = DAD3DNet(
+            self.spec, m.encoder, feature_size=m.feature_size, bifpn_blocks=m.bifpn_blocks
+        )
+        self.register_buffer(
+            "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
+        )
+        idx, w = assets.landmarks_68.vertex_weights(assets.faces)
+        self.register_buffer("lmk_idx", torch.as_tensor(idx), persistent=False)
+        self.register_buffer("lmk_w", torch.as_tensor(w, dtype=torch.float32), persistent=False)
+        self.assets = assets
+
+    def forward(self, image: Tensor) -> Any:
+        return self.net(image)
+
+    def landmarks68(self, points: Tensor) -> Tensor:
+        """68 landmarks of ``(B, V, D)`` points (barycentric, any coordinates)."""
+        return (points[:, self.lmk_idx] * self.lmk_w[None, :, :, None]).sum(2)
+
+    def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
+        out = self.net(batch["image"])
+        S = self.cfg.model.image_size
+        v_model, crop, p = decode(out.params, self.spec, self.layer, S)
+        c = self.cfg.loss
+        heat = awing_loss if c.heatmap_loss == "awing" else soft_iou_loss
+        terms = {
+            "vertices_3d": vertices_3d_loss(v_model, batch["vertices"], self.head_idx),
+            "reprojection": reprojection_loss(
+                crop[..., :2], batch["vertices_crop"], self.head_idx, smooth=c.smooth_reprojection
+            ),
+            "landmarks": landmark_loss(
+                out.landmarks, batch["landmarks_crop"] / S, batch["landmarks_visible"]
+            ),
+            "heatmap": heat(out.heatmaps, batch["heatmaps"]),
+        }
+        terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
+        return terms, p, crop, out.landmarks
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
+        terms, *_ = self._losses(batch)
+        self.log_dict(
+            {f"train/{k}": v for k, v in terms.items()},
+            prog_bar=False,
+            batch_size=batch["image"].shape[0],
+        )
+        self.log("train_loss", terms["loss"], prog_bar=True, batch_size=batch["image"].shape[0])
+        return terms["loss"]
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        terms, p, crop, _ = self._losses(batch)
+        B = batch["image"].shape[0]
+        self.log_dict({f"val/{k}": v for k, v in terms.items()}, batch_size=B, sync_dist=True)
+        self.log("val_loss", terms["loss"], prog_bar=True, batch_size=B, sync_dist=True)
+        # benchmark metrics (crop pixels share the image's scale factor per sample)
+        scale = batch["crop"][:, 2].to(crop.dtype)
+        pred_l = self.landmarks68(crop[..., :2])
+        gt_l = self.landmarks68(batch["vertices_crop"])
+        bbox = batch["bbox"].to(crop.dtype)
+        norm = torch.sqrt(bbox[:, 2] * bbox[:, 3]) * scale
+        nme = ((pred_l - gt_l).norm(dim=-1).mean(-1) / norm * 100).mean()
+        R = rotation_6d_to_matrix(p.rotation)
+        pose = rotation_frobenius_error(R, batch["rotation"].to(R.dtype)).mean()
+        z5 = []
+        for b in range(B):
+            v = batch["vertices"][b].double()
+            mv = batch["model_view"][b].double()
+            gt_mv = v @ mv[:3, :3].T + mv[:3, 3]
+            idx = self.head_idx
+            z5.append(
+                zn_accuracy(
+                    -gt_mv[idx].cpu().numpy(), crop[b, idx].double().cpu().numpy(), (5,), "official"
+                )[5]
+            )
+        self.log_dict(
+            {"val/nme": nme, "val/pose_error": pose, "val/z5_accuracy": float(np.mean(z5))},
+            batch_size=B,
+            sync_dist=True,
+            prog_bar=True,
+        )
+
+    def configure_optimizers(self) -> Any:
+        o = self.cfg.optim
+        opt = torch.optim.Adam(self.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+        sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            opt, mode="min", factor=o.plateau_factor, patience=o.plateau_patience
+        )
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "monitor": "val_loss"}}
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["dad3d"] = {
+            "config": self.cfg.to_dict(),
+            "head_model": self.head_model_name,
+            "head_model_sha256": self.head_model_hash,
+            "spec": [list(f) for f in self.spec.fields],
+        }
+
+
+class DAD3DDataModule(L.LightningDataModule):
+    def __init__(self, cfg: ExperimentConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        _, self.assets = load_assets(cfg)
+
+    def _dataset(self, split: str, train: bool) -> DAD3DHeadsDataset:
+        d = self.cfg.data
+        return DAD3DHeadsDataset(
+            d.root,
+            split,
+            self.assets,
+            image_size=self.cfg.model.image_size,
+            train=train,
+            heatmap_sigma=d.heatmap_sigma,
+            seed=None,
+        )
+
+    def train_dataloader(self) -> Any:
+        ds = self._dataset(self.cfg.data.train_split, True)
+        return torch.utils.data.DataLoader(
+            ds,
+            batch_size=self.cfg.data.batch_size,
+            shuffle=True,
+            num_workers=self.cfg.data.num_workers,
+            drop_last=True,
+            persistent_workers=self.cfg.data.num_workers > 0,
+        )
+
+    def val_dataloader(self) -> Any:
+        ds = self._dataset(self.cfg.data.val_split, False)
+        return torch.utils.data.DataLoader(
+            ds, batch_size=self.cfg.data.batch_size, num_workers=self.cfg.data.num_workers
+        )

@@ -1,0 +1,149 @@
+import json
+
+import pytest
+import torch
+
+from dad3dheads.train import DAD3DLightning, load_config
+
+SMALL = [
+    "model.encoder=resnet18",
+    "model.image_size=64",
+    "model.feature_size=32",
+    "model.num_shape=10",
+    "model.num_expression=52",
+    "data.batch_size=4",
+    "data.num_workers=0",
+    "trainer.max_epochs=1",
+    "trainer.log_every_n_steps=1",
+]
+
+
+def test_config_yaml_overrides_and_errors(tmp_path):
+    cfg = load_config("configs/mobile.yaml", ["trainer.max_epochs=5", "optim.lr=3e-4"])
+    assert (
+        cfg.trainer.max_epochs == 5
+        and cfg.optim.lr == 3e-4
+        and cfg.model.encoder == "mobilenetv2_100"
+    )
+    with pytest.raises(ValueError, match="unknown keys \\['lrr'\\]"):
+        load_config("configs/mobile.yaml", ["optim.lrr=1"])
+    with pytest.raises(ValueError, match=r"section\.key=value"):
+        load_config(None, ["epochs=3"])
+    (tmp_path / "bad.yaml").write_text("model: [1, 2")
+    with pytest.raises(ValueError, match=r"bad\.yaml: invalid YAML"):
+        load_config(tmp_path / "bad.yaml")
+    with pytest.raises(ValueError, match="multiple of 32"):
+        load_config(None, ["model.image_size=100"])
+
+
+def test_configured_learning_rate_is_applied():
+    cfg = load_config(None, [*SMALL, "optim.lr=0.00037", "optim.plateau_factor=0.5"])
+    module = DAD3DLightning(cfg.to_dict())
+    conf = module.configure_optimizers()
+    opt = conf["optimizer"]
+    assert isinstance(opt, torch.optim.Adam)
+    assert opt.param_groups[0]["lr"] == pytest.approx(0.00037)
+    assert conf["lr_scheduler"]["scheduler"].factor == 0.5
+    n_params = sum(p.numel() for g in opt.param_groups for p in g["params"])
+    assert n_params == sum(p.numel() for p in module.net.parameters())
+
+
+def test_train_predict_score_end_to_end(tmp_path):
+    from dad3dheads.cli.main import main
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    synthesize(
+        tmp_path / "d",
+        {"train": 8, "val": 4},
+        SynthConfig(width=96, height=96, antialias=1),
+        progress=False,
+    )
+    out = tmp_path / "run"
+    rc = main(
+        ["train", *SMALL, f"data.root={tmp_path / 'd'}", f"trainer.out_dir={out}", "--no-progress"]
+    )
+    assert rc == 0
+    ckpt = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)
+    assert ckpt["dad3d"]["head_model"] == "open" and ckpt["dad3d"]["head_model_sha256"]
+    assert ckpt["dad3d"]["config"]["model"]["encoder"] == "resnet18"
+    assert json.loads((out / "config.json").read_text())["model"]["image_size"] == 64
+    sub = tmp_path / "sub.json"
+    assert (
+        main(
+            [
+                "predict-dataset",
+                "--checkpoint",
+                str(out / "checkpoints" / "last.ckpt"),
+                "--dataset",
+                str(tmp_path / "d"),
+                "--split",
+                "val",
+                "--out",
+                str(sub),
+            ]
+        )
+        == 0
+    )
+    entries = json.loads(sub.read_text())
+    assert len(entries) == 4
+    e = next(iter(entries.values()))
+    assert len(e["68_landmarks_2d"]) == 68 and len(e["7_landmarks_3d"]) == 7
+    assert (
+        main(
+            [
+                "benchmark",
+                "score",
+                "--dataset",
+                str(tmp_path / "d"),
+                "--split",
+                "val",
+                "--submission",
+                str(sub),
+                "--head-model",
+                "open",
+                "--strict",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
+
+
+@pytest.mark.slow
+def test_overfitting_16_samples_drives_landmark_error_down(tmp_path):
+    import lightning as L
+
+    from dad3dheads.synth import SynthConfig, synthesize
+    from dad3dheads.train import DAD3DDataModule
+
+    synthesize(
+        tmp_path / "d",
+        {"train": 16, "val": 16},
+        SynthConfig(width=96, height=96, antialias=1),
+        progress=False,
+    )
+    cfg = load_config(
+        None,
+        [
+            *SMALL,
+            f"data.root={tmp_path / 'd'}",
+            "data.val_split=train",
+            "data.batch_size=16",
+            "trainer.max_epochs=150",
+            "optim.lr=0.002",
+            f"trainer.out_dir={tmp_path / 'r'}",
+        ],
+    )
+    module = DAD3DLightning(cfg.to_dict())
+    dm = DAD3DDataModule(cfg)
+    trainer = L.Trainer(
+        max_epochs=150,
+        enable_progress_bar=False,
+        logger=False,
+        enable_checkpointing=False,
+        check_val_every_n_epoch=150,
+    )
+    trainer.fit(module, datamodule=dm)
+    metrics = trainer.callback_metrics
+    assert float(metrics["train/landmarks"]) < 0.02
