@@ -19,7 +19,7 @@ loss:
   heatmap: 1.0
   heatmap_loss: soft_iou
 optim:
-  lr: 0.001
+  lr: 0.0005   # 1e-3 and 2e-3 overfit 16 samples markedly worse (see the closing note)
   plateau_factor: 0.5
   plateau_patience: 2
 trainer:

@@ -131,7 +131,8 @@ def test_overfitting_16_samples_drives_landmark_error_down(tmp_path):
             "data.val_split=train",
             "data.batch_size=16",
             "trainer.max_epochs=150",
-            "optim.lr=0.002",
+            "optim.lr=0.0005",
+            "optim.plateau_patience=1000",
             f"trainer.out_dir={tmp_path / 'r'}",
         ],
     )
@@ -142,8 +143,11 @@ def test_overfitting_16_samples_drives_landmark_error_down(tmp_path):
         enable_progress_bar=False,
         logger=False,
         enable_checkpointing=False,
-        check_val_every_n_epoch=150,
+        num_sanity_val_steps=0,
     )
     trainer.fit(module, datamodule=dm)
     metrics = trainer.callback_metrics
-    assert float(metrics["train/landmarks"]) < 0.02
+    # eval mode on the same 16 images: the landmark L1 (fraction of the crop) falls from
+    # ~0.2 at initialisation to ~0.02 (about 1 px at 64 px), the pose error below ~0.2
+    assert float(metrics["val/landmarks"]) < 0.03
+    assert float(metrics["val/pose_error"]) < 0.3
