@@ -204,18 +204,7 @@ def test_npz_submission_and_gt_round_trip(tmp_path, topo):
     b = score(gt, load_submission(tmp_path / "sub.npz"), topo)
     for k in a.overall:
         assert b.overall[k] == pytest.approx(a.overall[k], abs=1e-4)
-    entries = [
-        {
-            "id": g.id,
-            "bbox": g.bbox.tolist(),
-            "vertices": g.vertices.tolist(),
-            "model_view_matrix": g.model_view.tolist(),
-            "projection_matrix": g.projection.tolist(),
-            "image_height": g.image_height,
-            "attributes": g.attributes,
-        }
-        for g in gt
-    ]
+    entries = [g.to_json() for g in gt]
     (tmp_path / "gt.json").write_text(json.dumps(entries))
     back = load_ground_truth(tmp_path / "gt.json")
     assert [g.id for g in back] == ["id0", "id1", "id2"] and back[0].attributes == gt[0].attributes
@@ -312,18 +301,7 @@ def test_score_cli_writes_reports(tmp_path, topo, capsys):
     from dad3dheads.cli.main import main
 
     gt = make_gt(4)
-    entries = [
-        {
-            "id": g.id,
-            "bbox": g.bbox.tolist(),
-            "vertices": g.vertices.tolist(),
-            "model_view_matrix": g.model_view.tolist(),
-            "projection_matrix": g.projection.tolist(),
-            "image_height": g.image_height,
-            "attributes": g.attributes,
-        }
-        for g in gt
-    ]
+    entries = [g.to_json() for g in gt]
     (tmp_path / "gt.json").write_text(json.dumps(entries))
     sub = {g.id: perfect(g, topo) for g in gt[1:]}
     (tmp_path / "sub.json").write_text(json.dumps(sub))

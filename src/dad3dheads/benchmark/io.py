@@ -28,6 +28,7 @@ __all__ = [
     "GroundTruth",
     "Prediction",
     "SubmissionError",
+    "ground_truth_from_entries",
     "load_ground_truth",
     "load_submission",
     "save_ground_truth_npz",
@@ -56,6 +57,20 @@ class GroundTruth:
     projection: np.ndarray  # (4, 4)
     image_height: float
     attributes: dict[str, Any] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The published GT-file entry."""
+        out: dict[str, Any] = {
+            "id": self.id,
+            "bbox": np.asarray(self.bbox).tolist(),
+            "vertices": np.asarray(self.vertices).tolist(),
+            "model_view_matrix": np.asarray(self.model_view).tolist(),
+            "projection_matrix": np.asarray(self.projection).tolist(),
+            "image_height": self.image_height,
+        }
+        if self.attributes is not None:
+            out["attributes"] = self.attributes
+        return out
 
 
 @dataclass
@@ -176,6 +191,13 @@ def _gt_entry(raw: Any, k: int, path: Path) -> GroundTruth:
     )
 
 
+def ground_truth_from_entries(
+    entries: list[Any], source: str | Path = "ground truth"
+) -> list[GroundTruth]:
+    """Validated :class:`GroundTruth` from published GT-file entries."""
+    return [_gt_entry(r, k, Path(source)) for k, r in enumerate(entries)]
+
+
 def load_ground_truth(path: str | Path) -> list[GroundTruth]:
     """GT entries from the published JSON or the ``.npz`` form."""
     path = Path(path)
@@ -201,7 +223,7 @@ def load_ground_truth(path: str | Path) -> list[GroundTruth]:
     raw = _parse_json(path)
     if not isinstance(raw, list):
         raise SubmissionError(f"{path}: expected a JSON list of GT entries")
-    return [_gt_entry(r, k, path) for k, r in enumerate(raw)]
+    return ground_truth_from_entries(raw, path)
 
 
 def save_ground_truth_npz(gt: list[GroundTruth], path: str | Path) -> None:

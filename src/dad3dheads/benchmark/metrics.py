@@ -117,13 +117,16 @@ def zn_accuracy(
 
 def procrustes_best(X: np.ndarray, Y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Similarity ``(b, T, c)`` with ``b Y T + c ~ X``, reflection allowed (MATLAB's 'best')."""
-    muX, muY = X.mean(0), Y.mean(0)
-    X0, Y0 = X - muX, Y - muY
-    normX, normY = np.sqrt((X0**2).sum()), np.sqrt((Y0**2).sum())
-    U, s, Vt = np.linalg.svd((X0 / normX).T @ (Y0 / normY))
-    T = Vt.T @ U.T
-    b = s.sum() * normX / normY
-    return float(b), T, muX - b * muY @ T
+    import torch
+
+    from ..geometry.procrustes import similarity_procrustes
+
+    fit = similarity_procrustes(
+        torch.from_numpy(np.asarray(Y, np.float64)),
+        torch.from_numpy(np.asarray(X, np.float64)),
+        allow_reflection=True,
+    )
+    return float(fit.scale), fit.rotation.numpy(), fit.translation.numpy()
 
 
 def chamfer(

@@ -14,6 +14,7 @@ from ..headmodel import (
     HeadModelFileError,
     load_flame_pickle,
 )
+from ..headmodel.model import MODEL_ARRAYS
 
 FLAME_HELP = (
     "FLAME is licensed and cannot be shipped: register at https://flame.is.tue.mpg.de, download "
@@ -49,18 +50,7 @@ def _check_flame(path: str) -> dict[str, Any]:
         data = load_flame_pickle(path)
     except HeadModelFileError as exc:
         return {"path": path, "ok": False, "error": str(exc)}
-    shapes = {
-        key: list(getattr(data, key).shape)
-        for key in (
-            "v_template",
-            "shapedirs",
-            "exprdirs",
-            "posedirs",
-            "j_regressor",
-            "lbs_weights",
-            "faces",
-        )
-    }
+    shapes = {key: list(getattr(data, key).shape) for key in MODEL_ARRAYS if key != "parents"}
     return {"path": path, "ok": True, "joints": list(data.joint_names), "shapes": shapes}
 
 

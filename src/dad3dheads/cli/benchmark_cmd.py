@@ -57,15 +57,14 @@ def register(sub: Any) -> None:
 
 
 def run_make_gt(args: argparse.Namespace) -> int:
-    from ..benchmark import load_ground_truth, make_ground_truth, save_ground_truth_npz
+    from ..benchmark import make_ground_truth, save_ground_truth_npz
     from ..data.format import atomic_write_json
 
     entries = make_ground_truth(args.dataset, args.split, args.with_attributes)
     if args.out.suffix == ".npz":
-        tmp = args.out.with_suffix(".tmp.json")
-        atomic_write_json(tmp, entries)
-        save_ground_truth_npz(load_ground_truth(tmp), args.out)
-        tmp.unlink()
+        from ..benchmark.io import ground_truth_from_entries
+
+        save_ground_truth_npz(ground_truth_from_entries(entries, args.dataset), args.out)
     else:
         atomic_write_json(args.out, entries)
     print(f"wrote {args.out} ({len(entries)} entries)")
@@ -84,7 +83,6 @@ def _topology(args: argparse.Namespace) -> Any:
 
 def run_score(args: argparse.Namespace) -> int:
     from ..benchmark import load_ground_truth, load_submission, score
-    from ..benchmark.io import GroundTruth
     from ..benchmark.report import summary, write_report
 
     topo = _topology(args)
@@ -92,22 +90,10 @@ def run_score(args: argparse.Namespace) -> int:
         gt = load_ground_truth(args.gt)
     else:
         from ..benchmark import make_ground_truth
+        from ..benchmark.io import ground_truth_from_entries
 
         entries = make_ground_truth(args.dataset, args.split, with_attributes=True)
-        import numpy as np
-
-        gt = [
-            GroundTruth(
-                e["id"],
-                np.asarray(e["bbox"], float),
-                np.asarray(e["vertices"]),
-                np.asarray(e["model_view_matrix"]),
-                np.asarray(e["projection_matrix"]),
-                float(e["image_height"]),
-                e.get("attributes"),
-            )
-            for e in entries
-        ]
+        gt = ground_truth_from_entries(entries, args.dataset)
     sub = load_submission(args.submission)
     modes = ["official", "knn"] if args.zn_mode == "both" else [args.zn_mode]
     results = [

@@ -34,6 +34,7 @@ __all__ = [
     "FLAME_ENV",
     "FLAME_JOINT_NAMES",
     "FLAME_SHAPE_COMPONENTS",
+    "MODEL_ARRAYS",
     "NPZ_FORMAT_VERSION",
     "HeadModelData",
     "load_flame_pickle",
@@ -48,7 +49,8 @@ FLAME_JOINT_NAMES = ("global", "neck", "jaw", "left_eye", "right_eye")
 #: FLAME's ``shapedirs`` holds 300 identity components, then the expression ones.
 FLAME_SHAPE_COMPONENTS = 300
 NPZ_FORMAT_VERSION = 1
-_NPZ_ARRAYS = (
+#: the arrays of a head model, as stored in the project's .npz format
+MODEL_ARRAYS = (
     "v_template",
     "shapedirs",
     "exprdirs",
@@ -256,7 +258,7 @@ def save_npz(
     """
     path = Path(path)
     arrays: dict[str, np.ndarray] = {}
-    for key in _NPZ_ARRAYS:
+    for key in MODEL_ARRAYS:
         value = getattr(data, key)
         arrays[key] = value.astype(float_dtype) if value.dtype.kind == "f" else value
     meta = {
@@ -298,7 +300,7 @@ def load_npz(path: str | Path) -> HeadModelData:
             path, f"format_version {meta.get('format_version')!r}, expected {NPZ_FORMAT_VERSION}"
         )
     arrays = {}
-    for key in _NPZ_ARRAYS:
+    for key in MODEL_ARRAYS:
         dtype = np.int64 if key in ("parents", "faces") else np.float64
         arrays[key] = _array(raw, key, path, dtype)
     extras = {k: raw[k] for k in meta.get("extras", []) if k in raw}
