@@ -100,3 +100,13 @@ def test_flame_spec_from_environment(tmp_path, monkeypatch):
     write_flame_pickle(tmp_path / "f.pkl", arrays)
     monkeypatch.setenv("DAD3D_FLAME", str(tmp_path / "f.pkl"))
     assert load_head_model("flame").num_vertices == 30
+
+
+def test_flattened_posedirs_variant_loads_the_same(tmp_path):
+    arrays = make_flame_arrays(np.array([[0, 1, 2]]), seed=4, num_vertices=40)
+    write_flame_pickle(tmp_path / "a.pkl", arrays)
+    flat = dict(arrays)
+    flat["posedirs"] = arrays["posedirs"].reshape(-1, 36).T  # (36, V*3), as some exports store it
+    write_flame_pickle(tmp_path / "b.pkl", flat)
+    a, b = load_flame_pickle(tmp_path / "a.pkl"), load_flame_pickle(tmp_path / "b.pkl")
+    np.testing.assert_array_equal(a.posedirs, b.posedirs)
