@@ -20,13 +20,14 @@ def test_normalize_to_cube():
 
 
 def test_losses_are_zero_at_the_target_and_positive_elsewhere():
+    torch.manual_seed(0)
     idx = torch.arange(0, 40, 2)
     v = torch.randn(3, 50, 3)
     assert vertices_3d_loss(v, v, idx) == 0
     assert vertices_3d_loss(v + 0.1 * torch.randn_like(v), v, idx) > 0
     # shape-only: a scaled and shifted copy costs nothing
     assert vertices_3d_loss(2 * v + 1, v, idx) < 1e-10
-    p = torch.rand(3, 50, 2) * 256
+    p = torch.randint(0, 256, (3, 50, 2)).float()  # integers: p + 1 - p is exactly 1
     assert reprojection_loss(p, p, idx) == 0
     assert reprojection_loss(p + 1.0, p, idx) == 1.0
     assert reprojection_loss(p + 1.0, p, idx, smooth=True) == 0.5
