@@ -9,7 +9,6 @@ missing or malformed prediction is never skipped silently: it is listed
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -115,10 +114,6 @@ def score_sample(
         for n in zn_ns:
             out[f"z{n}_accuracy"] = None
     return out
-
-
-def _key(value: Any) -> str:
-    return json_key(value)
 
 
 def json_key(value: Any) -> str:
@@ -248,7 +243,7 @@ def score(
         sel = [
             r
             for r in rows
-            if attr in r["attributes"] and _key(r["attributes"][attr]) == _key(value)
+            if attr in r["attributes"] and json_key(r["attributes"][attr]) == json_key(value)
         ]
         subsets[name] = {k: _mean(r[k] for r in sel)[0] for k in metrics}
         subsets[name]["samples"] = len(sel)
@@ -256,7 +251,7 @@ def score(
     groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
         for attr, value in r["attributes"].items():
-            groups[(attr, _key(value))].append(r)
+            groups[(attr, json_key(value))].append(r)
     for (attr, value), sel in sorted(groups.items()):
         attributes[attr][value] = {k: _mean(x[k] for x in sel)[0] for k in metrics}
         attributes[attr][value]["samples"] = len(sel)
@@ -306,7 +301,3 @@ def make_ground_truth(
             entry["attributes"] = rec.attributes
         out.append(entry)
     return out
-
-
-def finite_or_none(x: float | None) -> float | None:
-    return None if x is None or not math.isfinite(x) else x

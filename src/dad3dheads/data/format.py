@@ -21,7 +21,6 @@ key has a space). The reader also accepts the strings ``"true"`` /
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -265,10 +264,3 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 
     text = json.dumps(obj, default=default, allow_nan=False, separators=(",", ":"))
     atomic_write_bytes(path, text.encode())
-
-
-def finite(values: Any) -> bool:
-    try:
-        return all(math.isfinite(float(v)) for v in np.ravel(values))
-    except (TypeError, ValueError):
-        return False

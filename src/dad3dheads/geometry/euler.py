@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from .projection import GRAPHICS_TO_VISION
 from .rotations import _axis_rotation, _check_last
 
 __all__ = [
@@ -123,7 +124,7 @@ def matrix_to_tait_bryan(matrix: Tensor, axes: str) -> Tensor:
 
 
 def _flip(like: Tensor) -> Tensor:
-    return torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=like.dtype, device=like.device))
+    return GRAPHICS_TO_VISION.to(dtype=like.dtype, device=like.device)
 
 
 def _wrap(angle: Tensor) -> Tensor:
