@@ -12,6 +12,7 @@ from . import (
     assets_cmd,
     benchmark_cmd,
     dataset_cmd,
+    demo_cmd,
     headmodel_cmd,
     predict_cmd,
     synth_cmd,
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     benchmark_cmd.register(sub)
     train_cmd.register(sub)
     predict_cmd.register(sub)
+    demo_cmd.register(sub)
     return parser
 
 

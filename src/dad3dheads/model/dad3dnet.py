@@ -94,6 +94,20 @@ class BiFPNBlock(nn.Module):
         return out
 
 
+def _load_encoder_state(model: nn.Module, state: dict[str, Tensor], encoder: str) -> None:
+    """Load ``state`` into ``model``: every tensor must fit, most of the model be covered."""
+    own = model.state_dict()
+    bad = [k for k, v in state.items() if k in own and own[k].shape != v.shape]
+    unknown = [k for k in state if k not in own]
+    covered = sum(1 for k in own if k in state)
+    if bad or covered < len(own) // 2:
+        raise ValueError(
+            f"the pretrained state does not fit {encoder}: {len(bad)} tensors of another shape "
+            f"(e.g. {bad[:2]}), {covered}/{len(own)} of the model's tensors covered"
+        )
+    model.load_state_dict({k: v for k, v in state.items() if k not in unknown}, strict=False)
+
+
 def _head(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(
         nn.Linear(cin, 512), nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(512, cout)
@@ -137,18 +151,13 @@ class DAD3DNet(nn.Module):
         if not hasattr(backbone, "keys"):  # e.g. EfficientNetFeatures: rebuild as a module list
             from timm.models import FeatureListNet
 
-            backbone = FeatureListNet(
-                timm.create_model(encoder, pretrained=False),
-                out_indices=(1, 2, 3, 4),
-                flatten_sequential=True,
-            )
+            full = timm.create_model(encoder, pretrained=False)
+            if pretrained_state is not None:
+                _load_encoder_state(full, pretrained_state, encoder)
+            backbone = FeatureListNet(full, out_indices=(1, 2, 3, 4), flatten_sequential=True)
             flattened = True
-        if pretrained_state is not None:
-            missing, _ = backbone.load_state_dict(pretrained_state, strict=False)
-            if len(missing) > len(pretrained_state) // 2:
-                raise ValueError(
-                    f"the pretrained state does not fit {encoder} ({len(missing)} missing)"
-                )
+        elif pretrained_state is not None:
+            _load_encoder_state(backbone, pretrained_state, encoder)
         info = backbone.feature_info
         self.channels = info.channels()  # strides 4, 8, 16, 32
         # split the backbone: modules up to stage 3, then the rest (stage 4)

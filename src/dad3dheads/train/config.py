@@ -36,6 +36,7 @@ class ModelConfig:
     assets: str | None = None
     num_shape: int = 60
     num_expression: int = 52
+    pretrained: str = "none"  # "imagenet" (mobilenetv2_100), or a state dict path
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,10 @@ class DataConfig:
     batch_size: int = 32
     num_workers: int = 2
     heatmap_sigma: float = 2.0
+    cache: bool = False  # preprocess once into memory; augment whole batches (train/cache.py)
+    aug_zoom: float = 0.1
+    aug_shift: float = 0.05
+    aug_color: float = 0.2
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ samplers and devices are left to Lightning (DDP through ``trainer.devices`` /
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import lightning as L
@@ -26,6 +27,8 @@ from ..losses import (
     vertices_3d_loss,
 )
 from ..model import DAD3DNet, ParameterSpec, decode
+from ..model.pretrained import load_pretrained_encoder
+from .cache import CachedSplit, augment_batch, batch_heatmaps, normalize_batch
 from .config import ExperimentConfig
 
 __all__ = ["DAD3DDataModule", "DAD3DLightning", "load_assets"]
@@ -44,7 +47,8 @@ def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
 class DAD3DLightning(L.LightningModule):
     """DAD-3DNet with its losses, optimiser and benchmark-metric validation."""
 
-    def __init__(self, config: dict[str, Any]) -> None:
+    def __init__(self, config: dict[str, Any], init_pretrained: bool = True) -> None:
+        """``init_pretrained=False`` skips ``model.pretrained`` (a checkpoint's weights follow)."""
         super().__init__()
         from .config import _build
 
@@ -56,9 +60,14 @@ class DAD3DLightning(L.LightningModule):
         self.head_model_hash = str(data.metadata.get("content_sha256", ""))
         self.layer = HeadModelLayer(data, num_shape=m.num_shape, num_expression=m.num_expression)
         self.spec = ParameterSpec.for_head_model(self.layer.num_shape, self.layer.num_expression)
+        state = load_pretrained_encoder(m.pretrained, m.encoder) if init_pretrained else None
         self.net = DAD3DNet(
-            self.spec, m.encoder, feature_size=m.feature_size, bifpn_blocks=m.bifpn_blocks
-        )
+            self.spec,
+            m.encoder,
+            feature_size=m.feature_size,
+            bifpn_blocks=m.bifpn_blocks,
+            pretrained_state=state,
+        ).to(memory_format=torch.channels_last)
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
         )
@@ -75,7 +84,7 @@ class DAD3DLightning(L.LightningModule):
         return (points[:, self.lmk_idx] * self.lmk_w[None, :, :, None]).sum(2)
 
     def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
-        out = self.net(batch["image"])
+        out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
         S = self.cfg.model.image_size
         v_model, crop, p = decode(out.params, self.spec, self.layer, S)
         c = self.cfg.loss
@@ -157,6 +166,7 @@ class DAD3DDataModule(L.LightningDataModule):
         super().__init__()
         self.cfg = cfg
         _, self.assets = load_assets(cfg)
+        self._cache: dict[str, CachedSplit] = {}
 
     def _dataset(self, split: str, train: bool) -> DAD3DHeadsDataset:
         d = self.cfg.data
@@ -170,7 +180,37 @@ class DAD3DDataModule(L.LightningDataModule):
             seed=None,
         )
 
+    def _cached(self, split: str) -> CachedSplit:
+        if split not in self._cache:
+            ds = self._dataset(split, False)
+            cache_dir = Path(self.cfg.trainer.out_dir) / "cache"
+            self._cache[split] = CachedSplit.build(ds, cache_dir, self.cfg.data.num_workers)
+        return self._cache[split]
+
+    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
+        """Cached batches: augmentation (training only), normalisation, visibility, heatmaps."""
+        if not self.cfg.data.cache:
+            return batch
+        S = self.cfg.model.image_size
+        if self.trainer is not None and self.trainer.training:
+            a = self.cfg.data
+            batch = augment_batch(batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color)
+        batch["image"] = normalize_batch(batch["image"])
+        lc = batch["landmarks_crop"]
+        visible = (lc[..., 0] > 0) & (lc[..., 0] < S) & (lc[..., 1] > 0) & (lc[..., 1] < S)
+        batch["landmarks_visible"] = visible
+        batch["heatmaps"] = batch_heatmaps(lc, visible, S, 4, self.cfg.data.heatmap_sigma)
+        return batch
+
     def train_dataloader(self) -> Any:
+        if self.cfg.data.cache:
+            return torch.utils.data.DataLoader(
+                self._cached(self.cfg.data.train_split),
+                batch_size=self.cfg.data.batch_size,
+                shuffle=True,
+                num_workers=0,
+                drop_last=True,
+            )
         ds = self._dataset(self.cfg.data.train_split, True)
         return torch.utils.data.DataLoader(
             ds,
@@ -182,6 +222,10 @@ class DAD3DDataModule(L.LightningDataModule):
         )
 
     def val_dataloader(self) -> Any:
+        if self.cfg.data.cache:
+            return torch.utils.data.DataLoader(
+                self._cached(self.cfg.data.val_split), batch_size=self.cfg.data.batch_size
+            )
         ds = self._dataset(self.cfg.data.val_split, False)
         return torch.utils.data.DataLoader(
             ds, batch_size=self.cfg.data.batch_size, num_workers=self.cfg.data.num_workers

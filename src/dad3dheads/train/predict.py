@@ -13,20 +13,61 @@ from ..geometry.rotations import rotation_6d_to_matrix
 from ..model import decode
 from .module import DAD3DLightning
 
-__all__ = ["load_checkpoint", "predict_dataset"]
+__all__ = ["export_model", "load_checkpoint", "predict_dataset", "write_submission"]
 
 
 def load_checkpoint(path: str | Path) -> DAD3DLightning:
-    """A trained module from a checkpoint (its config and head model come with it)."""
+    """A trained module from a checkpoint (its config and head model come with it).
+
+    Accepts a full ``dad3d train`` checkpoint or a slim one from
+    :func:`export_model`. The head model named in the checkpoint is loaded
+    again and must have the same content hash as at training time.
+    """
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: checkpoint not found")
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    if "dad3d" not in ckpt:
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:
+        raise ValueError(f"{path}: not a readable torch checkpoint ({exc})") from exc
+    if not isinstance(ckpt, dict) or "dad3d" not in ckpt:
         raise ValueError(f"{path}: not a dad3dheads checkpoint (no 'dad3d' entry)")
-    module = DAD3DLightning(ckpt["dad3d"]["config"])
-    module.load_state_dict(ckpt["state_dict"])
+    meta = ckpt["dad3d"]
+    module = DAD3DLightning(meta["config"], init_pretrained=False)
+    want = meta.get("head_model_sha256") or ""
+    if want and module.head_model_hash and want != module.head_model_hash:
+        raise ValueError(
+            f"{path}: trained with head model {meta.get('head_model')!r} of content hash "
+            f"{want[:12]}..., but {module.cfg.model.head_model!r} now loads "
+            f"{module.head_model_hash[:12]}..."
+        )
+    state = {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+    try:
+        module.net.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: the weights do not fit the config's network ({exc})") from exc
+    module.checkpoint_label = str(meta.get("label", ""))
     return module.eval()
+
+
+def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
+    """A slim copy of a checkpoint: network weights, config, head-model identity, ``label``.
+
+    Drops the optimiser state and the head-model layer's buffers (rebuilt from
+    the head model at load time).
+    """
+    ckpt = torch.load(Path(checkpoint), map_location="cpu", weights_only=False)
+    if "dad3d" not in ckpt:
+        raise ValueError(f"{checkpoint}: not a dad3dheads checkpoint (no 'dad3d' entry)")
+    slim = {
+        "dad3d": {**ckpt["dad3d"], "label": label, "epoch": ckpt.get("epoch")},
+        "state_dict": {k: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")},
+    }
+    out = Path(out)
+    tmp = out.with_suffix(".tmp")
+    torch.save(slim, tmp)
+    tmp.replace(out)
+    return out
 
 
 @torch.no_grad()
@@ -48,7 +89,7 @@ def predict_dataset(
     out: dict[str, Any] = {}
     kp7 = [36, 39, 42, 45, 33, 48, 54]
     for batch in loader:
-        res = module.net(batch["image"])
+        res = module.net(batch["image"].contiguous(memory_format=torch.channels_last))
         _, crop, p = decode(res.params, module.spec, module.layer, module.cfg.model.image_size)
         R = rotation_6d_to_matrix(p.rotation)
         for b, item in enumerate(batch["item_id"]):

@@ -1,0 +1,16 @@
+"""Inference on real images: face detection, head crops, DAD-3DNet, outputs in image pixels."""
+
+from .default_model import DEFAULT_MODEL_LABEL, default_checkpoint
+from .detector import Detection, RetinaFaceDetector, face_to_head_box
+from .predictor import HeadPrediction, ImagePrediction, Predictor
+
+__all__ = [
+    "DEFAULT_MODEL_LABEL",
+    "Detection",
+    "HeadPrediction",
+    "ImagePrediction",
+    "Predictor",
+    "RetinaFaceDetector",
+    "default_checkpoint",
+    "face_to_head_box",
+]

@@ -1,0 +1,282 @@
+"""Heads in an image: detect, crop, run DAD-3DNet, map everything back to the image.
+
+>>> from dad3dheads.inference import Predictor
+>>> predictor = Predictor.load()            # the shipped default model
+>>> result = predictor.predict(image)       # (H, W, 3) uint8 RGB
+>>> result.heads[0].landmarks_68            # (68, 2) image pixels
+
+The crop is the dataset's evaluation preprocessing
+(:class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset` with
+``train=False``): the head box extended by 10 % per side, clamped to the
+image, longest side resized to the model's input size, centre-padded. Every
+output is mapped back through that exact crop transform.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..data.torch_dataset import EVAL_EXTENSION, IMAGENET_MEAN, IMAGENET_STD, crop_image
+from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
+from ..geometry.euler import matrix_to_euler
+from ..geometry.projection import GRAPHICS_TO_VISION
+from ..geometry.rotations import rotation_6d_to_matrix
+from ..model.dad3dnet import MESH_OFFSET
+from .detector import Detection, RetinaFaceDetector, face_to_head_box
+
+__all__ = ["HeadPrediction", "ImagePrediction", "Predictor"]
+
+EULER_CONVENTION = "dad3d"
+
+
+@dataclass
+class HeadPrediction:
+    """One head, everything in original-image pixels unless said otherwise.
+
+    Attributes:
+        bbox: the face box ``[x, y, w, h]`` (the detector's, or the given one).
+        score: the detector's confidence (1.0 for a given box).
+        head_box: the head box the crop was made from.
+        landmarks_68, landmarks_191, landmarks_445: ``(N, 2)`` (``None`` when
+            the head model has no such set).
+        vertices: ``(V, 3)`` posed mesh, x / y in image pixels, z the depth
+            in pixel units (larger is farther), the benchmark's frame.
+        mesh_vertices: ``(V, 3)`` the posed mesh in head-model units in the
+            graphics frame (x right, y up, z toward the viewer): what the OBJ holds.
+        rotation_matrix: ``(3, 3)`` vision-frame head rotation (the
+            benchmark submission's ``rotation_matrix``).
+        euler_deg: ``{"yaw", "pitch", "roll"}`` in the ``dad3d`` convention.
+        translation, scale: the weak-perspective camera in crop units (as the
+            network outputs them); ``crop`` maps crop pixels to the image.
+        params: the unpacked head-model parameters.
+    """
+
+    bbox: tuple[float, float, float, float]
+    score: float
+    head_box: tuple[float, float, float, float]
+    landmarks_68: np.ndarray
+    landmarks_191: np.ndarray | None
+    landmarks_445: np.ndarray | None
+    vertices: np.ndarray
+    mesh_vertices: np.ndarray
+    rotation_matrix: np.ndarray
+    euler_deg: dict[str, float]
+    translation: list[float]
+    scale: float
+    crop: CropTransform
+    params: dict[str, list[float]] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        def pts(a: np.ndarray | None) -> list[list[float]] | None:
+            return None if a is None else np.round(a, 3).tolist()
+
+        out: dict[str, Any] = {
+            "bbox": [round(float(v), 2) for v in self.bbox],
+            "score": round(float(self.score), 5),
+            "head_box": [round(float(v), 2) for v in self.head_box],
+            "landmarks_68": pts(self.landmarks_68),
+            "landmarks_191": pts(self.landmarks_191),
+        }
+        if self.landmarks_445 is not None:
+            out["landmarks_445"] = pts(self.landmarks_445)
+        out.update(
+            rotation_matrix=np.round(self.rotation_matrix, 7).tolist(),
+            euler_deg={k: round(v, 3) for k, v in self.euler_deg.items()},
+            euler_convention=EULER_CONVENTION,
+            translation=[round(v, 6) for v in self.translation],
+            scale=round(self.scale, 6),
+            crop={
+                "origin": list(self.crop.origin),
+                "scale": self.crop.scale,
+                "pad": list(self.crop.pad),
+            },
+            params={k: [round(x, 6) for x in v] for k, v in self.params.items()},
+        )
+        return out
+
+
+@dataclass
+class ImagePrediction:
+    """All heads of one image (``heads`` may be empty: no face found)."""
+
+    image: str
+    size: tuple[int, int]  # (W, H)
+    heads: list[HeadPrediction]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "image": self.image,
+            "size": list(self.size),
+            "heads": [h.to_json() for h in self.heads],
+        }
+
+
+class Predictor:
+    """A trained DAD-3DNet plus a face detector.
+
+    Args:
+        module: a :class:`~dad3dheads.train.DAD3DLightning` (from a checkpoint).
+        detector: a callable ``image -> list[Detection]`` (RetinaFace by default,
+            created on first use).
+        batch_size: crops per network call.
+    """
+
+    def __init__(self, module: Any, detector: Any = None, batch_size: int = 16) -> None:
+        self.module = module.eval()
+        self._detector = detector
+        self.batch_size = batch_size
+        self.size = int(module.cfg.model.image_size)
+        a = module.assets
+        faces = np.asarray(a.faces)
+        self.faces = faces
+        self._sets = {"191": a.keypoints_191, "445": a.keypoints_445}
+
+    @classmethod
+    def load(cls, checkpoint: str | Path | None = None, **kwargs: Any) -> Predictor:
+        """From a checkpoint, or the shipped default model when ``checkpoint`` is ``None``."""
+        from ..train.predict import load_checkpoint
+        from .default_model import default_checkpoint
+
+        return cls(load_checkpoint(checkpoint or default_checkpoint()), **kwargs)
+
+    @property
+    def detector(self) -> Any:
+        if self._detector is None:
+            self._detector = RetinaFaceDetector()
+        return self._detector
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        return list(self.detector(image))
+
+    def predict(
+        self,
+        image: np.ndarray,
+        boxes: Sequence[tuple[float, float, float, float]] | None = None,
+        name: str = "",
+        box_kind: str = "face",
+    ) -> ImagePrediction:
+        """All heads of one image; ``boxes`` ``[x, y, w, h]`` skip detection.
+
+        ``box_kind``: ``"face"`` (a detector-style face box, mapped by
+        :func:`~dad3dheads.inference.detector.face_to_head_box`) or ``"head"``
+        (a dataset-style head box, used as is).
+        """
+        return self.predict_many(
+            [image], [boxes] if boxes is not None else None, [name], box_kind=box_kind
+        )[0]
+
+    def predict_many(
+        self,
+        images: Sequence[np.ndarray],
+        boxes: Sequence[Sequence[tuple[float, float, float, float]] | None] | None = None,
+        names: Sequence[str] | None = None,
+        box_kind: str = "face",
+    ) -> list[ImagePrediction]:
+        """Several images, their crops run through the network together in batches."""
+        if box_kind not in ("face", "head"):
+            raise ValueError(f"box_kind must be 'face' or 'head', got {box_kind!r}")
+        jobs: list[tuple[int, Detection, tuple[float, float, float, float], CropTransform]] = []
+        crops: list[np.ndarray] = []
+        for i, image in enumerate(images):
+            image = _as_rgb_uint8(image)
+            given = None if boxes is None else boxes[i]
+            if given is None:
+                dets = self.detect(image)
+            else:
+                dets = [Detection(bbox=tuple(float(v) for v in b), score=1.0) for b in given]  # type: ignore[misc]
+            H, W = image.shape[:2]
+            for d in dets:
+                head = face_to_head_box(d.bbox) if box_kind == "face" else d.bbox
+                box = extend_bbox(head, (EVAL_EXTENSION,) * 4, (W, H))
+                T = head_crop_transform(box, self.size)
+                crops.append(crop_image(image, T, self.size))
+                jobs.append((i, d, head, T))
+        results = [
+            ImagePrediction(
+                image=(names[i] if names else ""),
+                size=(int(im.shape[1]), int(im.shape[0])),
+                heads=[],
+            )
+            for i, im in enumerate(images)
+        ]
+        for start in range(0, len(crops), self.batch_size):
+            chunk = crops[start : start + self.batch_size]
+            heads = self._run(np.stack(chunk), [j[3] for j in jobs[start : start + len(chunk)]])
+            for (i, det, head_box, _), h in zip(
+                jobs[start : start + len(chunk)], heads, strict=True
+            ):
+                h.bbox, h.score, h.head_box = det.bbox, det.score, head_box
+                results[i].heads.append(h)
+        return results
+
+    @torch.no_grad()
+    def _run(self, crops: np.ndarray, transforms: list[CropTransform]) -> list[HeadPrediction]:
+        from ..model import decode
+
+        m = self.module
+        x = (crops - np.array(IMAGENET_MEAN, np.float32)) / np.array(IMAGENET_STD, np.float32)
+        x_t = torch.from_numpy(x.transpose(0, 3, 1, 2).copy()).contiguous(
+            memory_format=torch.channels_last
+        )
+        out = m.net(x_t)
+        v_model, crop_pts, p = decode(out.params, m.spec, m.layer, self.size)
+        R = rotation_6d_to_matrix(p.rotation).double()
+        euler = torch.rad2deg(matrix_to_euler(R, EULER_CONVENTION))
+        offset = torch.tensor(MESH_OFFSET, dtype=torch.float64)
+        flip = GRAPHICS_TO_VISION.to(torch.float64)
+        heads = []
+        for b, T in enumerate(transforms):
+            pts = T.invert(crop_pts[b].double())
+            lmk68 = m.landmarks68(pts[None].float())[0].double()
+            posed = (v_model[b].double() + offset) @ R[b].T
+            mesh = posed @ flip.T  # vision -> graphics frame (x right, y up, z to the viewer)
+            sets = {
+                k: (None if idx is None else pts[torch.as_tensor(idx)][:, :2].numpy())
+                for k, idx in self._sets.items()
+            }
+            heads.append(
+                HeadPrediction(
+                    bbox=(0, 0, 0, 0),
+                    score=1.0,
+                    head_box=(0, 0, 0, 0),
+                    landmarks_68=lmk68[:, :2].numpy(),
+                    landmarks_191=sets["191"],
+                    landmarks_445=sets["445"],
+                    vertices=pts.numpy(),
+                    mesh_vertices=mesh.numpy(),
+                    rotation_matrix=R[b].numpy(),
+                    euler_deg=dict(
+                        zip(("yaw", "pitch", "roll"), (float(a) for a in euler[b]), strict=True)
+                    ),
+                    translation=[float(t) for t in p.translation[b]],
+                    scale=float(p.scale[b, 0]),
+                    crop=T,
+                    params={
+                        "shape": p.shape[b].tolist(),
+                        "expression": p.expression[b].tolist(),
+                        "jaw": p.jaw[b].tolist(),
+                        "rotation_6d": p.rotation[b].tolist(),
+                    },
+                )
+            )
+        return heads
+
+
+def _as_rgb_uint8(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    if image.ndim == 2:
+        image = np.repeat(image[..., None], 3, axis=2)
+    if image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise ValueError(f"expected an (H, W, 3) RGB image, got shape {image.shape}")
+    image = image[..., :3]
+    if image.dtype != np.uint8:
+        if np.issubdtype(image.dtype, np.floating) and image.max() <= 1.0:
+            image = image * 255.0
+        image = np.clip(image, 0, 255).round().astype(np.uint8)
+    return np.ascontiguousarray(image)

@@ -1,0 +1,178 @@
+"""Preprocessed splits in memory and batch-level augmentation (no loader bottleneck on CPUs).
+
+Decoding a 384 px PNG, warping it and reading a 4,570-vertex JSON annotation
+costs more than a MobileNetV2 step at 128 px on two cores, so with
+``data.cache: true`` each split is preprocessed ONCE by
+:class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset` (at the evaluation
+bbox extension), kept as tensors (images as uint8) and saved under
+``trainer.out_dir/cache`` keyed by the split file's size and mtime and the
+crop size. Training batches are then augmented as a whole
+(:func:`augment_batch`): a random zoom about the crop centre and a random
+shift (the published random bbox extension, 0.05-0.15 of the box per side,
+moves the box edges by up to +-5 % of the crop, which this covers), with every
+crop-pixel target and the crop transform moved exactly with the image, and a
+brightness / contrast jitter. Heatmaps are made from the (moved) landmarks in
+the batch. With ``data.cache: false`` the per-sample pipeline is used as is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, Dataset
+
+from ..data.format import split_file
+from ..data.torch_dataset import IMAGENET_MEAN, IMAGENET_STD, DAD3DHeadsDataset
+
+log = logging.getLogger(__name__)
+
+__all__ = ["CachedSplit", "augment_batch", "batch_heatmaps", "normalize_batch"]
+
+_KEYS = (
+    "vertices",
+    "vertices_crop",
+    "landmarks_crop",
+    "rotation",
+    "model_view",
+    "crop",
+    "bbox",
+)
+
+
+class CachedSplit(Dataset):
+    """A preprocessed split: ``image`` uint8 ``(N, 3, S, S)`` plus the per-sample targets."""
+
+    def __init__(self, tensors: dict[str, Tensor], item_ids: list[str]) -> None:
+        self.tensors = tensors
+        self.item_ids = item_ids
+
+    def __len__(self) -> int:
+        return len(self.item_ids)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        out: dict[str, Any] = {k: v[index] for k, v in self.tensors.items()}
+        out["item_id"] = self.item_ids[index]
+        return out
+
+    @staticmethod
+    def _key(dataset: DAD3DHeadsDataset) -> str:
+        path = split_file(dataset.dataset_dir, dataset.split)
+        st = path.stat()
+        text = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{dataset.image_size}|v1"
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @classmethod
+    def build(
+        cls, dataset: DAD3DHeadsDataset, cache_dir: str | Path | None = None, workers: int = 0
+    ) -> CachedSplit:
+        """Preprocess every sample of ``dataset`` (or load the saved cache of the same split)."""
+        if dataset.train:
+            raise ValueError("cache the evaluation preprocessing (train=False); augment batches")
+        path = None
+        if cache_dir is not None:
+            path = Path(cache_dir) / f"{dataset.split}-{cls._key(dataset)}.pt"
+            if path.is_file():
+                data = torch.load(path, map_location="cpu", weights_only=True)
+                log.info("loaded cached split %s (%d samples)", path, len(data["item_ids"]))
+                return cls(data["tensors"], data["item_ids"])
+        parts: dict[str, list[Tensor]] = {k: [] for k in ("image", *_KEYS)}
+        ids: list[str] = []
+        loader = DataLoader(dataset, batch_size=64, num_workers=workers)
+        for batch in loader:
+            if "vertices" not in batch:
+                raise ValueError(
+                    f"{dataset.dataset_dir}: split {dataset.split!r} has no annotations"
+                )
+            img = batch["image"] * torch.tensor(IMAGENET_STD)[:, None, None]
+            img = img + torch.tensor(IMAGENET_MEAN)[:, None, None]
+            parts["image"].append((img * 255).round().clamp(0, 255).to(torch.uint8))
+            for k in _KEYS:
+                parts[k].append(batch[k])
+            ids.extend(batch["item_id"])
+        tensors = {k: torch.cat(v) for k, v in parts.items()}
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            torch.save({"tensors": tensors, "item_ids": ids}, tmp)
+            tmp.replace(path)
+        return cls(tensors, ids)
+
+
+def normalize_batch(image_u8: Tensor) -> Tensor:
+    """uint8 ``(B, 3, S, S)`` -> ImageNet-normalised float (channels-last memory)."""
+    x = image_u8.float() / 255.0
+    mean = torch.tensor(IMAGENET_MEAN, device=x.device)[:, None, None]
+    std = torch.tensor(IMAGENET_STD, device=x.device)[:, None, None]
+    return ((x - mean) / std).contiguous(memory_format=torch.channels_last)
+
+
+def batch_heatmaps(points: Tensor, visible: Tensor, size: int, stride: int, sigma: float) -> Tensor:
+    """Torch twin of :func:`~dad3dheads.data.torch_dataset.gaussian_heatmaps` for ``(B, L, 2)``."""
+    n = size // stride
+    c = torch.arange(n, dtype=points.dtype, device=points.device) + 0.5
+    px = points[..., 0:1] / stride
+    py = points[..., 1:2] / stride
+    gx = torch.exp(-((c - px) ** 2) / (2 * sigma**2))
+    gy = torch.exp(-((c - py) ** 2) / (2 * sigma**2))
+    hm = gy[..., :, None] * gx[..., None, :]
+    return hm * visible.to(hm.dtype)[..., None, None]
+
+
+def augment_batch(
+    batch: dict[str, Any],
+    size: int,
+    *,
+    zoom: float = 0.1,
+    shift: float = 0.05,
+    color: float = 0.2,
+    generator: torch.Generator | None = None,
+) -> dict[str, Any]:
+    """Zoom ``1 +- zoom`` about the centre, shift ``+- shift * size``, jitter colour (in place).
+
+    Crop pixels move as ``q = s (p - S/2) + S/2 + t``; the crop transform's
+    scale becomes ``k s`` and its pad ``pad s + (1 - s) S / 2 + t``, so
+    mapping predictions back to the image stays exact.
+    """
+    img = batch["image"]
+    B = img.shape[0]
+    dev = img.device
+
+    def u(*shape: int) -> Tensor:
+        return torch.rand(*shape, generator=generator).to(dev) * 2 - 1
+
+    s = 1 + zoom * u(B)
+    t = shift * size * u(B, 2)
+    theta = torch.zeros(B, 2, 3, device=dev)
+    theta[:, 0, 0] = theta[:, 1, 1] = 1 / s
+    theta[:, :, 2] = -2 * t / (size * s[:, None])
+    grid = torch.nn.functional.affine_grid(theta, (B, 3, size, size), align_corners=False)
+    x = torch.nn.functional.grid_sample(
+        img.float(), grid, mode="bilinear", padding_mode="zeros", align_corners=False
+    )
+    gain = 1 + color * u(B)[:, None, None, None]
+    bias = 0.5 * color * 255 * u(B)[:, None, None, None]
+    batch["image"] = (x * gain + bias).clamp(0, 255)
+    half = size / 2
+
+    def move(p: Tensor) -> Tensor:
+        out = p.clone()
+        sp = s.to(p.dtype).view(B, *([1] * (p.dim() - 2)), 1)
+        tp = t.to(p.dtype).view(B, *([1] * (p.dim() - 2)), 2)
+        out[..., :2] = sp * (p[..., :2] - half) + half + tp
+        if p.shape[-1] == 3:
+            out[..., 2] = p[..., 2] * sp[..., 0]
+        return out
+
+    batch["vertices_crop"] = move(batch["vertices_crop"])
+    batch["landmarks_crop"] = move(batch["landmarks_crop"])
+    crop = batch["crop"].clone()
+    s64, t64 = s.to(crop.dtype), t.to(crop.dtype)
+    crop[:, 2] = crop[:, 2] * s64
+    crop[:, 3:5] = crop[:, 3:5] * s64[:, None] + (1 - s64[:, None]) * half + t64
+    batch["crop"] = crop
+    return batch

@@ -1,0 +1,123 @@
+"""Inference on images: crop / uncrop exactness, outputs, no-face and unreadable inputs."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dad3dheads.cli.main import main
+from dad3dheads.data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
+from dad3dheads.inference import Predictor, face_to_head_box
+from dad3dheads.train import DAD3DLightning, load_config
+
+SMALL = [
+    "model.encoder=resnet18",
+    "model.image_size=64",
+    "model.feature_size=32",
+    "model.num_shape=10",
+    "model.num_expression=52",
+]
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """An untrained small network saved like a trained one (the pipeline, not accuracy)."""
+    torch.manual_seed(0)
+    module = DAD3DLightning(load_config(None, SMALL).to_dict())
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.ckpt"
+    ckpt = {"state_dict": module.state_dict()}
+    module.on_save_checkpoint(ckpt)
+    torch.save(ckpt, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory):
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    root = tmp_path_factory.mktemp("inf") / "d"
+    synthesize(root, {"test": 3}, SynthConfig(width=128, height=112, antialias=1), progress=False)
+    return root
+
+
+def test_face_to_head_box_scales_about_a_shifted_centre():
+    x, y, w, h = face_to_head_box((10, 20, 100, 120), scale=(2.0, 1.5), shift=(0.1, -0.2))
+    assert (w, h) == (200.0, 180.0)
+    assert x + w / 2 == pytest.approx(10 + 50 + 10) and y + h / 2 == pytest.approx(20 + 60 - 24)
+
+
+def test_predictor_crop_is_the_datasets_and_points_map_back_exactly(tiny_checkpoint, synth_root):
+    from PIL import Image
+
+    predictor = Predictor.load(tiny_checkpoint)
+    ds = DAD3DHeadsDataset(synth_root, "test", predictor.module.assets, image_size=64)
+    rec = ds.records[1]
+    image = np.asarray(Image.open(ds.dataset_dir / rec.img_path).convert("RGB"))
+    res = predictor.predict(image, boxes=[rec.bbox], box_kind="head")
+    (head,) = res.heads
+    assert res.size == (128, 112) and head.score == 1.0
+    ref = crop_transform_from_tensor(ds[1]["crop"])
+    assert head.crop.origin == ref.origin and head.crop.scale == pytest.approx(ref.scale)
+    assert head.crop.pad == ref.pad
+    # the network's crop pixels, mapped to the image and back, within 0.5 px (float32 net)
+    back = head.crop.apply(torch.from_numpy(head.vertices))[:, :2].numpy()
+    m = predictor.module
+    with torch.no_grad():
+        x = ds[1]["image"][None]
+        from dad3dheads.model import decode
+
+        _, crop_pts, _ = decode(m.net(x).params, m.spec, m.layer, 64)
+    assert np.abs(back - crop_pts[0, :, :2].double().numpy()).max() < 0.5
+    # the same crop gives the same network input as the dataset's
+    assert head.landmarks_68.shape == (68, 2) and head.landmarks_191.shape[1] == 2
+    assert head.landmarks_445 is None  # the open head model has no 445 set
+    np.testing.assert_allclose(head.rotation_matrix @ head.rotation_matrix.T, np.eye(3), atol=1e-5)
+    out = res.to_json()
+    assert set(out) == {"image", "size", "heads"} and "landmarks_445" not in out["heads"][0]
+    assert set(out["heads"][0]["euler_deg"]) == {"yaw", "pitch", "roll"}
+
+
+def test_predict_cli_writes_json_obj_overlay_and_handles_bad_inputs(
+    tiny_checkpoint, synth_root, tmp_path, capsys
+):
+    from PIL import Image
+
+    src = synth_root / "DAD-3DHeadsDataset" / "test" / "images"
+    good = sorted(src.iterdir())[0]
+    blank = tmp_path / "in" / "blank.png"
+    blank.parent.mkdir()
+    Image.fromarray(np.full((120, 160, 3), 128, np.uint8)).save(blank)
+    broken = tmp_path / "in" / "broken.jpg"
+    broken.write_bytes(b"not an image")
+    out = tmp_path / "out"
+    rc = main(
+        ["predict", str(good), str(blank.parent), "--out", str(out), "--checkpoint",
+         str(tiny_checkpoint), "--no-progress"]
+    )  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 1  # one input failed; the others were still processed
+    assert f"{broken}: cannot read as an image" in err
+    assert f"{blank}: no face found" in err
+    blank_json = json.loads((out / "blank.json").read_text())
+    assert blank_json["heads"] == [] and blank_json["size"] == [160, 120]
+    assert (out / "blank_overlay.png").is_file()
+    stem = good.stem
+    res = json.loads((out / f"{stem}.json").read_text())
+    assert res["image"] == str(good) and len(res["heads"]) == len(list(out.glob(f"{stem}_*.obj")))
+    # --bbox skips detection: exactly that head
+    rc = main(
+        ["predict", str(good), "--out", str(tmp_path / "o2"), "--checkpoint",
+         str(tiny_checkpoint), "--bbox", "30,20,60,70", "--no-progress"]
+    )  # fmt: skip
+    assert rc == 0
+    res = json.loads((tmp_path / "o2" / f"{stem}.json").read_text())
+    assert len(res["heads"]) == 1 and res["heads"][0]["bbox"] == [30.0, 20.0, 60.0, 70.0]
+    obj = (tmp_path / "o2" / f"{stem}_0.obj").read_text().splitlines()
+    assert sum(line.startswith("v ") for line in obj) == 4570
+    overlay = np.asarray(Image.open(tmp_path / "o2" / f"{stem}_overlay.png"))
+    assert overlay.shape == (112, 128, 3)
+    with pytest.raises(SystemExit):
+        main(["predict", str(good), "--out", str(tmp_path), "--bbox"])
+    assert main(["predict", str(good), "--out", str(tmp_path), "--bbox", "1,2,3"]) == 1
+    assert "expected X,Y,W,H" in capsys.readouterr().err
