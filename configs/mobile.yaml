@@ -19,6 +19,7 @@ loss:
   landmarks: 1.0
   reprojection: 0.1     # the paper's 0.05 at 256 px; pixel errors halve at 128 px
   heatmap: 1.0
+  rotation: 1.0          # not in the paper: direct pose supervision (losses.rotation_loss)
   heatmap_loss: soft_iou
 optim:
   lr: 0.0005   # 1e-3 and 2e-3 overfit 16 samples markedly worse (see the closing note)

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from dad3dheads.losses import (
@@ -54,3 +55,27 @@ def test_heatmap_losses():
     x = torch.zeros(1, 2, 8, 8, requires_grad=True)
     (awing_loss(x, t) + soft_iou_loss(x, t)).backward()
     assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
+
+
+def test_rotation_loss_is_the_benchmark_pose_error_and_trains_a_rotation():
+    from dad3dheads.geometry.euler import euler_to_matrix
+    from dad3dheads.geometry.rotations import rotation_6d_to_matrix, rotation_frobenius_error
+    from dad3dheads.losses import rotation_loss
+
+    g = torch.Generator().manual_seed(3)
+    a = euler_to_matrix(torch.rand(6, 3, generator=g, dtype=torch.float64) * 2 - 1)
+    b = euler_to_matrix(torch.rand(6, 3, generator=g, dtype=torch.float64) * 2 - 1)
+    assert float(rotation_loss(a, b)) == pytest.approx(
+        float(rotation_frobenius_error(a, b).mean()), abs=1e-6
+    )
+    assert float(rotation_loss(a, a)) < 1e-3
+    # gradient descent on a 6D parameter reaches the target rotation
+    p6 = torch.tensor([[1.0, 0, 0, 0, 1, 0]], requires_grad=True)
+    opt = torch.optim.Adam([p6], lr=0.05)
+    target = b[:1].float()
+    for _ in range(300):
+        opt.zero_grad()
+        loss = rotation_loss(rotation_6d_to_matrix(p6), target)
+        loss.backward()
+        opt.step()
+    assert float(rotation_frobenius_error(rotation_6d_to_matrix(p6), target)) < 0.02

@@ -66,7 +66,7 @@ def _step(title: str, argv: list[str], log: list[dict[str, Any]]) -> None:
     seconds = time.perf_counter() - t
     log.append({"step": title, "command": "dad3d " + " ".join(argv), "seconds": seconds, "rc": rc})
     if rc != 0:
-        raise RuntimeError(f"demo step {title!r} failed (exit code {rc}): dad3d {' '.join(argv)}")
+        raise ValueError(f"demo step {title!r} failed (exit code {rc}): dad3d {' '.join(argv)}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,7 +1,7 @@
 """DAD-3DNet's losses: 3D shape + expression, reprojection, landmarks, heatmaps.
 
 Default weights are the paper's (L3D 50, landmark L1 1, L_proj 0.05,
-heatmap 1) with the reductions used here: every term is a MEAN (over batch,
+heatmap 1; the optional rotation term is 0) with the reductions used here: every term is a MEAN (over batch,
 points and coordinates; L_proj in crop pixels, landmarks in [0, 1] of the
 crop), as in the authors' release.
 """
@@ -19,6 +19,7 @@ __all__ = [
     "landmark_loss",
     "normalize_to_cube",
     "reprojection_loss",
+    "rotation_loss",
     "soft_iou_loss",
     "vertices_3d_loss",
 ]
@@ -52,6 +53,19 @@ def reprojection_loss(
     """L1 (or smooth L1) of projected vertices in crop pixels over ``indices``."""
     fn = torch.nn.functional.smooth_l1_loss if smooth else torch.nn.functional.l1_loss
     return fn(pred_2d[:, indices], target_2d[:, indices])
+
+
+def rotation_loss(pred: Tensor, target: Tensor) -> Tensor:
+    """Mean Frobenius distance ``||R_pred - R_gt||_F`` of ``(B, 3, 3)`` rotations.
+
+    This equals the benchmark's pose error ``||I - R_pred R_gt^T||_F`` for
+    rotations. Not one of the paper's losses (weight 0 in the ``paper``
+    preset): the dataset's model-view matrices give the target rotation, and
+    supervising it directly removes the bias a weak-perspective fit of
+    perspective images has on the pose. A small epsilon keeps the gradient
+    finite at zero error.
+    """
+    return torch.sqrt(((pred - target) ** 2).sum(dim=(-1, -2)) + 1e-8).mean()
 
 
 def landmark_loss(pred: Tensor, target: Tensor, visible: Tensor) -> Tensor:

@@ -59,6 +59,7 @@ class LossConfig:
     landmarks: float = 1.0
     reprojection: float = 0.05
     heatmap: float = 1.0
+    rotation: float = 0.0  # not in the paper: ||R_pred - R_gt||_F (losses.rotation_loss)
     heatmap_loss: str = "soft_iou"  # or "awing"
     smooth_reprojection: bool = False
 

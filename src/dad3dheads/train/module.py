@@ -23,6 +23,7 @@ from ..losses import (
     awing_loss,
     landmark_loss,
     reprojection_loss,
+    rotation_loss,
     soft_iou_loss,
     vertices_3d_loss,
 )
@@ -99,6 +100,9 @@ class DAD3DLightning(L.LightningModule):
             ),
             "heatmap": heat(out.heatmaps, batch["heatmaps"]),
         }
+        if c.rotation > 0:
+            R = rotation_6d_to_matrix(p.rotation)
+            terms["rotation"] = rotation_loss(R, batch["rotation"].to(R.dtype))
         terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
         return terms, p, crop, out.landmarks
 

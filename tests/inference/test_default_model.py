@@ -1,0 +1,63 @@
+"""The shipped default model through ``Predictor`` on synthetic images with known ground truth."""
+
+import numpy as np
+import pytest
+import torch
+
+from dad3dheads.data.format import read_annotation, read_split
+from dad3dheads.geometry.projection import model_view_to_vision_rotation, project_to_image
+from dad3dheads.geometry.rotations import rotation_frobenius_error
+from dad3dheads.inference import Predictor, default_checkpoint
+from dad3dheads.train.predict import predict_dataset
+
+
+@pytest.fixture(scope="module")
+def predictor():
+    return Predictor.load()
+
+
+@pytest.fixture(scope="module")
+def synth_test(tmp_path_factory):
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    root = tmp_path_factory.mktemp("default") / "d"
+    synthesize(root, {"test": 8}, SynthConfig(seed=777, antialias=1), progress=False)
+    return root
+
+
+def test_default_model_is_shipped_and_labelled():
+    ckpt = torch.load(default_checkpoint(), map_location="cpu", weights_only=False)
+    assert "synthetic data only" in ckpt["dad3d"]["label"]
+    assert default_checkpoint().stat().st_size <= 25 * 2**20
+
+
+def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, synth_test):
+    from PIL import Image
+
+    m = predictor.module
+    sub = predict_dataset(m, synth_test, "test")
+    ds_dir = synth_test / "DAD-3DHeadsDataset"
+    nmes, poses = [], []
+    for rec in read_split(ds_dir, "test"):
+        image = np.asarray(Image.open(ds_dir / rec.img_path).convert("RGB"))
+        (head,) = predictor.predict(image, boxes=[rec.bbox], box_kind="head").heads
+        # the same numbers as the benchmark submission of predict-dataset
+        np.testing.assert_allclose(
+            head.landmarks_68, np.asarray(sub[rec.item_id]["68_landmarks_2d"]), atol=2e-3
+        )
+        ann = read_annotation(ds_dir / rec.annotation_path, m.assets.num_vertices)
+        lmk3d = m.assets.landmarks68(torch.from_numpy(ann.vertices)[None])[0]
+        H = image.shape[0]
+        gt, _ = project_to_image(
+            lmk3d, torch.from_numpy(ann.model_view), torch.from_numpy(ann.projection), float(H)
+        )
+        err = np.linalg.norm(head.landmarks_68 - gt.numpy(), axis=1).mean()
+        nmes.append(100 * err / np.sqrt(rec.bbox[2] * rec.bbox[3]))
+        R_gt = model_view_to_vision_rotation(torch.from_numpy(ann.model_view))
+        poses.append(
+            float(rotation_frobenius_error(torch.from_numpy(head.rotation_matrix), R_gt.double()))
+        )
+    # docs/results.md: the default model's NME and pose error on a synthetic test split;
+    # 8 images are a small sample, so the bounds leave room over those means
+    assert np.mean(nmes) < 6.0, nmes
+    assert np.mean(poses) < 0.25, poses

@@ -1,0 +1,22 @@
+import re
+
+from dad3dheads.cli.main import main
+
+
+def test_demo_runs_every_step_and_writes_the_report(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "demo"
+    argv = ["demo", "--out", str(out), "--test", "3", "--checkpoint", str(tiny_checkpoint),
+            "--workers", "1"]  # fmt: skip
+    assert main(argv) == 0
+    page = (out / "report.html").read_text()
+    images = re.findall(r'<img src="([^"]+)"', page)
+    assert len(images) >= 3 and all((out / p).is_file() for p in images)
+    assert "astronaut.png" in page and "grace_hopper.jpg" in page
+    for name in ("astronaut", "grace_hopper"):
+        assert (out / "photos_out" / f"{name}.json").is_file()
+        assert (out / "photos_out" / f"{name}_overlay.png").is_file()
+    assert (out / "benchmark" / "results.json").is_file()
+    assert "Reprojection NME" in page or "NME" in page
+    # a second run into the same folder must be asked for
+    assert main(argv) == 1
+    assert "--overwrite" in capsys.readouterr().err
