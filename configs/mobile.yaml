@@ -22,11 +22,15 @@ loss:
   rotation: 1.0          # not in the paper: direct pose supervision (losses.rotation_loss)
   heatmap_loss: soft_iou
 optim:
-  lr: 0.0005   # 1e-3 and 2e-3 overfit 16 samples markedly worse (see the closing note)
+  lr: 0.001
+  # a fixed CPU budget: warm-up then cosine decay over exactly max_epochs
+  # (the paper's ReduceLROnPlateau is optim.schedule=plateau)
+  schedule: cosine
+  warmup_epochs: 1
   plateau_factor: 0.5
   plateau_patience: 2
 trainer:
-  max_epochs: 30
+  max_epochs: 24         # ~2.3 min per epoch of 6,000 images on 2 cores
   max_time_minutes: 60
   out_dir: runs/mobile
   seed: 0

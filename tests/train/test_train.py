@@ -151,3 +151,16 @@ def test_overfitting_16_samples_drives_landmark_error_down(tmp_path):
     # ~0.2 at initialisation to ~0.02 (about 1 px at 64 px), the pose error below ~0.2
     assert float(metrics["val/landmarks"]) < 0.03
     assert float(metrics["val/pose_error"]) < 0.3
+
+
+def test_cosine_schedule_warms_up_then_decays_to_the_floor():
+    from dad3dheads.train.module import cosine_with_warmup
+
+    f = cosine_with_warmup(total=100, warmup=10, floor=0.01)
+    assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
+    assert f(10) == pytest.approx(1.0) and f(55) == pytest.approx(0.505)
+    assert f(100) == pytest.approx(0.01) and f(1000) == pytest.approx(0.01)
+    values = [f(s) for s in range(10, 101)]
+    assert all(a >= b for a, b in zip(values, values[1:], strict=False))
+    with pytest.raises(ValueError, match="optim.schedule"):
+        load_config(None, ["optim.schedule=step"])

@@ -70,6 +70,12 @@ class OptimConfig:
     weight_decay: float = 0.0
     plateau_factor: float = 0.5
     plateau_patience: int = 2
+    # "plateau" (the paper's ReduceLROnPlateau on val_loss) or "cosine": linear
+    # warm-up for warmup_epochs, then cosine decay to min_lr_ratio * lr by the
+    # last step (for a fixed budget: trainer.max_epochs must be the real length)
+    schedule: str = "plateau"
+    warmup_epochs: float = 0.0
+    min_lr_ratio: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -129,6 +135,8 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         raise ValueError(f"{where}: model.image_size must be a multiple of 32")
     if cfg.optim.lr <= 0:
         raise ValueError(f"{where}: optim.lr must be positive")
+    if cfg.optim.schedule not in ("plateau", "cosine"):
+        raise ValueError(f"{where}: optim.schedule must be 'plateau' or 'cosine'")
     return cfg
 
 

@@ -45,6 +45,19 @@ def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
     return data, assets
 
 
+def cosine_with_warmup(total: int, warmup: int, floor: float) -> Any:
+    """LR factor per step: linear warm-up to 1 over ``warmup`` steps, cosine to ``floor``."""
+    import math
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        t = min((step - warmup) / max(total - warmup, 1), 1.0)
+        return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t))
+
+    return factor
+
+
 class DAD3DLightning(L.LightningModule):
     """DAD-3DNet with its losses, optimiser and benchmark-metric validation."""
 
@@ -151,6 +164,13 @@ class DAD3DLightning(L.LightningModule):
     def configure_optimizers(self) -> Any:
         o = self.cfg.optim
         opt = torch.optim.Adam(self.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+        if o.schedule == "cosine":
+            total = max(int(self.trainer.estimated_stepping_batches), 1)
+            epochs = max(int(self.trainer.max_epochs or 1), 1)
+            warm = int(o.warmup_epochs * total / epochs)
+            lam = cosine_with_warmup(total, warm, o.min_lr_ratio)
+            step = torch.optim.lr_scheduler.LambdaLR(opt, lam)
+            return {"optimizer": opt, "lr_scheduler": {"scheduler": step, "interval": "step"}}
         sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
             opt, mode="min", factor=o.plateau_factor, patience=o.plateau_patience
         )
