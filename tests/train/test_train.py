@@ -1,3 +1,4 @@
+import itertools
 import json
 
 import pytest
@@ -161,6 +162,6 @@ def test_cosine_schedule_warms_up_then_decays_to_the_floor():
     assert f(10) == pytest.approx(1.0) and f(55) == pytest.approx(0.505)
     assert f(100) == pytest.approx(0.01) and f(1000) == pytest.approx(0.01)
     values = [f(s) for s in range(10, 101)]
-    assert all(a >= b for a, b in zip(values, values[1:], strict=False))
-    with pytest.raises(ValueError, match="optim.schedule"):
+    assert all(a >= b for a, b in itertools.pairwise(values))
+    with pytest.raises(ValueError, match=r"optim\.schedule"):
         load_config(None, ["optim.schedule=step"])
