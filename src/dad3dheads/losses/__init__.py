@@ -2,8 +2,8 @@
 
 Default weights are the paper's (L3D 50, landmark L1 1, L_proj 0.05,
 heatmap 1; the optional rotation term is 0) with the reductions used here:
-every term is a MEAN (over batch, points and coordinates; L_proj in crop pixels, landmarks in [0, 1] of the
-crop), as in the authors' release.
+every term is a MEAN (over batch, points and coordinates; L_proj in crop
+pixels, landmarks in [0, 1] of the crop), as in the authors' release.
 """
 
 from __future__ import annotations
