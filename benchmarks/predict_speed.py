@@ -4,7 +4,7 @@ Usage: python benchmarks/predict_speed.py [--checkpoint CKPT] [--images 32] [--t
 
 Uses the shipped default model unless ``--checkpoint`` is given, on copies of
 matplotlib's ``grace_hopper.jpg`` (one face, 512 x 600). Reported, each as
-the median of 3 runs after a warm-up:
+the median of 5 runs after a warm-up:
 
 * detection only (RetinaFace, onnxruntime);
 * the whole pipeline per image (detect, crop, network, head layer, mapping
@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 
-def _median_rate(fn, n_items: int, repeats: int = 3) -> float:
+def _median_rate(fn, n_items: int, repeats: int = 5) -> float:
     times = []
     for _ in range(repeats):
         t = time.perf_counter()

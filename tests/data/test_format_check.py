@@ -181,3 +181,39 @@ def test_torch_dataset_targets(tmp_path, open_model):
     torch.testing.assert_close(again["crop"], s["crop"])
     ev = DAD3DHeadsDataset(tmp_path, "train", assets, image_size=128, train=False)[0]
     assert not torch.equal(ev["crop"], s["crop"])
+
+
+def _crop_image_full(image, transform, size):
+    """crop_image without cutting the image first (the reference it must equal)."""
+    img = torch.from_numpy(np.array(image, dtype=np.float32)).permute(2, 0, 1)[None] / 255.0
+    scale, origin = transform.scale, np.array(transform.origin, np.float64)
+    factor = int(np.floor(1.0 / scale)) if scale < 0.5 else 1
+    if factor > 1:
+        H, W = img.shape[-2:]
+        img = torch.nn.functional.avg_pool2d(
+            img[..., : H - H % factor, : W - W % factor], factor, factor
+        )
+        scale, origin = scale * factor, origin / factor
+    H, W = img.shape[-2:]
+    c = torch.arange(size, dtype=torch.float64) + 0.5
+    gx = (2.0 * ((c - transform.pad[0]) / scale + origin[0]) / W - 1.0).float()
+    gy = (2.0 * ((c - transform.pad[1]) / scale + origin[1]) / H - 1.0).float()
+    grid = torch.stack(torch.meshgrid(gy, gx, indexing="ij")[::-1], dim=-1)[None]
+    out = torch.nn.functional.grid_sample(img, grid, align_corners=False)
+    return out[0].permute(1, 2, 0).numpy()
+
+
+def test_crop_image_reads_only_the_box_and_equals_the_full_image_warp():
+    from dad3dheads.geometry.crop import extend_bbox, head_crop_transform
+
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (301, 457, 3), dtype=np.uint8)
+    for _ in range(40):
+        w, h = rng.uniform(5, 420), rng.uniform(5, 300)
+        x, y = rng.uniform(-0.3 * w, 457 - 0.7 * w), rng.uniform(-0.3 * h, 301 - 0.7 * h)
+        box = extend_bbox((x, y, w, h), (0.1,) * 4, (457, 301))
+        size = int(rng.choice([32, 64, 128]))
+        T = head_crop_transform(box, size)
+        np.testing.assert_allclose(
+            crop_image(img, T, size), _crop_image_full(img, T, size), atol=1e-4
+        )

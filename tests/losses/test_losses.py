@@ -78,4 +78,4 @@ def test_rotation_loss_is_the_benchmark_pose_error_and_trains_a_rotation():
         loss = rotation_loss(rotation_6d_to_matrix(p6), target)
         loss.backward()
         opt.step()
-    assert float(rotation_frobenius_error(rotation_6d_to_matrix(p6), target)) < 0.02
+    assert float(rotation_frobenius_error(rotation_6d_to_matrix(p6.detach()), target)) < 0.02

@@ -45,10 +45,29 @@ def crop_image(image: np.ndarray, transform: CropTransform, size: int) -> np.nda
     ``transform.invert(...)`` with bilinear interpolation (input pixel centres
     at ``k + 0.5``); outside the image is zero.
     """
-    img = torch.from_numpy(np.array(image, dtype=np.float32)).permute(2, 0, 1)[None] / 255.0
     scale = transform.scale
     origin = np.array(transform.origin, np.float64)
     factor = int(np.floor(1.0 / scale)) if scale < 0.5 else 1
+    # only the part of the image the crop samples (plus 2 pooled pixels for the
+    # bilinear taps), cut on the pooling grid so the result is unchanged
+    H0, W0 = image.shape[:2]
+    lo = origin - np.array(transform.pad) / scale
+    hi = lo + size / scale
+    margin = 2 * factor
+    x0 = max(int(np.floor(lo[0])) - margin, 0) // factor * factor
+    y0 = max(int(np.floor(lo[1])) - margin, 0) // factor * factor
+    x1 = min(int(np.ceil(hi[0])) + margin, W0)
+    y1 = min(int(np.ceil(hi[1])) + margin, H0)
+    if x1 <= x0 or y1 <= y0:  # the crop lies outside the image
+        return np.zeros((size, size, 3), np.float32)
+    if x1 < W0:  # keep the pooling grid's right / bottom edges where the full image has them
+        x1 = x0 + (x1 - x0 + factor - 1) // factor * factor
+    if y1 < H0:
+        y1 = y0 + (y1 - y0 + factor - 1) // factor * factor
+    x1, y1 = min(x1, W0), min(y1, H0)
+    part = np.asarray(image)[y0:y1, x0:x1]
+    origin = origin - np.array([x0, y0], np.float64)
+    img = torch.from_numpy(np.array(part, dtype=np.float32)).permute(2, 0, 1)[None] / 255.0
     if factor > 1:  # box pre-filter: p -> p / factor exactly in corner-origin pixels
         H, W = img.shape[-2:]
         img = torch.nn.functional.avg_pool2d(

@@ -25,7 +25,7 @@ def overlay_image(image: np.ndarray, result: ImagePrediction, faces: np.ndarray)
     """The image with each head's mesh wireframe, 68 landmarks, face box and pose axes."""
     out = np.asarray(image)[..., :3].copy()
     for h in result.heads:
-        out = draw_wireframe(out, h.vertices[:, :2], faces, color=(90, 200, 255), alpha=0.35)
+        out = draw_wireframe(out, h.vertices[:, :2], faces, color=(90, 200, 255), alpha=0.18)
         out = draw_wireframe(out, _box_points(h.bbox), _BOX_EDGES, color=(255, 220, 0), alpha=1.0)
         size = max(h.head_box[2], h.head_box[3])
         out = draw_landmarks(out, h.landmarks_68, color=(0, 255, 0), radius=max(1.5, size / 150))
