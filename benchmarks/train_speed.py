@@ -20,6 +20,20 @@ from dad3dheads.model import decode
 from dad3dheads.train import DAD3DLightning, load_config
 
 
+def _stepper(module, net, opt, x):
+    S = x.shape[-1]
+
+    def step() -> None:
+        out = net(x)
+        _, crop, _ = decode(out.params, module.spec, module.layer, S)
+        loss = crop.mean() + out.landmarks.mean() + out.heatmaps.mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    return step
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/mobile.yaml")
@@ -37,14 +51,7 @@ def main() -> None:
         opt = torch.optim.Adam(net.parameters(), 1e-4)
         x = torch.randn(args.batch, 3, S, S).contiguous(memory_format=fmt)
 
-        def step() -> None:
-            out = net(x)
-            _, crop, _ = decode(out.params, module.spec, module.layer, S)
-            loss = crop.mean() + out.landmarks.mean() + out.heatmaps.mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-
+        step = _stepper(module, net, opt, x)
         step()
         times = []
         for _ in range(args.steps):
