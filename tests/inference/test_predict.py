@@ -92,6 +92,14 @@ def test_predict_cli_writes_json_obj_overlay_and_handles_bad_inputs(
     assert rc == 0
     res = json.loads((tmp_path / "o2" / f"{stem}.json").read_text())
     assert len(res["heads"]) == 1 and res["heads"][0]["bbox"] == [30.0, 20.0, 60.0, 70.0]
+    # two given boxes, then one: the stale second mesh goes with the old JSON
+    two = ["predict", str(good), "--out", str(tmp_path / "o3"), "--checkpoint",
+           str(tiny_checkpoint), "--no-progress", "--bbox", "30,20,60,70"]  # fmt: skip
+    assert main([*two, "--bbox", "10,10,40,40"]) == 0
+    assert (tmp_path / "o3" / f"{stem}_1.obj").is_file()
+    assert main(two) == 0
+    assert not (tmp_path / "o3" / f"{stem}_1.obj").exists()
+    assert (tmp_path / "o3" / f"{stem}_0.obj").is_file()
     obj = (tmp_path / "o2" / f"{stem}_0.obj").read_text().splitlines()
     assert sum(line.startswith("v ") for line in obj) == 4570
     overlay = np.asarray(Image.open(tmp_path / "o2" / f"{stem}_overlay.png"))

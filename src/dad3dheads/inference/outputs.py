@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import glob
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,12 @@ def write_prediction(
         p = out_dir / f"{stem}_{k}.obj"
         save_obj(p, h.mesh_vertices, faces)
         paths.append(p)
+    # a previous run on the same image with more heads: its extra meshes would
+    # contradict the new JSON, so they go (only this stem's numbered OBJ files)
+    for old in out_dir.glob(f"{glob.escape(stem)}_*.obj"):
+        k = old.stem[len(stem) + 1 :]
+        if k.isdigit() and int(k) >= len(result.heads):
+            old.unlink()
     p = out_dir / f"{stem}_overlay.png"
     tmp = p.with_name(p.name + ".tmp")
     Image.fromarray(overlay_image(image, result, faces)).save(tmp, format="PNG")
