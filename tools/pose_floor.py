@@ -1,0 +1,105 @@
+"""How low can a crop-based model's pose error go on a dataset? Two measurements.
+
+    python tools/pose_floor.py --dataset /work/data/fresh --split test [--oracle 120]
+
+1. **Off-axis angle.** The benchmark's GT rotation is in the CAMERA frame (from
+   the model-view matrix). A network that sees only the head crop sees the
+   head relative to its viewing ray, which differs from the camera axis by
+   the angle between the optical axis and the ray to the head centre. That
+   angle's own pose error (``2 sqrt(2) sin(theta / 2)``) is printed: with
+   off-centre heads and wide fields of view it is a floor no crop-only model
+   can beat, whatever its training.
+2. **Orthographic oracle** (``--oracle N``, first N samples): the best
+   weak-perspective camera (rotation, scale, 2D shift) fitted to the GT
+   projections of the exact GT mesh (L1 over the head vertices, started at the
+   GT rotation, Adam). Its NME is what a perfect weak-perspective model would
+   score; its pose error is how far the rotation that best explains the
+   image is from the GT.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from dad3dheads.data.format import read_annotation, read_split, resolve_root
+from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
+from dad3dheads.geometry.rotations import rotation_6d_to_matrix, rotation_frobenius_error
+from dad3dheads.headmodel import assets_from_model, load_head_model
+
+
+def off_axis(root, split: str, num_vertices: int) -> None:
+    angles = []
+    for rec in read_split(root, split):
+        ann = read_annotation(root / rec.annotation_path, num_vertices)
+        centre = ann.model_view[:3, :3] @ ann.vertices.mean(0) + ann.model_view[:3, 3]
+        # the graphics camera looks down -z: angle between -z and the ray to the head
+        cos = -centre[2] / np.linalg.norm(centre)
+        angles.append(np.arccos(np.clip(cos, -1.0, 1.0)))
+    a = np.array(angles)
+    err = 2 * np.sqrt(2) * np.sin(a / 2)
+    print(f"{len(a)} samples: off-axis angle mean {np.degrees(a).mean():.2f} deg, "
+          f"max {np.degrees(a).max():.1f} deg; its pose error alone: mean {err.mean():.4f}, "
+          f"median {np.median(err):.4f}")  # fmt: skip
+
+
+def oracle(root, split: str, assets, n: int) -> None:
+    ds = DAD3DHeadsDataset(root, split, assets, image_size=128)
+    items = [ds[i] for i in range(min(n, len(ds)))]
+    N = len(items)
+    head = torch.as_tensor(assets.vertex_set("head"))
+    X = torch.stack([it["vertices"][head] for it in items]).double()
+    Y = torch.stack([it["vertices_crop"][head][:, :2] for it in items]).double()
+    Rgt = torch.stack([it["rotation"] for it in items]).double()
+    Xm = X.mean(1, keepdim=True)
+    Xc = X - Xm
+    p6 = Rgt[..., :2].transpose(-1, -2).reshape(N, 6).clone().requires_grad_(True)
+    proj = (Xc @ Rgt.transpose(-1, -2))[..., :2]
+    s0 = (Y - Y.mean(1, keepdim=True)).norm(dim=-1).mean(1) / proj.norm(dim=-1).mean(1)
+    logs = s0.log().view(N, 1, 1).clone().requires_grad_(True)
+    t = Y.mean(1, keepdim=True).clone().requires_grad_(True)
+    opt = torch.optim.Adam([{"params": [p6, logs], "lr": 0.01}, {"params": [t], "lr": 0.5}])
+    for step in range(2000):
+        R = rotation_6d_to_matrix(p6)
+        loss = (logs.exp() * (Xc @ R.transpose(-1, -2))[..., :2] + t - Y).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step in (800, 1500):
+            for g in opt.param_groups:
+                g["lr"] *= 0.2
+    with torch.no_grad():
+        R = rotation_6d_to_matrix(p6)
+        Xall = torch.stack([it["vertices"] for it in items]).double() - Xm
+        Yall = torch.stack([it["vertices_crop"][:, :2] for it in items]).double()
+        P = logs.exp() * (Xall @ R.transpose(-1, -2))[..., :2] + t
+        lp, lg = assets.landmarks68(P.float()), assets.landmarks68(Yall.float())
+        norm = torch.tensor(
+            [float(np.sqrt(it["bbox"][2] * it["bbox"][3]) * it["crop"][2]) for it in items]
+        )
+        nme = (lp - lg).norm(dim=-1).mean(-1) / norm * 100
+        pose = rotation_frobenius_error(R, Rgt)
+    print(
+        f"orthographic oracle on {N} samples: NME {nme.mean():.3f}, pose error "
+        f"{pose.mean():.4f} (median {pose.median():.4f}), head-vertex L1 {loss.item():.3f} px"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", required=True)
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--oracle", type=int, default=0, help="also fit the oracle on N samples")
+    args = ap.parse_args()
+    assets = assets_from_model(load_head_model("open"))
+    root = resolve_root(args.dataset)
+    off_axis(root, args.split, assets.num_vertices)
+    if args.oracle:
+        oracle(root, args.split, assets, args.oracle)
+
+
+if __name__ == "__main__":
+    torch.manual_seed(0)
+    main()
