@@ -1,3 +1,4 @@
+import json
 import re
 
 from dad3dheads.cli.main import main
@@ -16,6 +17,9 @@ def test_demo_runs_every_step_and_writes_the_report(tiny_checkpoint, tmp_path, c
         assert (out / "photos_out" / f"{name}.json").is_file()
         assert (out / "photos_out" / f"{name}_overlay.png").is_file()
     assert (out / "benchmark" / "results.json").is_file()
+    summary = json.loads((out / "demo.json").read_text())
+    assert summary["benchmark"]["nme_reprojection"] > 0 and len(summary["steps"]) == 5
+    assert set(summary["photos"]) == {"astronaut.png", "grace_hopper.jpg"}
     assert "Reprojection NME" in page or "NME" in page
     # a second run into the same folder must be asked for
     assert main(argv) == 1

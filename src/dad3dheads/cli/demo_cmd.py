@@ -5,7 +5,8 @@
 3. ``dad3d benchmark score``: the published metrics, per subset and attribute;
 4. ``dad3d predict``: the public-domain photos that installed packages ship
    (scikit-image's ``astronaut.png``, matplotlib's ``grace_hopper.jpg``);
-5. ``DIR/report.html``: the tables, the plots, a sample sheet and the overlays.
+5. ``DIR/report.html``: the tables, the plots, a sample sheet and the overlays
+   (``DIR/demo.json``: the same in machine-readable form).
 """
 
 from __future__ import annotations
@@ -113,7 +114,17 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     total = time.perf_counter() - t0
     report = write_html(out, bench, pred, photos, log, total, args)
-    print(f"\nwrote {report} ({total:.0f} s in all)")
+    summary = {
+        "model": args.checkpoint or "default",
+        "test_images": args.test,
+        "seed": args.seed,
+        "seconds": total,
+        "steps": log,
+        "benchmark": json.loads((bench / "results.json").read_text()).get("overall"),
+        "photos": {p.name: json.loads((pred / f"{p.stem}.json").read_text()) for p in photos},
+    }
+    (out / "demo.json").write_text(json.dumps(summary, indent=2))
+    print(f"\nwrote {report} and {out / 'demo.json'} ({total:.0f} s in all)")
     return 0
 
 
