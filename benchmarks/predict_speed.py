@@ -56,8 +56,12 @@ def main() -> None:
     batched = _median_rate(lambda: predictor.predict_many(images), len(images))
     S = predictor.size
     crops = np.random.default_rng(0).uniform(0, 1, (args.images, S, S, 3)).astype(np.float32)
-    transforms = [predictor.predict(image).heads[0].crop] * args.images
-    net = _median_rate(lambda: predictor._run(crops, transforms), args.images)
+    from dad3dheads.inference.detector import Detection
+    from dad3dheads.inference.predictor import _Job
+
+    h = predictor.predict(image).heads[0]
+    jobs = [_Job(0, Detection(h.bbox, h.score), h.head_box, h.crop)] * args.images
+    net = _median_rate(lambda: predictor._run(crops, jobs), args.images)
     print(f"torch threads: {torch.get_num_threads()}; input {S} px; image 512 x 600, one face")
     print(f"detection only          : {det:7.1f} images/s")
     print(f"pipeline, one at a time : {single:7.1f} images/s")

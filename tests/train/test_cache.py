@@ -6,11 +6,12 @@ import torch
 
 from dad3dheads.data.torch_dataset import (
     DAD3DHeadsDataset,
+    batch_heatmaps,
     crop_transform_from_tensor,
     gaussian_heatmaps,
 )
 from dad3dheads.headmodel import assets_from_model, load_head_model
-from dad3dheads.train.cache import CachedSplit, augment_batch, batch_heatmaps
+from dad3dheads.train.cache import CachedSplit, augment_batch
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +29,10 @@ def assets():
 
 
 def test_cache_equals_the_per_sample_pipeline_and_is_reused(synth_root, assets, tmp_path):
-    ds = DAD3DHeadsDataset(synth_root, "train", assets, image_size=64, train=False)
+    ds = DAD3DHeadsDataset(synth_root, "train", assets, image_size=64, normalize=False)
     cached = CachedSplit.build(ds, tmp_path)
     assert len(cached) == 6 and len(list(tmp_path.glob("train-*.pt"))) == 1
-    ref = ds[3]
+    ref = DAD3DHeadsDataset(synth_root, "train", assets, image_size=64, train=False)[3]
     got = cached[3]
     assert got["item_id"] == ref["item_id"]
     for k in ("vertices", "vertices_crop", "landmarks_crop", "rotation", "crop"):
@@ -43,6 +44,8 @@ def test_cache_equals_the_per_sample_pipeline_and_is_reused(synth_root, assets, 
     assert (got["image"].float() - img).abs().max() <= 0.5 + 1e-3
     again = CachedSplit.build(ds, tmp_path)  # from the file
     torch.testing.assert_close(again.tensors["vertices_crop"], cached.tensors["vertices_crop"])
+    with pytest.raises(ValueError, match="normalize=False"):
+        CachedSplit.build(DAD3DHeadsDataset(synth_root, "train", assets))
     with pytest.raises(ValueError, match="train=False"):
         CachedSplit.build(DAD3DHeadsDataset(synth_root, "train", assets, train=True))
 

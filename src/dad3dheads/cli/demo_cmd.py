@@ -40,18 +40,14 @@ def sample_photos(out: Path) -> list[Path]:
     """Copy the packaged public-domain photos into ``out``; returns their paths."""
     import matplotlib.cbook as cbook
     import numpy as np
+    import skimage.data
     from PIL import Image
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    try:
-        import skimage.data
-
-        p = out / "astronaut.png"
-        Image.fromarray(np.asarray(skimage.data.astronaut())).save(p)
-        paths.append(p)
-    except ImportError:  # pragma: no cover - a dependency of the package
-        print("scikit-image not installed: astronaut.png skipped")
+    p = out / "astronaut.png"
+    Image.fromarray(np.asarray(skimage.data.astronaut())).save(p)
+    paths.append(p)
     src = Path(str(cbook.get_sample_data("grace_hopper.jpg", asfileobj=False)))
     shutil.copyfile(src, out / "grace_hopper.jpg")
     paths.append(out / "grace_hopper.jpg")

@@ -9,7 +9,7 @@ Per sample (``docs/conventions.md`` for the frames):
    side zero-padded symmetrically (``geometry.head_crop_transform``); the
    image is warped with exactly that transform (bilinear, corner-origin
    pixels), after an integer box pre-filter when shrinking more than 2x;
-3. ImageNet normalisation.
+3. ImageNet normalisation (``normalize=False`` keeps the crop in [0, 1]).
 
 Targets: model-space GT vertices, GT vertices and the 68 landmarks projected
 by the dataset's MV / P and mapped into crop pixels, in-crop flags for the
@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import Tensor
 from torch.utils.data import Dataset
 
 from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
@@ -31,7 +32,16 @@ from ..geometry.projection import model_view_to_vision_rotation, project_to_imag
 from ..headmodel.assets import HeadAssets
 from .format import ATTRIBUTES, Record, read_annotation, read_split, resolve_root
 
-__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "DAD3DHeadsDataset", "crop_image", "gaussian_heatmaps"]
+__all__ = [
+    "IMAGENET_MEAN",
+    "IMAGENET_STD",
+    "DAD3DHeadsDataset",
+    "batch_heatmaps",
+    "crop_image",
+    "gaussian_heatmaps",
+    "in_crop",
+    "normalize_images",
+]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -87,18 +97,42 @@ def crop_image(image: np.ndarray, transform: CropTransform, size: int) -> np.nda
     return out[0].permute(1, 2, 0).numpy()
 
 
+def batch_heatmaps(points: Tensor, visible: Tensor, size: int, stride: int, sigma: float) -> Tensor:
+    """``(*, L, size/stride, size/stride)`` Gaussians at ``points (*, L, 2) / stride``.
+
+    Zero where ``visible`` (``(*, L)``, bool or 0/1) is false; computed in
+    ``points``' dtype and device.
+    """
+    n = size // stride
+    c = torch.arange(n, dtype=points.dtype, device=points.device) + 0.5
+    px = points[..., 0:1] / stride
+    py = points[..., 1:2] / stride
+    gx = torch.exp(-((c - px) ** 2) / (2 * sigma**2))
+    gy = torch.exp(-((c - py) ** 2) / (2 * sigma**2))
+    hm = gy[..., :, None] * gx[..., None, :]
+    return hm * visible.to(hm.dtype)[..., None, None]
+
+
 def gaussian_heatmaps(
     points: np.ndarray, visible: np.ndarray, size: int, stride: int, sigma: float
 ) -> np.ndarray:
-    """``(L, size/stride, size/stride)`` Gaussians at ``points / stride`` (0 when not visible)."""
-    n = size // stride
-    c = (np.arange(n) + 0.5)[None, :]
-    px = points[:, 0:1] / stride
-    py = points[:, 1:2] / stride
-    gx = np.exp(-((c - px) ** 2) / (2 * sigma**2))
-    gy = np.exp(-((c - py) ** 2) / (2 * sigma**2))
-    hm = gy[:, :, None] * gx[:, None, :]
-    return (hm * visible[:, None, None]).astype(np.float32)
+    """``(L, size/stride, size/stride)`` float32 heatmaps of ``(L, 2)`` points (float64 inside)."""
+    pts = torch.from_numpy(np.asarray(points, dtype=np.float64))
+    vis = torch.from_numpy(np.asarray(visible))
+    return batch_heatmaps(pts, vis, size, stride, sigma).numpy().astype(np.float32)
+
+
+def in_crop(points: Tensor, size: int) -> Tensor:
+    """``(*, 2+)`` points strictly inside the ``size x size`` crop -> bool ``(*,)``."""
+    x, y = points[..., 0], points[..., 1]
+    return (x > 0) & (x < size) & (y > 0) & (y < size)
+
+
+def normalize_images(images: Tensor) -> Tensor:
+    """``(*, 3, H, W)`` images in [0, 1] -> ImageNet-normalised (same dtype and device)."""
+    mean = torch.tensor(IMAGENET_MEAN, dtype=images.dtype, device=images.device)[:, None, None]
+    std = torch.tensor(IMAGENET_STD, dtype=images.dtype, device=images.device)[:, None, None]
+    return (images - mean) / std
 
 
 class DAD3DHeadsDataset(Dataset):
@@ -112,6 +146,7 @@ class DAD3DHeadsDataset(Dataset):
         image_size: ``S``.
         train: random bbox extension (otherwise fixed at 0.1 per side).
         heatmap_stride, heatmap_sigma: heatmap targets (64 x 64 for S = 256).
+        normalize: ImageNet-normalise ``image`` (otherwise RGB in [0, 1]).
         seed: base seed of the random extension (sample ``i`` of epoch ``e``
             uses ``seed + i + e * len``); ``None`` draws from numpy's global RNG.
     """
@@ -127,6 +162,7 @@ class DAD3DHeadsDataset(Dataset):
         heatmap_stride: int = 4,
         heatmap_sigma: float = 2.0,
         seed: int | None = 0,
+        normalize: bool = True,
     ) -> None:
         self.dataset_dir = resolve_root(root)
         self.split = split
@@ -138,8 +174,7 @@ class DAD3DHeadsDataset(Dataset):
         self.heatmap_sigma = heatmap_sigma
         self.seed = seed
         self.epoch = 0
-        self._mean = np.array(IMAGENET_MEAN, np.float32)
-        self._std = np.array(IMAGENET_STD, np.float32)
+        self.normalize = normalize
 
     def __len__(self) -> int:
         return len(self.records)
@@ -166,11 +201,10 @@ class DAD3DHeadsDataset(Dataset):
         H, W = image.shape[:2]
         box = extend_bbox(rec.bbox, self._extension(index), (W, H))
         transform = head_crop_transform(box, self.image_size)
-        crop = crop_image(image, transform, self.image_size)
-        normed = (crop - self._mean) / self._std
+        crop = torch.from_numpy(crop_image(image, transform, self.image_size).transpose(2, 0, 1))
         out: dict[str, Any] = {
             "item_id": rec.item_id,
-            "image": torch.from_numpy(normed.transpose(2, 0, 1).copy()),
+            "image": normalize_images(crop) if self.normalize else crop.contiguous(),
             "crop": torch.tensor(
                 [transform.origin[0], transform.origin[1], transform.scale, *transform.pad],
                 dtype=torch.float64,
@@ -191,7 +225,7 @@ class DAD3DHeadsDataset(Dataset):
         v_crop = transform.apply(px)
         l_crop = transform.apply(lmk_px)
         S = self.image_size
-        visible = (l_crop[:, 0] > 0) & (l_crop[:, 0] < S) & (l_crop[:, 1] > 0) & (l_crop[:, 1] < S)
+        visible = in_crop(l_crop, S)
         heat = gaussian_heatmaps(
             l_crop.numpy(),
             visible.numpy().astype(np.float32),

@@ -17,12 +17,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
-from ..data.torch_dataset import EVAL_EXTENSION, IMAGENET_MEAN, IMAGENET_STD, crop_image
+from ..data.torch_dataset import EVAL_EXTENSION, crop_image, normalize_images
 from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
@@ -117,6 +117,15 @@ class ImagePrediction:
         }
 
 
+class _Job(NamedTuple):
+    """One head to run: its image, detection, head box and crop transform."""
+
+    image_index: int
+    detection: Detection
+    head_box: tuple[float, float, float, float]
+    transform: CropTransform
+
+
 class Predictor:
     """A trained DAD-3DNet plus a face detector.
 
@@ -181,7 +190,7 @@ class Predictor:
         """Several images, their crops run through the network together in batches."""
         if box_kind not in ("face", "head"):
             raise ValueError(f"box_kind must be 'face' or 'head', got {box_kind!r}")
-        jobs: list[tuple[int, Detection, tuple[float, float, float, float], CropTransform]] = []
+        jobs: list[_Job] = []
         crops: list[np.ndarray] = []
         for i, image in enumerate(images):
             image = _as_rgb_uint8(image)
@@ -196,7 +205,7 @@ class Predictor:
                 box = extend_bbox(head, (EVAL_EXTENSION,) * 4, (W, H))
                 T = head_crop_transform(box, self.size)
                 crops.append(crop_image(image, T, self.size))
-                jobs.append((i, d, head, T))
+                jobs.append(_Job(i, d, head, T))
         results = [
             ImagePrediction(
                 image=(names[i] if names else ""),
@@ -206,34 +215,28 @@ class Predictor:
             for i, im in enumerate(images)
         ]
         for start in range(0, len(crops), self.batch_size):
-            chunk = crops[start : start + self.batch_size]
-            heads = self._run(np.stack(chunk), [j[3] for j in jobs[start : start + len(chunk)]])
-            for (i, det, head_box, _), h in zip(
-                jobs[start : start + len(chunk)], heads, strict=True
-            ):
-                h.bbox, h.score, h.head_box = det.bbox, det.score, head_box
-                results[i].heads.append(h)
+            chunk = jobs[start : start + self.batch_size]
+            heads = self._run(np.stack(crops[start : start + len(chunk)]), chunk)
+            for job, h in zip(chunk, heads, strict=True):
+                results[job.image_index].heads.append(h)
         return results
 
     @torch.no_grad()
-    def _run(self, crops: np.ndarray, transforms: list[CropTransform]) -> list[HeadPrediction]:
+    def _run(self, crops: np.ndarray, jobs: Sequence[_Job]) -> list[HeadPrediction]:
+        """``(B, S, S, 3)`` crops in [0, 1] and their jobs -> one prediction per crop."""
         from ..model import decode
 
         m = self.module
-        x = (crops - np.array(IMAGENET_MEAN, np.float32)) / np.array(IMAGENET_STD, np.float32)
-        x_t = torch.from_numpy(x.transpose(0, 3, 1, 2).copy()).contiguous(
-            memory_format=torch.channels_last
-        )
-        out = m.net(x_t)
+        x = normalize_images(torch.from_numpy(crops).permute(0, 3, 1, 2))
+        out = m.net(x.contiguous(memory_format=torch.channels_last))
         v_model, crop_pts, p = decode(out.params, m.spec, m.layer, self.size)
         R = rotation_6d_to_matrix(p.rotation).double()
         euler = torch.rad2deg(matrix_to_euler(R, EULER_CONVENTION))
         offset = torch.tensor(MESH_OFFSET, dtype=torch.float64)
         flip = GRAPHICS_TO_VISION.to(torch.float64)
         heads = []
-        for b, T in enumerate(transforms):
-            pts = T.invert(crop_pts[b].double())
-            lmk68 = m.landmarks68(pts[None].float())[0].double()
+        for b, job in enumerate(jobs):
+            pts, lmk68 = m.crop_to_image(crop_pts[b], job.transform)
             posed = (v_model[b].double() + offset) @ R[b].T
             mesh = posed @ flip.T  # vision -> graphics frame (x right, y up, z to the viewer)
             sets = {
@@ -242,9 +245,9 @@ class Predictor:
             }
             heads.append(
                 HeadPrediction(
-                    bbox=(0, 0, 0, 0),
-                    score=1.0,
-                    head_box=(0, 0, 0, 0),
+                    bbox=job.detection.bbox,
+                    score=job.detection.score,
+                    head_box=job.head_box,
                     landmarks_68=lmk68[:, :2].numpy(),
                     landmarks_191=sets["191"],
                     landmarks_445=sets["445"],
@@ -256,7 +259,7 @@ class Predictor:
                     ),
                     translation=[float(t) for t in p.translation[b]],
                     scale=float(p.scale[b, 0]),
-                    crop=T,
+                    crop=job.transform,
                     params={
                         "shape": p.shape[b].tolist(),
                         "expression": p.expression[b].tolist(),

@@ -27,11 +27,11 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
 from ..data.format import split_file
-from ..data.torch_dataset import IMAGENET_MEAN, IMAGENET_STD, DAD3DHeadsDataset
+from ..data.torch_dataset import DAD3DHeadsDataset, normalize_images
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CachedSplit", "augment_batch", "batch_heatmaps", "normalize_batch"]
+__all__ = ["CachedSplit", "augment_batch", "normalize_batch"]
 
 _KEYS = (
     "vertices",
@@ -71,8 +71,11 @@ class CachedSplit(Dataset):
         cls, dataset: DAD3DHeadsDataset, cache_dir: str | Path | None = None, workers: int = 0
     ) -> CachedSplit:
         """Preprocess every sample of ``dataset`` (or load the saved cache of the same split)."""
-        if dataset.train:
-            raise ValueError("cache the evaluation preprocessing (train=False); augment batches")
+        if dataset.train or dataset.normalize:
+            raise ValueError(
+                "cache the evaluation preprocessing without normalisation "
+                "(train=False, normalize=False); batches are augmented and normalised later"
+            )
         path = None
         if cache_dir is not None:
             path = Path(cache_dir) / f"{dataset.split}-{cls._key(dataset)}.pt"
@@ -88,9 +91,7 @@ class CachedSplit(Dataset):
                 raise ValueError(
                     f"{dataset.dataset_dir}: split {dataset.split!r} has no annotations"
                 )
-            img = batch["image"] * torch.tensor(IMAGENET_STD)[:, None, None]
-            img = img + torch.tensor(IMAGENET_MEAN)[:, None, None]
-            parts["image"].append((img * 255).round().clamp(0, 255).to(torch.uint8))
+            parts["image"].append((batch["image"] * 255).round().clamp(0, 255).to(torch.uint8))
             for k in _KEYS:
                 parts[k].append(batch[k])
             ids.extend(batch["item_id"])
@@ -105,22 +106,8 @@ class CachedSplit(Dataset):
 
 def normalize_batch(image_u8: Tensor) -> Tensor:
     """uint8 ``(B, 3, S, S)`` -> ImageNet-normalised float (channels-last memory)."""
-    x = image_u8.float() / 255.0
-    mean = torch.tensor(IMAGENET_MEAN, device=x.device)[:, None, None]
-    std = torch.tensor(IMAGENET_STD, device=x.device)[:, None, None]
-    return ((x - mean) / std).contiguous(memory_format=torch.channels_last)
-
-
-def batch_heatmaps(points: Tensor, visible: Tensor, size: int, stride: int, sigma: float) -> Tensor:
-    """Torch twin of :func:`~dad3dheads.data.torch_dataset.gaussian_heatmaps` for ``(B, L, 2)``."""
-    n = size // stride
-    c = torch.arange(n, dtype=points.dtype, device=points.device) + 0.5
-    px = points[..., 0:1] / stride
-    py = points[..., 1:2] / stride
-    gx = torch.exp(-((c - px) ** 2) / (2 * sigma**2))
-    gy = torch.exp(-((c - py) ** 2) / (2 * sigma**2))
-    hm = gy[..., :, None] * gx[..., None, :]
-    return hm * visible.to(hm.dtype)[..., None, None]
+    x = normalize_images(image_u8.float() / 255.0)
+    return x.contiguous(memory_format=torch.channels_last)
 
 
 def augment_batch(

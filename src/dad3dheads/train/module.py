@@ -16,7 +16,8 @@ import torch
 from torch import Tensor
 
 from ..benchmark.metrics import zn_accuracy
-from ..data.torch_dataset import DAD3DHeadsDataset
+from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
+from ..geometry.crop import CropTransform
 from ..geometry.rotations import rotation_6d_to_matrix, rotation_frobenius_error
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
 from ..losses import (
@@ -29,7 +30,7 @@ from ..losses import (
 )
 from ..model import DAD3DNet, ParameterSpec, decode
 from ..model.pretrained import load_pretrained_encoder
-from .cache import CachedSplit, augment_batch, batch_heatmaps, normalize_batch
+from .cache import CachedSplit, augment_batch, normalize_batch
 from .config import ExperimentConfig
 
 __all__ = ["DAD3DDataModule", "DAD3DLightning", "load_assets"]
@@ -96,6 +97,11 @@ class DAD3DLightning(L.LightningModule):
     def landmarks68(self, points: Tensor) -> Tensor:
         """68 landmarks of ``(B, V, D)`` points (barycentric, any coordinates)."""
         return (points[:, self.lmk_idx] * self.lmk_w[None, :, :, None]).sum(2)
+
+    def crop_to_image(self, crop_points: Tensor, transform: CropTransform) -> tuple[Tensor, Tensor]:
+        """One head's ``(V, 3)`` crop-pixel points -> image pixels, and its 68 landmarks."""
+        pts = transform.invert(crop_points.double())
+        return pts, self.landmarks68(pts[None].float())[0].double()
 
     def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
         out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
@@ -192,7 +198,7 @@ class DAD3DDataModule(L.LightningDataModule):
         _, self.assets = load_assets(cfg)
         self._cache: dict[str, CachedSplit] = {}
 
-    def _dataset(self, split: str, train: bool) -> DAD3DHeadsDataset:
+    def _dataset(self, split: str, train: bool, normalize: bool = True) -> DAD3DHeadsDataset:
         d = self.cfg.data
         return DAD3DHeadsDataset(
             d.root,
@@ -202,11 +208,12 @@ class DAD3DDataModule(L.LightningDataModule):
             train=train,
             heatmap_sigma=d.heatmap_sigma,
             seed=None,
+            normalize=normalize,
         )
 
     def _cached(self, split: str) -> CachedSplit:
         if split not in self._cache:
-            ds = self._dataset(split, False)
+            ds = self._dataset(split, False, normalize=False)
             cache_dir = Path(self.cfg.trainer.out_dir) / "cache"
             self._cache[split] = CachedSplit.build(ds, cache_dir, self.cfg.data.num_workers)
         return self._cache[split]
@@ -221,7 +228,7 @@ class DAD3DDataModule(L.LightningDataModule):
             batch = augment_batch(batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color)
         batch["image"] = normalize_batch(batch["image"])
         lc = batch["landmarks_crop"]
-        visible = (lc[..., 0] > 0) & (lc[..., 0] < S) & (lc[..., 1] > 0) & (lc[..., 1] < S)
+        visible = in_crop(lc, S)
         batch["landmarks_visible"] = visible
         batch["heatmaps"] = batch_heatmaps(lc, visible, S, 4, self.cfg.data.heatmap_sigma)
         return batch

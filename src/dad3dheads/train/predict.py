@@ -93,9 +93,7 @@ def predict_dataset(
         _, crop, p = decode(res.params, module.spec, module.layer, module.cfg.model.image_size)
         R = rotation_6d_to_matrix(p.rotation)
         for b, item in enumerate(batch["item_id"]):
-            T = crop_transform_from_tensor(batch["crop"][b])
-            pts = T.invert(crop[b].double())
-            lmk = module.landmarks68(pts[None].float())[0].double()
+            pts, lmk = module.crop_to_image(crop[b], crop_transform_from_tensor(batch["crop"][b]))
             out[item] = {
                 "68_landmarks_2d": lmk[:, :2].numpy().round(3).tolist(),
                 "N_landmarks_3d": pts.numpy().round(3).tolist(),
