@@ -22,16 +22,23 @@ def test_spec_round_trip_and_release_permutation():
         spec.unpack(torch.zeros(2, 400))
 
 
-@pytest.mark.parametrize("encoder", ["resnet18", "mobilenetv2_100"])
-def test_forward_backward_every_parameter_gets_a_gradient(encoder):
+@pytest.mark.parametrize(
+    ("encoder", "focal"), [("resnet18", False), ("mobilenetv2_100", False), ("resnet18", True)]
+)
+def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal):
     torch.manual_seed(0)
-    net = DAD3DNet(SPEC, encoder, feature_size=32, bifpn_blocks=1)
+    net = DAD3DNet(SPEC, encoder, feature_size=32, bifpn_blocks=1, predict_focal=focal)
     x = torch.randn(2, 3, 64, 64)
     out = net(x)
     assert out.params.shape == (2, SPEC.size)
     assert out.landmarks.shape == (2, 68, 2) and out.heatmaps.shape == (2, 68, 16, 16)
     assert all(torch.isfinite(t).all() for t in (out.params, out.landmarks, out.heatmaps))
     loss = out.params.square().mean() + out.landmarks.mean() + out.heatmaps.square().mean()
+    if focal:
+        assert out.log_focal.shape == (2, 1)
+        loss = loss + out.log_focal.square().mean()
+    else:
+        assert out.log_focal is None
     loss.backward()
     missing = [
         n
@@ -41,6 +48,16 @@ def test_forward_backward_every_parameter_gets_a_gradient(encoder):
     assert missing == []
     zero = [n for n, p in net.named_parameters() if p.grad.abs().sum() == 0]
     assert zero == []
+
+
+def test_heatmap_prior_sets_the_initial_heatmap_probability():
+    torch.manual_seed(0)
+    net = DAD3DNet(SPEC, "resnet18", feature_size=32, bifpn_blocks=1, heatmap_prior=0.01).eval()
+    with torch.no_grad():
+        p = torch.sigmoid(net(torch.randn(2, 3, 64, 64)).heatmaps)
+    assert 0.002 < float(p.mean()) < 0.05  # the default init gives about 0.5
+    with pytest.raises(ValueError, match="heatmap_prior"):
+        DAD3DNet(SPEC, "resnet18", feature_size=32, bifpn_blocks=1, heatmap_prior=1.5)
 
 
 def test_batch_equals_single_samples_in_eval_mode():

@@ -14,6 +14,21 @@ log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 _CKPT_HELP = "a dad3d train checkpoint (default: the shipped model, trained on synthetic data)"
+_FOCAL_HELP = (
+    "the camera's focal length in pixels, when known: used to turn the head's rotation "
+    "relative to its viewing ray into the camera frame (default: the model's estimate; "
+    "the principal point is the image centre)"
+)
+
+
+def _focal(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of pixels, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
 
 
 def register(sub: Any) -> None:
@@ -39,6 +54,7 @@ def register(sub: Any) -> None:
         default="face",
         help="--bbox is a face box (as a detector gives; default) or a dataset-style head box",
     )
+    p.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
     p.add_argument("--batch-size", type=int, default=8, help="images per batch")
     p.add_argument("--score-threshold", type=float, default=0.8, help="detector confidence")
     p.add_argument("--no-progress", action="store_true")
@@ -49,6 +65,7 @@ def register(sub: Any) -> None:
     q.add_argument("--dataset", type=Path, required=True)
     q.add_argument("--split", choices=SPLITS, default="test")
     q.add_argument("--out", type=Path, required=True, help="sub.json or sub.npz")
+    q.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
     q.add_argument("--batch-size", type=int, default=32)
     q.set_defaults(func=run_predict_dataset)
 
@@ -110,7 +127,7 @@ def run_predict(args: argparse.Namespace) -> int:
     boxes = [_parse_box(b) for b in args.bbox] if args.bbox else None
     files = collect_images(args.inputs)
     detector = None if boxes else RetinaFaceDetector(score_threshold=args.score_threshold)
-    predictor = Predictor.load(args.checkpoint, detector=detector)
+    predictor = Predictor.load(args.checkpoint, detector=detector, focal_length=args.focal)
     stems = _stems(files)
     failed = 0
     bar = tqdm(total=len(files), unit="img", disable=args.no_progress, desc="predict")
@@ -148,7 +165,7 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
     from ..train.predict import load_checkpoint, predict_dataset, write_submission
 
     module = load_checkpoint(args.checkpoint or default_checkpoint())
-    sub = predict_dataset(module, args.dataset, args.split, args.batch_size)
+    sub = predict_dataset(module, args.dataset, args.split, args.batch_size, focal=args.focal)
     write_submission(sub, args.out)
     print(f"wrote {args.out} ({len(sub)} predictions)")
     return 0

@@ -13,8 +13,11 @@ Per sample (``docs/conventions.md`` for the frames):
 
 Targets: model-space GT vertices, GT vertices and the 68 landmarks projected
 by the dataset's MV / P and mapped into crop pixels, in-crop flags for the
-landmarks, Gaussian heatmaps at stride 4, the GT vision-frame rotation and
-the crop transform to map predictions back.
+landmarks, Gaussian heatmaps at stride 4, the GT vision-frame rotation,
+the camera ``intrinsics`` ``(fx, fy, cx, cy)`` and the ``anchor`` (the image
+pixel of the head's rotation centre, for the viewing-ray correction of
+:mod:`dad3dheads.geometry.view`), and the crop transform to map predictions
+back.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
-from ..geometry.projection import model_view_to_vision_rotation, project_to_image
+from ..geometry.projection import MESH_OFFSET, model_view_to_vision_rotation, project_to_image
+from ..geometry.view import intrinsics_from_projection
 from ..headmodel.assets import HeadAssets
 from .format import ATTRIBUTES, Record, read_annotation, read_split, resolve_root
 
@@ -38,6 +42,8 @@ __all__ = [
     "DAD3DHeadsDataset",
     "batch_heatmaps",
     "crop_image",
+    "crop_transform_from_tensor",
+    "crop_transform_to_tensor",
     "gaussian_heatmaps",
     "in_crop",
     "normalize_images",
@@ -147,6 +153,7 @@ class DAD3DHeadsDataset(Dataset):
         train: random bbox extension (otherwise fixed at 0.1 per side).
         heatmap_stride, heatmap_sigma: heatmap targets (64 x 64 for S = 256).
         normalize: ImageNet-normalise ``image`` (otherwise RGB in [0, 1]).
+        targets: read the annotations (``False``: images and boxes only, for prediction).
         seed: base seed of the random extension (sample ``i`` of epoch ``e``
             uses ``seed + i + e * len``); ``None`` draws from numpy's global RNG.
     """
@@ -163,6 +170,7 @@ class DAD3DHeadsDataset(Dataset):
         heatmap_sigma: float = 2.0,
         seed: int | None = 0,
         normalize: bool = True,
+        targets: bool = True,
     ) -> None:
         self.dataset_dir = resolve_root(root)
         self.split = split
@@ -175,6 +183,7 @@ class DAD3DHeadsDataset(Dataset):
         self.seed = seed
         self.epoch = 0
         self.normalize = normalize
+        self.targets = targets
 
     def __len__(self) -> int:
         return len(self.records)
@@ -205,15 +214,13 @@ class DAD3DHeadsDataset(Dataset):
         out: dict[str, Any] = {
             "item_id": rec.item_id,
             "image": normalize_images(crop) if self.normalize else crop.contiguous(),
-            "crop": torch.tensor(
-                [transform.origin[0], transform.origin[1], transform.scale, *transform.pad],
-                dtype=torch.float64,
-            ),
+            "crop": crop_transform_to_tensor(transform),
             "bbox": torch.tensor(rec.bbox, dtype=torch.float64),
             "image_height": H,
+            "image_size": torch.tensor([W, H], dtype=torch.float64),
             "attributes": {k: str((rec.attributes or {}).get(k, "")).lower() for k in ATTRIBUTES},
         }
-        if rec.annotation_path is None:
+        if rec.annotation_path is None or not self.targets:
             return out
         ann = read_annotation(self.dataset_dir / rec.annotation_path, self.assets.num_vertices)
         v = torch.from_numpy(ann.vertices)
@@ -222,6 +229,8 @@ class DAD3DHeadsDataset(Dataset):
         px, _ = project_to_image(v, mv, P, float(H))
         lmk3d = self.assets.landmarks68(v[None])[0]
         lmk_px, _ = project_to_image(lmk3d, mv, P, float(H))
+        anchor_model = -torch.tensor([MESH_OFFSET], dtype=v.dtype)
+        anchor, _ = project_to_image(anchor_model, mv, P, float(H))
         v_crop = transform.apply(px)
         l_crop = transform.apply(lmk_px)
         S = self.image_size
@@ -242,8 +251,15 @@ class DAD3DHeadsDataset(Dataset):
             rotation=model_view_to_vision_rotation(mv).float(),
             model_view=mv.float(),
             projection=P.float(),
+            anchor=anchor[0, :2].double(),
+            intrinsics=intrinsics_from_projection(P, float(H)).double(),
         )
         return out
+
+
+def crop_transform_to_tensor(transform: CropTransform) -> torch.Tensor:
+    """``(5,)`` float64 ``[origin_x, origin_y, scale, pad_x, pad_y]``: a sample's ``crop``."""
+    return torch.tensor([*transform.origin, transform.scale, *transform.pad], dtype=torch.float64)
 
 
 def crop_transform_from_tensor(crop: torch.Tensor) -> CropTransform:

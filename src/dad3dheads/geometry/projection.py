@@ -22,6 +22,7 @@ from .rotations import _check_last
 
 __all__ = [
     "GRAPHICS_TO_VISION",
+    "MESH_OFFSET",
     "model_to_graphics_camera",
     "model_view_to_vision_rotation",
     "project_to_image",
@@ -31,6 +32,12 @@ __all__ = [
 #: diag(1, -1, -1): the graphics camera (y up, looking down -z) to the vision
 #: camera (y down, looking down +z).
 GRAPHICS_TO_VISION = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
+
+
+#: DAD-3DNet's weak-perspective camera rotates ``v + MESH_OFFSET`` (the release's
+#: MESH_OFFSET_Z: about the skull centre), so the model-space point
+#: ``-MESH_OFFSET`` lands on the crop pixel ``(t + 1) / 2 * S``: the head's anchor.
+MESH_OFFSET = (0.0, 0.0, 0.05)
 
 
 def _homogeneous(points: Tensor) -> Tensor:

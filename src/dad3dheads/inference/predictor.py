@@ -22,11 +22,15 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from ..data.torch_dataset import EVAL_EXTENSION, crop_image, normalize_images
+from ..data.torch_dataset import (
+    EVAL_EXTENSION,
+    crop_image,
+    crop_transform_to_tensor,
+    normalize_images,
+)
 from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
-from ..geometry.rotations import rotation_6d_to_matrix
 from ..model.dad3dnet import MESH_OFFSET
 from .detector import Detection, RetinaFaceDetector, face_to_head_box
 
@@ -49,8 +53,13 @@ class HeadPrediction:
             in pixel units (larger is farther), the benchmark's frame.
         mesh_vertices: ``(V, 3)`` the posed mesh in head-model units in the
             graphics frame (x right, y up, z toward the viewer): what the OBJ holds.
-        rotation_matrix: ``(3, 3)`` vision-frame head rotation (the
-            benchmark submission's ``rotation_matrix``).
+        rotation_matrix: ``(3, 3)`` vision-frame head rotation relative to
+            the camera (the benchmark submission's ``rotation_matrix``); for a
+            view-frame model corrected for the viewing ray
+            (:mod:`dad3dheads.geometry.view`).
+        focal_length: the focal length in image pixels used for that
+            correction (the given one, or the network's estimate; ``None``
+            for a camera-frame model).
         euler_deg: ``{"yaw", "pitch", "roll"}`` in the ``dad3d`` convention.
         translation, scale: the weak-perspective camera in crop units (as the
             network outputs them); ``crop`` maps crop pixels to the image.
@@ -66,6 +75,7 @@ class HeadPrediction:
     vertices: np.ndarray
     mesh_vertices: np.ndarray
     rotation_matrix: np.ndarray
+    focal_length: float | None
     euler_deg: dict[str, float]
     translation: list[float]
     scale: float
@@ -89,6 +99,7 @@ class HeadPrediction:
             rotation_matrix=np.round(self.rotation_matrix, 7).tolist(),
             euler_deg={k: round(v, 3) for k, v in self.euler_deg.items()},
             euler_convention=EULER_CONVENTION,
+            focal_length=None if self.focal_length is None else round(self.focal_length, 2),
             translation=[round(v, 6) for v in self.translation],
             scale=round(self.scale, 6),
             crop={
@@ -134,12 +145,26 @@ class Predictor:
         detector: a callable ``image -> list[Detection]`` (RetinaFace by default,
             created on first use).
         batch_size: crops per network call.
+        focal_length: the camera's focal length in image pixels when known
+            (view-frame models estimate it otherwise); the principal point is
+            taken at the image centre.
     """
 
-    def __init__(self, module: Any, detector: Any = None, batch_size: int = 16) -> None:
+    def __init__(
+        self,
+        module: Any,
+        detector: Any = None,
+        batch_size: int = 16,
+        focal_length: float | None = None,
+    ) -> None:
+        if focal_length is not None and not focal_length > 0:
+            raise ValueError(
+                f"focal_length must be a positive number of pixels, got {focal_length}"
+            )
         self.module = module.eval()
         self._detector = detector
         self.batch_size = batch_size
+        self.focal_length = focal_length
         self.size = int(module.cfg.model.image_size)
         a = module.assets
         faces = np.asarray(a.faces)
@@ -216,21 +241,33 @@ class Predictor:
         ]
         for start in range(0, len(crops), self.batch_size):
             chunk = jobs[start : start + self.batch_size]
-            heads = self._run(np.stack(crops[start : start + len(chunk)]), chunk)
+            sizes = [results[j.image_index].size for j in chunk]
+            heads = self._run(np.stack(crops[start : start + len(chunk)]), chunk, sizes)
             for job, h in zip(chunk, heads, strict=True):
                 results[job.image_index].heads.append(h)
         return results
 
     @torch.no_grad()
-    def _run(self, crops: np.ndarray, jobs: Sequence[_Job]) -> list[HeadPrediction]:
-        """``(B, S, S, 3)`` crops in [0, 1] and their jobs -> one prediction per crop."""
+    def _run(
+        self, crops: np.ndarray, jobs: Sequence[_Job], sizes: Sequence[tuple[int, int]]
+    ) -> list[HeadPrediction]:
+        """``(B, S, S, 3)`` crops in [0, 1], their jobs and image sizes -> one prediction each."""
         from ..model import decode
 
         m = self.module
         x = normalize_images(torch.from_numpy(crops).permute(0, 3, 1, 2))
         out = m.net(x.contiguous(memory_format=torch.channels_last))
         v_model, crop_pts, p = decode(out.params, m.spec, m.layer, self.size)
-        R = rotation_6d_to_matrix(p.rotation).double()
+        crop_t = torch.stack([crop_transform_to_tensor(j.transform) for j in jobs])
+        size_t = torch.tensor(sizes, dtype=torch.float64)
+        R = m.camera_rotation(out, p, crop_t, size_t, focal=self.focal_length).double()
+        focal: list[float | None]
+        if not m.view_frame:
+            focal = [None] * len(jobs)
+        elif self.focal_length is not None:
+            focal = [float(self.focal_length)] * len(jobs)
+        else:
+            focal = [float(f) for f in m.focal_estimate(out, crop_t)]
         euler = torch.rad2deg(matrix_to_euler(R, EULER_CONVENTION))
         offset = torch.tensor(MESH_OFFSET, dtype=torch.float64)
         flip = GRAPHICS_TO_VISION.to(torch.float64)
@@ -254,6 +291,7 @@ class Predictor:
                     vertices=pts.numpy(),
                     mesh_vertices=mesh.numpy(),
                     rotation_matrix=R[b].numpy(),
+                    focal_length=focal[b],
                     euler_deg=dict(
                         zip(("yaw", "pitch", "roll"), (float(a) for a in euler[b]), strict=True)
                     ),

@@ -17,34 +17,45 @@ generic (any timm model with ``features_only``; channels read from
   in [0, 1] of the crop;
 * decoding by the head-model layer: ``posed = R (v + [0, 0, 0.05])``, crop
   pixels by the weak-perspective camera (``docs/conventions.md`` §4).
+
+Two options that are not in the release (both off by default):
+
+* ``predict_focal``: one more head of the same form, the log focal length in
+  crop units (``log(f * crop_scale / S)``), which the perspective of a head
+  reveals; with it the rotation can be predicted in the viewing ray's frame
+  and turned into the camera frame (:mod:`dad3dheads.geometry.view`);
+* ``heatmap_prior``: the heatmap logits' bias starts at ``logit(prior)``
+  (RetinaNet's prior initialisation). From the default 0 every heatmap is 0.5
+  everywhere, the soft IoU is about 0.05 and barely moves, and on 2 CPU cores
+  the heatmap loss stayed flat for ~5 epochs.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ..geometry.projection import weak_perspective_to_crop
+from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
 from ..geometry.rotations import rotation_6d_to_matrix
 from ..headmodel.layer import HeadModelLayer
 from .spec import HeadParams, ParameterSpec
 
-__all__ = ["DAD3DNet", "DAD3DNetOutput", "decode"]
-
-MESH_OFFSET = (0.0, 0.0, 0.05)  # the release's MESH_OFFSET_Z: rotate about the skull centre
+__all__ = ["MESH_OFFSET", "DAD3DNet", "DAD3DNetOutput", "decode"]
 
 
 @dataclass
 class DAD3DNetOutput:
     """Network outputs. Shapes: ``params (B, P)``, ``landmarks (B, 68, 2)`` in [0, 1],
-    ``heatmaps (B, 68, S/4, S/4)`` (logits)."""
+    ``heatmaps (B, 68, S/4, S/4)`` (logits), ``log_focal (B, 1)`` or ``None``."""
 
     params: Tensor
     landmarks: Tensor
     heatmaps: Tensor
+    log_focal: Tensor | None = None
 
 
 class _ConvBNAct(nn.Sequential):
@@ -124,6 +135,8 @@ class DAD3DNet(nn.Module):
         feature_size, bifpn_blocks: BiFPN width and repeats (256 / 2 in the paper).
         num_landmarks: 68.
         pretrained_state: an optional encoder state dict (e.g. ImageNet weights).
+        predict_focal: add the focal-length head (module docstring).
+        heatmap_prior: initial heatmap probability (``None``: PyTorch's default init).
     """
 
     def __init__(
@@ -135,6 +148,8 @@ class DAD3DNet(nn.Module):
         bifpn_blocks: int = 2,
         num_landmarks: int = 68,
         pretrained_state: dict[str, Tensor] | None = None,
+        predict_focal: bool = False,
+        heatmap_prior: float | None = None,
     ) -> None:
         super().__init__()
         import timm
@@ -190,6 +205,13 @@ class DAD3DNet(nn.Module):
         self.fusion = nn.Conv2d(c3 + feature_size + num_landmarks, c3, 1)
         self.params_head = _head(c4, spec.size)
         self.landmarks_head = _head(c4, 2 * num_landmarks)
+        self.focal_head = _head(c4, 1) if predict_focal else None
+        if heatmap_prior is not None:
+            if not 0.0 < heatmap_prior < 1.0:
+                raise ValueError(f"heatmap_prior must be in (0, 1), got {heatmap_prior}")
+            last = self.heatmap_head[-1]
+            assert isinstance(last, nn.Conv2d) and last.bias is not None
+            nn.init.constant_(last.bias, math.log(heatmap_prior / (1.0 - heatmap_prior)))
 
     def forward(self, image: Tensor) -> DAD3DNetOutput:
         """``image (B, 3, S, S)`` normalised -> :class:`DAD3DNetOutput`."""
@@ -214,7 +236,10 @@ class DAD3DNet(nn.Module):
         pooled = y.mean(dim=(2, 3))
         params = self.params_head(pooled)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
-        return DAD3DNetOutput(params=params, landmarks=landmarks, heatmaps=heatmaps)
+        log_focal = None if self.focal_head is None else self.focal_head(pooled)
+        return DAD3DNetOutput(
+            params=params, landmarks=landmarks, heatmaps=heatmaps, log_focal=log_focal
+        )
 
 
 def decode(

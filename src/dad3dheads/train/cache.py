@@ -41,6 +41,9 @@ _KEYS = (
     "model_view",
     "crop",
     "bbox",
+    "anchor",
+    "intrinsics",
+    "image_size",
 )
 
 
@@ -63,7 +66,7 @@ class CachedSplit(Dataset):
     def _key(dataset: DAD3DHeadsDataset) -> str:
         path = split_file(dataset.dataset_dir, dataset.split)
         st = path.stat()
-        text = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{dataset.image_size}|v1"
+        text = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{dataset.image_size}|v2"
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @classmethod

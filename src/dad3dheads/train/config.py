@@ -37,6 +37,11 @@ class ModelConfig:
     num_shape: int = 60
     num_expression: int = 52
     pretrained: str = "none"  # "imagenet" (mobilenetv2_100), or a state dict path
+    # "camera": the network's rotation is the camera-frame rotation (the paper);
+    # "view": it is relative to the viewing ray, plus a focal-length head, and
+    # R_camera = R_ray @ R_view (geometry/view.py)
+    rotation_frame: str = "camera"
+    heatmap_prior: float | None = None  # initial heatmap probability (None: default init)
 
 
 @dataclass(frozen=True)
@@ -60,6 +65,7 @@ class LossConfig:
     reprojection: float = 0.05
     heatmap: float = 1.0
     rotation: float = 0.0  # not in the paper: ||R_pred - R_gt||_F (losses.rotation_loss)
+    focal: float = 1.0  # model.rotation_frame=view only: L1 of the log focal length
     heatmap_loss: str = "soft_iou"  # or "awing"
     smooth_reprojection: bool = False
 
@@ -135,6 +141,11 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         raise ValueError(f"{where}: model.image_size must be a multiple of 32")
     if cfg.optim.lr <= 0:
         raise ValueError(f"{where}: optim.lr must be positive")
+    if cfg.model.rotation_frame not in ("camera", "view"):
+        raise ValueError(f"{where}: model.rotation_frame must be 'camera' or 'view'")
+    hp = cfg.model.heatmap_prior
+    if hp is not None and not (isinstance(hp, int | float) and 0 < hp < 1):
+        raise ValueError(f"{where}: model.heatmap_prior must be a number in (0, 1) or null")
     if cfg.optim.schedule not in ("plateau", "cosine"):
         raise ValueError(f"{where}: optim.schedule must be 'plateau' or 'cosine'")
     return cfg

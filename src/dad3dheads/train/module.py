@@ -19,6 +19,7 @@ from ..benchmark.metrics import zn_accuracy
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
 from ..geometry.crop import CropTransform
 from ..geometry.rotations import rotation_6d_to_matrix, rotation_frobenius_error
+from ..geometry.view import to_camera_frame, to_view_frame
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
 from ..losses import (
     awing_loss,
@@ -75,6 +76,7 @@ class DAD3DLightning(L.LightningModule):
         self.head_model_hash = str(data.metadata.get("content_sha256", ""))
         self.layer = HeadModelLayer(data, num_shape=m.num_shape, num_expression=m.num_expression)
         self.spec = ParameterSpec.for_head_model(self.layer.num_shape, self.layer.num_expression)
+        self.view_frame = m.rotation_frame == "view"
         state = load_pretrained_encoder(m.pretrained, m.encoder) if init_pretrained else None
         self.net = DAD3DNet(
             self.spec,
@@ -82,6 +84,8 @@ class DAD3DLightning(L.LightningModule):
             feature_size=m.feature_size,
             bifpn_blocks=m.bifpn_blocks,
             pretrained_state=state,
+            predict_focal=self.view_frame,
+            heatmap_prior=m.heatmap_prior,
         ).to(memory_format=torch.channels_last)
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
@@ -103,6 +107,56 @@ class DAD3DLightning(L.LightningModule):
         pts = transform.invert(crop_points.double())
         return pts, self.landmarks68(pts[None].float())[0].double()
 
+    def camera_rotation(
+        self,
+        out: Any,
+        params: Any,
+        crop: Tensor,
+        image_size: Tensor,
+        focal: Tensor | float | None = None,
+    ) -> Tensor:
+        """The camera-frame rotations ``(B, 3, 3)`` of a batch (what the benchmark scores).
+
+        With ``model.rotation_frame=camera`` that is the network's rotation.
+        With ``view`` it is ``R_ray @ R_view`` (:mod:`dad3dheads.geometry.view`):
+        the ray through the head's anchor (the crop pixel ``(t + 1) / 2 * S``
+        mapped to the image by ``crop`` ``(B, 5)``), the principal point at the
+        centre of ``image_size`` ``(B, 2)`` (W, H), and the focal length
+        ``focal`` in image pixels (a known camera) or else the network's estimate.
+        """
+        R = rotation_6d_to_matrix(params.rotation)
+        if not self.view_frame:
+            return R
+        dt = torch.float64
+        crop, size = crop.to(R.device, dt), image_size.to(R.device, dt)
+        S = self.cfg.model.image_size
+        anchor_crop = (params.translation[:, :2].to(dt) + 1.0) / 2.0 * S
+        anchor = (anchor_crop - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
+        if focal is None:
+            f = torch.exp(out.log_focal[:, 0].to(dt)) * S / crop[:, 2]
+        else:
+            f = torch.as_tensor(focal, dtype=dt, device=R.device).expand(R.shape[0])
+        K = torch.stack((f, f, size[:, 0] / 2, size[:, 1] / 2), dim=-1)
+        return to_camera_frame(R.to(dt), anchor, K).to(R.dtype)
+
+    def focal_estimate(self, out: Any, crop: Tensor) -> Tensor | None:
+        """The estimated focal lengths ``(B,)`` in image pixels (``None`` without the head)."""
+        if out.log_focal is None:
+            return None
+        S = self.cfg.model.image_size
+        return (
+            torch.exp(out.log_focal[:, 0].double())
+            * S
+            / crop[:, 2].double().to(out.log_focal.device)
+        )
+
+    def _rotation_target(self, batch: dict[str, Any]) -> Tensor:
+        """GT rotation in the network's frame (camera, or the viewing ray's)."""
+        R = batch["rotation"]
+        if not self.view_frame:
+            return R
+        return to_view_frame(R.double(), batch["anchor"].double(), batch["intrinsics"].double())
+
     def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
         out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
         S = self.cfg.model.image_size
@@ -121,9 +175,13 @@ class DAD3DLightning(L.LightningModule):
         }
         if c.rotation > 0:
             R = rotation_6d_to_matrix(p.rotation)
-            terms["rotation"] = rotation_loss(R, batch["rotation"].to(R.dtype))
+            terms["rotation"] = rotation_loss(R, self._rotation_target(batch).to(R.dtype))
+        if out.log_focal is not None:
+            fx, fy = batch["intrinsics"][:, 0], batch["intrinsics"][:, 1]
+            target = torch.log(0.5 * (fx + fy) * batch["crop"][:, 2] / S).to(out.log_focal.dtype)
+            terms["focal"] = (out.log_focal[:, 0] - target).abs().mean()
         terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
-        return terms, p, crop, out.landmarks
+        return terms, p, crop, out
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
         terms, *_ = self._losses(batch)
@@ -136,7 +194,7 @@ class DAD3DLightning(L.LightningModule):
         return terms["loss"]
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        terms, p, crop, _ = self._losses(batch)
+        terms, p, crop, out = self._losses(batch)
         B = batch["image"].shape[0]
         self.log_dict({f"val/{k}": v for k, v in terms.items()}, batch_size=B, sync_dist=True)
         self.log("val_loss", terms["loss"], prog_bar=True, batch_size=B, sync_dist=True)
@@ -147,8 +205,13 @@ class DAD3DLightning(L.LightningModule):
         bbox = batch["bbox"].to(crop.dtype)
         norm = torch.sqrt(bbox[:, 2] * bbox[:, 3]) * scale
         nme = ((pred_l - gt_l).norm(dim=-1).mean(-1) / norm * 100).mean()
-        R = rotation_6d_to_matrix(p.rotation)
+        R = self.camera_rotation(out, p, batch["crop"], batch["image_size"])
         pose = rotation_frobenius_error(R, batch["rotation"].to(R.dtype)).mean()
+        extra = {}
+        if self.view_frame:
+            Rv = rotation_6d_to_matrix(p.rotation)
+            target = self._rotation_target(batch).to(Rv.dtype)
+            extra["val/pose_error_view"] = rotation_frobenius_error(Rv, target).mean()
         z5 = []
         for b in range(B):
             v = batch["vertices"][b].double()
@@ -161,7 +224,12 @@ class DAD3DLightning(L.LightningModule):
                 )[5]
             )
         self.log_dict(
-            {"val/nme": nme, "val/pose_error": pose, "val/z5_accuracy": float(np.mean(z5))},
+            {
+                "val/nme": nme,
+                "val/pose_error": pose,
+                "val/z5_accuracy": float(np.mean(z5)),
+                **extra,
+            },
             batch_size=B,
             sync_dist=True,
             prog_bar=True,

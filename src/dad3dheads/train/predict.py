@@ -9,7 +9,6 @@ import torch
 
 from ..data.format import atomic_write_bytes, read_split, resolve_root
 from ..data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
-from ..geometry.rotations import rotation_6d_to_matrix
 from ..model import decode
 from .module import DAD3DLightning
 
@@ -72,18 +71,31 @@ def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
 
 @torch.no_grad()
 def predict_dataset(
-    module: DAD3DLightning, root: str | Path, split: str, batch_size: int = 32
+    module: DAD3DLightning,
+    root: str | Path,
+    split: str,
+    batch_size: int = 32,
+    focal: float | None = None,
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
     ``N_landmarks_3d`` are the posed vertices in image pixels (x right, y down)
     with depth in the same units (z away from the camera), the frame the
     benchmark's Z_n expects; Chamfer aligns them by the 7 keypoints.
+    ``rotation_matrix`` is camera-frame (:meth:`DAD3DLightning.camera_rotation`):
+    ``focal`` (image pixels) is the camera's focal length when known, else a
+    view-frame model estimates it. Only the images and boxes are read
+    (``targets=False``): no annotation file is opened.
     """
     dataset_dir = resolve_root(root)
     read_split(dataset_dir, split)  # fail early, with the file named
     ds = DAD3DHeadsDataset(
-        dataset_dir, split, module.assets, image_size=module.cfg.model.image_size, train=False
+        dataset_dir,
+        split,
+        module.assets,
+        image_size=module.cfg.model.image_size,
+        train=False,
+        targets=False,
     )
     loader = torch.utils.data.DataLoader(ds, batch_size=batch_size)
     out: dict[str, Any] = {}
@@ -91,7 +103,7 @@ def predict_dataset(
     for batch in loader:
         res = module.net(batch["image"].contiguous(memory_format=torch.channels_last))
         _, crop, p = decode(res.params, module.spec, module.layer, module.cfg.model.image_size)
-        R = rotation_6d_to_matrix(p.rotation)
+        R = module.camera_rotation(res, p, batch["crop"], batch["image_size"], focal=focal)
         for b, item in enumerate(batch["item_id"]):
             pts, lmk = module.crop_to_image(crop[b], crop_transform_from_tensor(batch["crop"][b]))
             out[item] = {
