@@ -9,12 +9,18 @@
    angle's own pose error (``2 sqrt(2) sin(theta / 2)``) is printed: with
    off-centre heads and wide fields of view it is a floor no crop-only model
    can beat, whatever its training.
+   Printed next: what remains once the ray is known (the viewing-ray
+   correction of ``dad3dheads.geometry.view``, as ``model.rotation_frame:
+   view`` applies it): the error of the ray through the head's anchor with
+   the principal point assumed at the image centre, with the true focal
+   length and with a fixed guess (``--focal-guess``, in image heights).
 2. **Orthographic oracle** (``--oracle N``, first N samples): the best
    weak-perspective camera (rotation, scale, 2D shift) fitted to the GT
    projections of the exact GT mesh (L1 over the head vertices, started at the
    GT rotation, Adam). Its NME is what a perfect weak-perspective model would
    score; its pose error is how far the rotation that best explains the
-   image is from the GT.
+   image is from the GT, first as it is, then taken as a view-frame rotation
+   and composed with the ray.
 """
 
 from __future__ import annotations
@@ -23,26 +29,47 @@ import argparse
 
 import numpy as np
 import torch
+from PIL import Image
 
 from dad3dheads.data.format import read_annotation, read_split, resolve_root
 from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
+from dad3dheads.geometry.projection import MESH_OFFSET, project_to_image
 from dad3dheads.geometry.rotations import rotation_6d_to_matrix, rotation_frobenius_error
+from dad3dheads.geometry.view import intrinsics_from_projection, ray_rotation
 from dad3dheads.headmodel import assets_from_model, load_head_model
 
 
-def off_axis(root, split: str, num_vertices: int) -> None:
-    angles = []
+def off_axis(root, split: str, num_vertices: int, focal_guess: float) -> None:
+    angles, anchors, intr, sizes = [], [], [], []
     for rec in read_split(root, split):
         ann = read_annotation(root / rec.annotation_path, num_vertices)
         centre = ann.model_view[:3, :3] @ ann.vertices.mean(0) + ann.model_view[:3, 3]
         # the graphics camera looks down -z: angle between -z and the ray to the head
         cos = -centre[2] / np.linalg.norm(centre)
         angles.append(np.arccos(np.clip(cos, -1.0, 1.0)))
+        with Image.open(root / rec.img_path) as im:
+            W, H = im.size
+        P, MV = torch.from_numpy(ann.projection), torch.from_numpy(ann.model_view)
+        a, _ = project_to_image(-torch.tensor([MESH_OFFSET], dtype=P.dtype), MV, P, float(H))
+        anchors.append(a[0])
+        intr.append(intrinsics_from_projection(P, float(H)))
+        sizes.append((W, H))
     a = np.array(angles)
     err = 2 * np.sqrt(2) * np.sin(a / 2)
     print(f"{len(a)} samples: off-axis angle mean {np.degrees(a).mean():.2f} deg, "
           f"max {np.degrees(a).max():.1f} deg; its pose error alone: mean {err.mean():.4f}, "
           f"median {np.median(err):.4f}")  # fmt: skip
+    px, k = torch.stack(anchors), torch.stack(intr)
+    wh = torch.tensor(sizes, dtype=k.dtype)
+    exact = ray_rotation(px, k)
+    for label, f in (
+        ("the true focal length", k[:, :2]),
+        (f"a fixed guess of {focal_guess} image heights", focal_guess * wh[:, 1:].expand(-1, 2)),
+    ):
+        guess = torch.cat((f, wh / 2), dim=1)
+        e = rotation_frobenius_error(ray_rotation(px, guess), exact)
+        print(f"viewing-ray correction, principal point at the image centre, {label}: "
+              f"residual pose error mean {e.mean():.4f}, median {e.median():.4f}")  # fmt: skip
 
 
 def oracle(root, split: str, assets, n: int) -> None:
@@ -81,9 +108,14 @@ def oracle(root, split: str, assets, n: int) -> None:
         )
         nme = (lp - lg).norm(dim=-1).mean(-1) / norm * 100
         pose = rotation_frobenius_error(R, Rgt)
+        anchor = torch.stack([it["anchor"] for it in items])
+        k = torch.stack([it["intrinsics"] for it in items])
+        pose_ray = rotation_frobenius_error(ray_rotation(anchor, k) @ R, Rgt)
     print(
         f"orthographic oracle on {N} samples: NME {nme.mean():.3f}, pose error "
-        f"{pose.mean():.4f} (median {pose.median():.4f}), head-vertex L1 {loss.item():.3f} px"
+        f"{pose.mean():.4f} (median {pose.median():.4f}), head-vertex L1 {loss.item():.3f} px; "
+        f"its rotation as a view-frame one (R_ray @ R_fit, true intrinsics): pose error "
+        f"{pose_ray.mean():.4f} (median {pose_ray.median():.4f})"
     )
 
 
@@ -92,10 +124,11 @@ def main() -> None:
     ap.add_argument("--dataset", required=True)
     ap.add_argument("--split", default="test")
     ap.add_argument("--oracle", type=int, default=0, help="also fit the oracle on N samples")
+    ap.add_argument("--focal-guess", type=float, default=1.5, help="in image heights")
     args = ap.parse_args()
     assets = assets_from_model(load_head_model("open"))
     root = resolve_root(args.dataset)
-    off_axis(root, args.split, assets.num_vertices)
+    off_axis(root, args.split, assets.num_vertices, args.focal_guess)
     if args.oracle:
         oracle(root, args.split, assets, args.oracle)
 

@@ -35,6 +35,10 @@ def test_config_yaml_overrides_and_errors(tmp_path):
         load_config(tmp_path / "bad.yaml")
     with pytest.raises(ValueError, match="multiple of 32"):
         load_config(None, ["model.image_size=100"])
+    with pytest.raises(ValueError, match="rotation_frame"):
+        load_config(None, ["model.rotation_frame=world"])
+    with pytest.raises(ValueError, match="heatmap_prior"):
+        load_config(None, ["model.heatmap_prior=2"])
 
 
 def test_configured_learning_rate_is_applied():
@@ -60,13 +64,23 @@ def test_train_predict_score_end_to_end(tmp_path):
         progress=False,
     )
     out = tmp_path / "run"
+    view = ["model.rotation_frame=view", "model.heatmap_prior=0.01"]  # the mobile preset's
     rc = main(
-        ["train", *SMALL, f"data.root={tmp_path / 'd'}", f"trainer.out_dir={out}", "--no-progress"]
+        [
+            "train",
+            *SMALL,
+            *view,
+            f"data.root={tmp_path / 'd'}",
+            f"trainer.out_dir={out}",
+            "--no-progress",
+        ]
     )
     assert rc == 0
     ckpt = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)
     assert ckpt["dad3d"]["head_model"] == "open" and ckpt["dad3d"]["head_model_sha256"]
     assert ckpt["dad3d"]["config"]["model"]["encoder"] == "resnet18"
+    assert ckpt["dad3d"]["config"]["model"]["rotation_frame"] == "view"
+    assert any(k.startswith("net.focal_head.") for k in ckpt["state_dict"])
     assert json.loads((out / "config.json").read_text())["model"]["image_size"] == 64
     sub = tmp_path / "sub.json"
     assert (

@@ -55,6 +55,11 @@ def register(sub: Any) -> None:
         help="--bbox is a face box (as a detector gives; default) or a dataset-style head box",
     )
     p.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
+    p.add_argument(
+        "--flip",
+        action="store_true",
+        help="average each head with its mirror image (more accurate, twice the network time)",
+    )
     p.add_argument("--batch-size", type=int, default=8, help="images per batch")
     p.add_argument("--score-threshold", type=float, default=0.8, help="detector confidence")
     p.add_argument("--no-progress", action="store_true")
@@ -66,6 +71,12 @@ def register(sub: Any) -> None:
     q.add_argument("--split", choices=SPLITS, default="test")
     q.add_argument("--out", type=Path, required=True, help="sub.json or sub.npz")
     q.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
+    q.add_argument(
+        "--flip",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="average each crop with its mirror image (default; --no-flip: one pass)",
+    )
     q.add_argument("--batch-size", type=int, default=32)
     q.set_defaults(func=run_predict_dataset)
 
@@ -127,7 +138,9 @@ def run_predict(args: argparse.Namespace) -> int:
     boxes = [_parse_box(b) for b in args.bbox] if args.bbox else None
     files = collect_images(args.inputs)
     detector = None if boxes else RetinaFaceDetector(score_threshold=args.score_threshold)
-    predictor = Predictor.load(args.checkpoint, detector=detector, focal_length=args.focal)
+    predictor = Predictor.load(
+        args.checkpoint, detector=detector, focal_length=args.focal, flip=args.flip
+    )
     stems = _stems(files)
     failed = 0
     bar = tqdm(total=len(files), unit="img", disable=args.no_progress, desc="predict")
@@ -165,7 +178,9 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
     from ..train.predict import load_checkpoint, predict_dataset, write_submission
 
     module = load_checkpoint(args.checkpoint or default_checkpoint())
-    sub = predict_dataset(module, args.dataset, args.split, args.batch_size, focal=args.focal)
+    sub = predict_dataset(
+        module, args.dataset, args.split, args.batch_size, focal=args.focal, flip=args.flip
+    )
     write_submission(sub, args.out)
     print(f"wrote {args.out} ({len(sub)} predictions)")
     return 0

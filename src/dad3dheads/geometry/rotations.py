@@ -24,6 +24,7 @@ __all__ = [
     "matrix_to_axis_angle",
     "matrix_to_quaternion",
     "matrix_to_rotation_6d",
+    "nearest_rotation",
     "quaternion_to_matrix",
     "rotation_6d_to_matrix",
     "rotation_angle_between",
@@ -73,6 +74,18 @@ def matrix_to_rotation_6d(matrix: Tensor) -> Tensor:
     """
     _check_last(matrix, (3, 3), "matrix")
     return torch.cat((matrix[..., :, 0], matrix[..., :, 1]), dim=-1)
+
+
+def nearest_rotation(matrix: Tensor) -> Tensor:
+    """The rotation closest to ``matrix`` ``(*, 3, 3)`` in Frobenius norm (SVD, det +1).
+
+    Of a sum of rotations this is their chordal mean.
+    """
+    _check_last(matrix, (3, 3), "matrix")
+    U, _, Vh = torch.linalg.svd(matrix)
+    d = torch.sign(torch.linalg.det(U @ Vh))
+    D = torch.diag_embed(torch.stack((torch.ones_like(d), torch.ones_like(d), d), dim=-1))
+    return U @ D @ Vh
 
 
 def _skew(v: Tensor) -> Tensor:

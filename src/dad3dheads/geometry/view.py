@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .rotations import _check_last
+from .rotations import _check_last, _skew
 
 __all__ = ["intrinsics_from_projection", "ray_rotation", "to_camera_frame", "to_view_frame"]
 
@@ -65,16 +65,9 @@ def ray_rotation(pixels: Tensor, intrinsics: Tensor) -> Tensor:
     )
     d = d / d.norm(dim=-1, keepdim=True)
     # Rodrigues for z -> d: v = z x d = (-dy, dx, 0), c = z . d = dz > 0
-    vx, vy, c = -d[..., 1], d[..., 0], d[..., 2]
-    zero = torch.zeros_like(c)
-    K = torch.stack(
-        (
-            torch.stack((zero, zero, vy), -1),
-            torch.stack((zero, zero, -vx), -1),
-            torch.stack((-vy, vx, zero), -1),
-        ),
-        dim=-2,
-    )
+    v = torch.stack((-d[..., 1], d[..., 0], torch.zeros_like(fx)), dim=-1)
+    K = _skew(v)
+    c = d[..., 2]
     eye = torch.eye(3, dtype=d.dtype, device=d.device).expand(K.shape)
     return eye + K + (K @ K) / (1.0 + c)[..., None, None]
 

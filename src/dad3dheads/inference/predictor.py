@@ -148,6 +148,8 @@ class Predictor:
         focal_length: the camera's focal length in image pixels when known
             (view-frame models estimate it otherwise); the principal point is
             taken at the image centre.
+        flip: average each crop's prediction with its mirror image's
+            (test-time augmentation, twice the network time).
     """
 
     def __init__(
@@ -156,6 +158,7 @@ class Predictor:
         detector: Any = None,
         batch_size: int = 16,
         focal_length: float | None = None,
+        flip: bool = False,
     ) -> None:
         if focal_length is not None and not focal_length > 0:
             raise ValueError(
@@ -165,6 +168,7 @@ class Predictor:
         self._detector = detector
         self.batch_size = batch_size
         self.focal_length = focal_length
+        self.flip = flip
         self.size = int(module.cfg.model.image_size)
         a = module.assets
         faces = np.asarray(a.faces)
@@ -252,22 +256,16 @@ class Predictor:
         self, crops: np.ndarray, jobs: Sequence[_Job], sizes: Sequence[tuple[int, int]]
     ) -> list[HeadPrediction]:
         """``(B, S, S, 3)`` crops in [0, 1], their jobs and image sizes -> one prediction each."""
-        from ..model import decode
-
         m = self.module
         x = normalize_images(torch.from_numpy(crops).permute(0, 3, 1, 2))
-        out = m.net(x.contiguous(memory_format=torch.channels_last))
-        v_model, crop_pts, p = decode(out.params, m.spec, m.layer, self.size)
         crop_t = torch.stack([crop_transform_to_tensor(j.transform) for j in jobs])
         size_t = torch.tensor(sizes, dtype=torch.float64)
-        R = m.camera_rotation(out, p, crop_t, size_t, focal=self.focal_length).double()
-        focal: list[float | None]
-        if not m.view_frame:
-            focal = [None] * len(jobs)
-        elif self.focal_length is not None:
-            focal = [float(self.focal_length)] * len(jobs)
-        else:
-            focal = [float(f) for f in m.focal_estimate(out, crop_t)]
+        res = m.infer(x, crop_t, size_t, focal=self.focal_length, flip=self.flip)
+        v_model, crop_pts, p = res.vertices, res.crop_points, res.params
+        R = res.rotation.double()
+        focal: list[float | None] = (
+            [None] * len(jobs) if res.focal is None else [float(f) for f in res.focal]
+        )
         euler = torch.rad2deg(matrix_to_euler(R, EULER_CONVENTION))
         offset = torch.tensor(MESH_OFFSET, dtype=torch.float64)
         flip = GRAPHICS_TO_VISION.to(torch.float64)
@@ -295,7 +293,10 @@ class Predictor:
                     euler_deg=dict(
                         zip(("yaw", "pitch", "roll"), (float(a) for a in euler[b]), strict=True)
                     ),
-                    translation=[float(t) for t in p.translation[b]],
+                    translation=[
+                        *(float(t) for t in res.translation[b]),
+                        float(p.translation[b, 2]),
+                    ],
                     scale=float(p.scale[b, 0]),
                     crop=job.transform,
                     params={

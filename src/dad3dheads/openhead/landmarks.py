@@ -66,13 +66,9 @@ class SurfaceTools:
     @staticmethod
     def _mirror_map(reference: np.ndarray) -> np.ndarray:
         """Vertex -> its mirror-image vertex, found on a symmetric reference mesh."""
-        from scipy.spatial import cKDTree
+        from ..headmodel.symmetry import mirror_map
 
-        tree = cKDTree(reference)
-        mirrored = reference * np.array([-1.0, 1.0, 1.0])
-        dist, idx = tree.query(mirrored)
-        log.info("mirror map: max pair distance %.3g mm", dist.max() * 1e3)
-        return idx
+        return mirror_map(reference)
 
     # -- embeddings ---------------------------------------------------------
     def at_vertex(self, vi: int) -> Point:

@@ -7,6 +7,7 @@ samplers and devices are left to Lightning (DDP through ``trainer.devices`` /
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +19,14 @@ from torch import Tensor
 from ..benchmark.metrics import zn_accuracy
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
 from ..geometry.crop import CropTransform
-from ..geometry.rotations import rotation_6d_to_matrix, rotation_frobenius_error
+from ..geometry.rotations import (
+    nearest_rotation,
+    rotation_6d_to_matrix,
+    rotation_frobenius_error,
+)
 from ..geometry.view import to_camera_frame, to_view_frame
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
+from ..headmodel.symmetry import mirror_map
 from ..losses import (
     awing_loss,
     landmark_loss,
@@ -34,7 +40,30 @@ from ..model.pretrained import load_pretrained_encoder
 from .cache import CachedSplit, augment_batch, normalize_batch
 from .config import ExperimentConfig
 
-__all__ = ["DAD3DDataModule", "DAD3DLightning", "load_assets"]
+__all__ = ["CropInference", "DAD3DDataModule", "DAD3DLightning", "load_assets"]
+
+
+@dataclass
+class CropInference:
+    """:meth:`DAD3DLightning.infer` on a batch of crops.
+
+    Attributes:
+        vertices: ``(B, V, 3)`` model space, shape / expression / jaw only.
+        crop_points: ``(B, V, 3)`` the posed mesh in crop pixels (x, y, depth).
+        params: the unpacked network parameters (of the unflipped crop).
+        rotation_net: ``(B, 3, 3)`` the rotation in the network's frame.
+        rotation: ``(B, 3, 3)`` the camera-frame rotation (the benchmark's).
+        translation: ``(B, 2)`` the weak-perspective translation used.
+        focal: ``(B,)`` image-pixel focal lengths used, ``None`` for camera-frame models.
+    """
+
+    vertices: Tensor
+    crop_points: Tensor
+    params: Any
+    rotation_net: Tensor
+    rotation: Tensor
+    translation: Tensor
+    focal: Tensor | None
 
 
 def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
@@ -94,6 +123,7 @@ class DAD3DLightning(L.LightningModule):
         self.register_buffer("lmk_idx", torch.as_tensor(idx), persistent=False)
         self.register_buffer("lmk_w", torch.as_tensor(w, dtype=torch.float32), persistent=False)
         self.assets = assets
+        self._mirror: Tensor | None = None
 
     def forward(self, image: Tensor) -> Any:
         return self.net(image)
@@ -109,46 +139,84 @@ class DAD3DLightning(L.LightningModule):
 
     def camera_rotation(
         self,
-        out: Any,
-        params: Any,
+        rotation: Tensor,
+        translation: Tensor,
+        log_focal: Tensor | None,
         crop: Tensor,
         image_size: Tensor,
-        focal: Tensor | float | None = None,
-    ) -> Tensor:
-        """The camera-frame rotations ``(B, 3, 3)`` of a batch (what the benchmark scores).
+        focal: float | None = None,
+    ) -> tuple[Tensor, Tensor | None]:
+        """Camera-frame rotations ``(B, 3, 3)`` (what the benchmark scores) and the focal
+        lengths ``(B,)`` used, in image pixels (``None`` for a camera-frame model).
 
-        With ``model.rotation_frame=camera`` that is the network's rotation.
-        With ``view`` it is ``R_ray @ R_view`` (:mod:`dad3dheads.geometry.view`):
-        the ray through the head's anchor (the crop pixel ``(t + 1) / 2 * S``
-        mapped to the image by ``crop`` ``(B, 5)``), the principal point at the
-        centre of ``image_size`` ``(B, 2)`` (W, H), and the focal length
-        ``focal`` in image pixels (a known camera) or else the network's estimate.
+        With ``model.rotation_frame=camera`` the network's ``rotation`` is
+        returned as it is. With ``view`` it is ``R_ray @ R_view``
+        (:mod:`dad3dheads.geometry.view`): the ray through the head's anchor
+        (the crop pixel ``(t + 1) / 2 * S`` of ``translation``, mapped to the
+        image by ``crop`` ``(B, 5)``), the principal point at the centre of
+        ``image_size`` ``(B, 2)`` (W, H), and the focal length ``focal`` (a
+        known camera) or else the network's estimate ``exp(log_focal) * S / crop_scale``.
         """
-        R = rotation_6d_to_matrix(params.rotation)
         if not self.view_frame:
-            return R
-        dt = torch.float64
-        crop, size = crop.to(R.device, dt), image_size.to(R.device, dt)
+            return rotation, None
+        dt, dev = torch.float64, rotation.device
+        crop, size = crop.to(dev, dt), image_size.to(dev, dt)
         S = self.cfg.model.image_size
-        anchor_crop = (params.translation[:, :2].to(dt) + 1.0) / 2.0 * S
+        anchor_crop = (translation[:, :2].to(dt) + 1.0) / 2.0 * S
         anchor = (anchor_crop - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
-        if focal is None:
-            f = torch.exp(out.log_focal[:, 0].to(dt)) * S / crop[:, 2]
+        if focal is not None:
+            f = torch.full((rotation.shape[0],), float(focal), dtype=dt, device=dev)
+        elif log_focal is not None:
+            f = torch.exp(log_focal[:, 0].to(dt)) * S / crop[:, 2]
         else:
-            f = torch.as_tensor(focal, dtype=dt, device=R.device).expand(R.shape[0])
+            raise ValueError("a view-frame model needs a focal length or its focal head")
         K = torch.stack((f, f, size[:, 0] / 2, size[:, 1] / 2), dim=-1)
-        return to_camera_frame(R.to(dt), anchor, K).to(R.dtype)
+        return to_camera_frame(rotation.to(dt), anchor, K).to(rotation.dtype), f
 
-    def focal_estimate(self, out: Any, crop: Tensor) -> Tensor | None:
-        """The estimated focal lengths ``(B,)`` in image pixels (``None`` without the head)."""
-        if out.log_focal is None:
-            return None
+    @property
+    def mirror(self) -> Tensor:
+        """The head model's left/right vertex map (for flip test-time augmentation)."""
+        if self._mirror is None:
+            template = self.layer.v_template.T.double().cpu().numpy()
+            self._mirror = torch.as_tensor(mirror_map(template, tolerance=1e-3))
+        return self._mirror
+
+    @torch.no_grad()
+    def infer(
+        self,
+        images: Tensor,
+        crop: Tensor,
+        image_size: Tensor,
+        focal: float | None = None,
+        flip: bool = False,
+    ) -> CropInference:
+        """Network + head layer on ImageNet-normalised crops ``(B, 3, S, S)``.
+
+        ``crop`` ``(B, 5)`` and ``image_size`` ``(B, 2)`` place each crop in its
+        image (for the viewing-ray correction). ``flip``: also run the mirrored
+        crops and average (crop points through the mirror map, rotations by
+        their chordal mean, translation and log focal length): test-time
+        augmentation at twice the network cost.
+        """
         S = self.cfg.model.image_size
-        return (
-            torch.exp(out.log_focal[:, 0].double())
-            * S
-            / crop[:, 2].double().to(out.log_focal.device)
-        )
+        x = images.contiguous(memory_format=torch.channels_last)
+        out = self.net(x)
+        v_model, crop_pts, p = decode(out.params, self.spec, self.layer, S)
+        R = rotation_6d_to_matrix(p.rotation)
+        t, log_f = p.translation[:, :2], out.log_focal
+        if flip:
+            out2 = self.net(x.flip(-1))
+            _, crop2, p2 = decode(out2.params, self.spec, self.layer, S)
+            back = crop2[:, self.mirror.to(crop2.device)]
+            back[..., 0] = S - back[..., 0]
+            crop_pts = (crop_pts + back) / 2
+            M = torch.diag(torch.tensor([-1.0, 1.0, 1.0], dtype=R.dtype, device=R.device))
+            R = nearest_rotation(R + M @ rotation_6d_to_matrix(p2.rotation) @ M)
+            t = (t + p2.translation[:, :2] * M.diagonal()[:2]) / 2
+            if log_f is not None and out2.log_focal is not None:
+                log_f = (log_f + out2.log_focal) / 2
+        R_cam, f = self.camera_rotation(R, t, log_f, crop, image_size, focal=focal)
+        return CropInference(v_model, crop_pts, p, R, R_cam, t, f)
 
     def _rotation_target(self, batch: dict[str, Any]) -> Tensor:
         """GT rotation in the network's frame (camera, or the viewing ray's)."""
@@ -205,7 +273,13 @@ class DAD3DLightning(L.LightningModule):
         bbox = batch["bbox"].to(crop.dtype)
         norm = torch.sqrt(bbox[:, 2] * bbox[:, 3]) * scale
         nme = ((pred_l - gt_l).norm(dim=-1).mean(-1) / norm * 100).mean()
-        R = self.camera_rotation(out, p, batch["crop"], batch["image_size"])
+        R, _ = self.camera_rotation(
+            rotation_6d_to_matrix(p.rotation),
+            p.translation,
+            out.log_focal,
+            batch["crop"],
+            batch["image_size"],
+        )
         pose = rotation_frobenius_error(R, batch["rotation"].to(R.dtype)).mean()
         extra = {}
         if self.view_frame:

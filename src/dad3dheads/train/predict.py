@@ -9,7 +9,6 @@ import torch
 
 from ..data.format import atomic_write_bytes, read_split, resolve_root
 from ..data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
-from ..model import decode
 from .module import DAD3DLightning
 
 __all__ = ["export_model", "load_checkpoint", "predict_dataset", "write_submission"]
@@ -76,6 +75,7 @@ def predict_dataset(
     split: str,
     batch_size: int = 32,
     focal: float | None = None,
+    flip: bool = False,
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
@@ -85,7 +85,8 @@ def predict_dataset(
     ``rotation_matrix`` is camera-frame (:meth:`DAD3DLightning.camera_rotation`):
     ``focal`` (image pixels) is the camera's focal length when known, else a
     view-frame model estimates it. Only the images and boxes are read
-    (``targets=False``): no annotation file is opened.
+    (``targets=False``): no annotation file is opened. ``flip``: average
+    with the mirrored crop (:meth:`DAD3DLightning.infer`).
     """
     dataset_dir = resolve_root(root)
     read_split(dataset_dir, split)  # fail early, with the file named
@@ -101,16 +102,22 @@ def predict_dataset(
     out: dict[str, Any] = {}
     kp7 = [36, 39, 42, 45, 33, 48, 54]
     for batch in loader:
-        res = module.net(batch["image"].contiguous(memory_format=torch.channels_last))
-        _, crop, p = decode(res.params, module.spec, module.layer, module.cfg.model.image_size)
-        R = module.camera_rotation(res, p, batch["crop"], batch["image_size"], focal=focal)
+        res = module.infer(
+            batch["image"],
+            batch["crop"],
+            batch["image_size"],
+            focal=focal,
+            flip=flip,
+        )
         for b, item in enumerate(batch["item_id"]):
-            pts, lmk = module.crop_to_image(crop[b], crop_transform_from_tensor(batch["crop"][b]))
+            pts, lmk = module.crop_to_image(
+                res.crop_points[b], crop_transform_from_tensor(batch["crop"][b])
+            )
             out[item] = {
                 "68_landmarks_2d": lmk[:, :2].numpy().round(3).tolist(),
                 "N_landmarks_3d": pts.numpy().round(3).tolist(),
                 "7_landmarks_3d": lmk[kp7].numpy().round(3).tolist(),
-                "rotation_matrix": R[b].double().numpy().round(7).tolist(),
+                "rotation_matrix": res.rotation[b].double().numpy().round(7).tolist(),
             }
     return out
 

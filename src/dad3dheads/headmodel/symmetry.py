@@ -1,0 +1,34 @@
+"""Left / right vertex correspondence of a symmetric head mesh."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = ["mirror_map"]
+
+
+def mirror_map(reference: np.ndarray, tolerance: float | None = None) -> np.ndarray:
+    """Vertex ``i`` -> the vertex at its mirror image ``(-x, y, z)`` on ``reference`` ``(V, 3)``.
+
+    ``reference`` must be symmetric about ``x = 0`` (the open model's template
+    is, exactly; FLAME's to within a fraction of a millimetre). With
+    ``tolerance`` (same units) a mesh whose mirror pairs are farther apart is
+    refused with a ``ValueError``.
+    """
+    from scipy.spatial import cKDTree
+
+    ref = np.asarray(reference, dtype=np.float64)
+    if ref.ndim != 2 or ref.shape[1] != 3:
+        raise ValueError(f"expected (V, 3) vertices, got shape {ref.shape}")
+    dist, idx = cKDTree(ref).query(ref * np.array([-1.0, 1.0, 1.0]))
+    log.info("mirror map: max pair distance %.3g (mesh units)", dist.max())
+    if tolerance is not None and dist.max() > tolerance:
+        raise ValueError(
+            f"the mesh is not left/right symmetric: a vertex's mirror image is {dist.max():.3g} "
+            f"from the nearest vertex (tolerance {tolerance:g})"
+        )
+    return idx.astype(np.int64)

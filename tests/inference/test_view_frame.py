@@ -1,0 +1,118 @@
+"""The viewing-ray correction end to end: GT-consistent outputs give the GT camera rotation."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dad3dheads.cli.main import main
+from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
+from dad3dheads.geometry.rotations import rotation_frobenius_error
+from dad3dheads.geometry.view import ray_rotation, to_view_frame
+from dad3dheads.inference import Predictor
+from dad3dheads.train.predict import load_checkpoint
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory):
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    root = tmp_path_factory.mktemp("view") / "d"
+    synthesize(root, {"test": 4}, SynthConfig(width=160, height=120, antialias=1), progress=False)
+    return root
+
+
+def test_camera_rotation_of_gt_view_outputs_is_the_gt_rotation(tiny_view_checkpoint, synth_root):
+    """Rotation = GT view-frame rotation, translation = GT anchor, log focal = GT: the
+    module's camera rotation must then be the dataset's rotation (up to the principal
+    point, which the module takes at the image centre: checked against GT intrinsics)."""
+    m = load_checkpoint(tiny_view_checkpoint)
+    S = m.cfg.model.image_size
+    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
+    b = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
+    Rv = m._rotation_target(b)
+    crop = b["crop"]
+    anchor_crop = (b["anchor"] - crop[:, 0:2]) * crop[:, 2:3] + crop[:, 3:5]
+    f = b["intrinsics"][:, 0]
+    log_focal = torch.log(f * crop[:, 2] / S)[:, None]
+    R, f_used = m.camera_rotation(Rv, anchor_crop / S * 2 - 1, log_focal, crop, b["image_size"])
+    # the same composition with the GT principal point reproduces the GT exactly
+    k = b["intrinsics"].clone()
+    k[:, 1] = k[:, 0]  # the synthetic camera has fx == fy
+    exact = ray_rotation(b["anchor"], k) @ Rv
+    assert rotation_frobenius_error(exact, b["rotation"].double()).max() < 1e-6
+    # the image-centre principal point costs little (the synthesiser jitters it by ~1 %)
+    assert rotation_frobenius_error(R, b["rotation"].double()).max() < 0.05
+    assert torch.allclose(f_used, f)
+    # and a camera-frame model would be off by the whole off-axis angle
+    assert rotation_frobenius_error(Rv, b["rotation"].double()).mean() > 0.02
+
+
+def test_predictor_reports_the_focal_length_and_uses_a_given_one(tiny_view_checkpoint, synth_root):
+    from PIL import Image
+
+    ds = DAD3DHeadsDataset(synth_root, "test", load_checkpoint(tiny_view_checkpoint).assets)
+    rec = ds.records[0]
+    image = np.asarray(Image.open(ds.dataset_dir / rec.img_path).convert("RGB"))
+    est = Predictor.load(tiny_view_checkpoint).predict(image, [rec.bbox], box_kind="head")
+    given = Predictor.load(tiny_view_checkpoint, focal_length=400.0).predict(
+        image, [rec.bbox], box_kind="head"
+    )
+    (h_est,), (h_giv,) = est.heads, given.heads
+    assert h_est.focal_length > 0 and h_giv.focal_length == 400.0
+    # the same network output; only the viewing-ray correction differs
+    np.testing.assert_allclose(h_est.vertices, h_giv.vertices)
+    t = torch.tensor([h_giv.translation[:2]], dtype=torch.float64)
+    anchor = h_giv.crop.invert((t + 1) / 2 * 64)[0]  # the head's anchor in image pixels
+
+    def view(h):
+        k = torch.tensor([h.focal_length, h.focal_length, 80.0, 60.0], dtype=torch.float64)
+        return to_view_frame(torch.from_numpy(h.rotation_matrix), anchor, k)
+
+    R_view, R_est_view = view(h_giv), view(h_est)
+    np.testing.assert_allclose(R_view.numpy(), R_est_view.numpy(), atol=1e-5)
+    assert h_est.to_json()["focal_length"] == round(h_est.focal_length, 2)
+    with pytest.raises(ValueError, match="focal_length"):
+        Predictor.load(tiny_view_checkpoint, focal_length=-1.0)
+
+
+def test_predict_dataset_focal_option(tiny_view_checkpoint, synth_root, tmp_path, capsys):
+    args = ["predict-dataset", "--checkpoint", str(tiny_view_checkpoint), "--dataset"]
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert main([*args, str(synth_root), "--split", "test", "--out", str(a)]) == 0
+    assert main([*args, str(synth_root), "--split", "test", "--out", str(b), "--focal", "90"]) == 0
+    ea, eb = json.loads(a.read_text()), json.loads(b.read_text())
+    k = next(iter(ea))
+    assert ea[k]["68_landmarks_2d"] == eb[k]["68_landmarks_2d"]
+    assert ea[k]["rotation_matrix"] != eb[k]["rotation_matrix"]
+    with pytest.raises(SystemExit):
+        main([*args, str(synth_root), "--out", str(b), "--focal", "-3"])
+    assert "must be positive" in capsys.readouterr().err
+
+
+def test_flip_averaging_is_exact_for_a_mirror_symmetric_network(tiny_view_checkpoint, synth_root):
+    """The mirror map and the un-flipping: on a crop and its mirror image, the
+    flip-averaged prediction of one is the mirror of the other's."""
+    m = load_checkpoint(tiny_view_checkpoint)
+    S = m.cfg.model.image_size
+    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
+    b = torch.utils.data.default_collate([ds[0]])
+    mirrored = b["image"].flip(-1)
+    crop = b["crop"]
+    size = b["image_size"]
+    one = m.infer(b["image"], crop, size, flip=True)
+    two = m.infer(mirrored, crop, size, flip=True)
+    back = two.crop_points[:, m.mirror]
+    back[..., 0] = S - back[..., 0]
+    torch.testing.assert_close(one.crop_points, back, atol=1e-3, rtol=0)
+    M = torch.diag(torch.tensor([-1.0, 1.0, 1.0]))
+    torch.testing.assert_close(one.rotation_net, M @ two.rotation_net @ M, atol=1e-5, rtol=0)
+    # the mirror map is an involution pairing vertices at mirror positions (within 1 mm)
+    mm = m.mirror
+    assert torch.equal(mm[mm], torch.arange(len(mm)))
+    t = m.layer.v_template.T
+    torch.testing.assert_close(t[mm] * torch.tensor([-1.0, 1.0, 1.0]), t, atol=1e-3, rtol=0)
+    # without flip, the network's own output
+    plain = m.infer(b["image"], crop, size)
+    assert not torch.allclose(plain.crop_points, one.crop_points)
