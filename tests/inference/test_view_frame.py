@@ -116,3 +116,19 @@ def test_flip_averaging_is_exact_for_a_mirror_symmetric_network(tiny_view_checkp
     # without flip, the network's own output
     plain = m.infer(b["image"], crop, size)
     assert not torch.allclose(plain.crop_points, one.crop_points)
+
+
+def test_landmark_sources_and_their_mirror_map(tiny_view_checkpoint, synth_root):
+    m = load_checkpoint(tiny_view_checkpoint)
+    S = m.cfg.model.image_size
+    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
+    b = torch.utils.data.default_collate([ds[0], ds[1]])
+    args = (b["image"], b["crop"], b["image_size"])
+    mesh, head, fused = (m.infer(*args, landmarks=k).landmarks for k in ("mesh", "head", "fused"))
+    torch.testing.assert_close(fused, (mesh + head) / 2)
+    torch.testing.assert_close(mesh, m.landmarks68(m.infer(*args).crop_points[..., :2]))
+    # the iBUG 68 left/right pairs: jaw 0<->16, brows 17<->26, eyes 36<->45, mouth 48<->54
+    lm = m.landmark_mirror.tolist()
+    assert lm[0] == 16 and lm[17] == 26 and lm[36] == 45 and lm[48] == 54 and lm[30] == 30
+    with pytest.raises(ValueError, match="landmarks must be one of"):
+        m.infer(*args, landmarks="heatmap")

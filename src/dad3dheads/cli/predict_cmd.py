@@ -77,6 +77,12 @@ def register(sub: Any) -> None:
         default=True,
         help="average each crop with its mirror image (default; --no-flip: one pass)",
     )
+    q.add_argument(
+        "--landmarks",
+        choices=("fused", "mesh", "head"),
+        default="fused",
+        help="68_landmarks_2d from the mesh, the landmark head, or their mean (default)",
+    )
     q.add_argument("--batch-size", type=int, default=32)
     q.set_defaults(func=run_predict_dataset)
 
@@ -179,7 +185,13 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
 
     module = load_checkpoint(args.checkpoint or default_checkpoint())
     sub = predict_dataset(
-        module, args.dataset, args.split, args.batch_size, focal=args.focal, flip=args.flip
+        module,
+        args.dataset,
+        args.split,
+        args.batch_size,
+        focal=args.focal,
+        flip=args.flip,
+        landmarks=args.landmarks,
     )
     write_submission(sub, args.out)
     print(f"wrote {args.out} ({len(sub)} predictions)")

@@ -48,7 +48,9 @@ class HeadPrediction:
         score: the detector's confidence (1.0 for a given box).
         head_box: the head box the crop was made from.
         landmarks_68, landmarks_191, landmarks_445: ``(N, 2)`` (``None`` when
-            the head model has no such set).
+            the head model has no such set). The 68 are the mean of the
+            mesh's and the landmark head's (``Predictor(landmarks=...)``); the
+            others come from the mesh.
         vertices: ``(V, 3)`` posed mesh, x / y in image pixels, z the depth
             in pixel units (larger is farther), the benchmark's frame.
         mesh_vertices: ``(V, 3)`` the posed mesh in head-model units in the
@@ -150,6 +152,8 @@ class Predictor:
             taken at the image centre.
         flip: average each crop's prediction with its mirror image's
             (test-time augmentation, twice the network time).
+        landmarks: the 68 landmarks' source, ``fused`` (default), ``mesh`` or
+            ``head`` (:meth:`~dad3dheads.train.DAD3DLightning.infer`).
     """
 
     def __init__(
@@ -159,16 +163,22 @@ class Predictor:
         batch_size: int = 16,
         focal_length: float | None = None,
         flip: bool = False,
+        landmarks: str = "fused",
     ) -> None:
         if focal_length is not None and not focal_length > 0:
             raise ValueError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
             )
+        from ..train.module import LANDMARK_SOURCES
+
+        if landmarks not in LANDMARK_SOURCES:
+            raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         self.module = module.eval()
         self._detector = detector
         self.batch_size = batch_size
         self.focal_length = focal_length
         self.flip = flip
+        self.landmarks = landmarks
         self.size = int(module.cfg.model.image_size)
         a = module.assets
         faces = np.asarray(a.faces)
@@ -260,7 +270,9 @@ class Predictor:
         x = normalize_images(torch.from_numpy(crops).permute(0, 3, 1, 2))
         crop_t = torch.stack([crop_transform_to_tensor(j.transform) for j in jobs])
         size_t = torch.tensor(sizes, dtype=torch.float64)
-        res = m.infer(x, crop_t, size_t, focal=self.focal_length, flip=self.flip)
+        res = m.infer(
+            x, crop_t, size_t, focal=self.focal_length, flip=self.flip, landmarks=self.landmarks
+        )
         v_model, crop_pts, p = res.vertices, res.crop_points, res.params
         R = res.rotation.double()
         focal: list[float | None] = (
@@ -271,7 +283,7 @@ class Predictor:
         flip = GRAPHICS_TO_VISION.to(torch.float64)
         heads = []
         for b, job in enumerate(jobs):
-            pts, lmk68 = m.crop_to_image(crop_pts[b], job.transform)
+            pts, _ = m.crop_to_image(crop_pts[b], job.transform)
             posed = (v_model[b].double() + offset) @ R[b].T
             mesh = posed @ flip.T  # vision -> graphics frame (x right, y up, z to the viewer)
             sets = {
@@ -283,7 +295,7 @@ class Predictor:
                     bbox=job.detection.bbox,
                     score=job.detection.score,
                     head_box=job.head_box,
-                    landmarks_68=lmk68[:, :2].numpy(),
+                    landmarks_68=job.transform.invert(res.landmarks[b].double()).numpy(),
                     landmarks_191=sets["191"],
                     landmarks_445=sets["445"],
                     vertices=pts.numpy(),

@@ -40,7 +40,10 @@ from ..model.pretrained import load_pretrained_encoder
 from .cache import CachedSplit, augment_batch, normalize_batch
 from .config import ExperimentConfig
 
-__all__ = ["CropInference", "DAD3DDataModule", "DAD3DLightning", "load_assets"]
+#: where :meth:`DAD3DLightning.infer` takes the 68 landmarks from
+LANDMARK_SOURCES = ("fused", "mesh", "head")
+
+__all__ = ["LANDMARK_SOURCES", "CropInference", "DAD3DDataModule", "DAD3DLightning", "load_assets"]
 
 
 @dataclass
@@ -55,10 +58,14 @@ class CropInference:
         rotation: ``(B, 3, 3)`` the camera-frame rotation (the benchmark's).
         translation: ``(B, 2)`` the weak-perspective translation used.
         focal: ``(B,)`` image-pixel focal lengths used, ``None`` for camera-frame models.
+        landmarks: ``(B, 68, 2)`` crop pixels, from the source asked for
+            (``mesh``: the decoded mesh's 68; ``head``: the landmark head's;
+            ``fused``: their mean).
     """
 
     vertices: Tensor
     crop_points: Tensor
+    landmarks: Tensor
     params: Any
     rotation_net: Tensor
     rotation: Tensor
@@ -124,6 +131,7 @@ class DAD3DLightning(L.LightningModule):
         self.register_buffer("lmk_w", torch.as_tensor(w, dtype=torch.float32), persistent=False)
         self.assets = assets
         self._mirror: Tensor | None = None
+        self._landmark_mirror: Tensor | None = None
 
     def forward(self, image: Tensor) -> Any:
         return self.net(image)
@@ -181,6 +189,15 @@ class DAD3DLightning(L.LightningModule):
             self._mirror = torch.as_tensor(mirror_map(template, tolerance=1e-3))
         return self._mirror
 
+    @property
+    def landmark_mirror(self) -> Tensor:
+        """68-landmark index -> its mirror-image landmark (from the template's landmarks)."""
+        if self._landmark_mirror is None:
+            template = self.layer.v_template.T[None].float().cpu()
+            lmk = self.landmarks68(template.to(self.lmk_w.device))[0].double().cpu().numpy()
+            self._landmark_mirror = torch.as_tensor(mirror_map(lmk, tolerance=2e-3))
+        return self._landmark_mirror
+
     @torch.no_grad()
     def infer(
         self,
@@ -189,6 +206,7 @@ class DAD3DLightning(L.LightningModule):
         image_size: Tensor,
         focal: float | None = None,
         flip: bool = False,
+        landmarks: str = "fused",
     ) -> CropInference:
         """Network + head layer on ImageNet-normalised crops ``(B, 3, S, S)``.
 
@@ -196,14 +214,18 @@ class DAD3DLightning(L.LightningModule):
         image (for the viewing-ray correction). ``flip``: also run the mirrored
         crops and average (crop points through the mirror map, rotations by
         their chordal mean, translation and log focal length): test-time
-        augmentation at twice the network cost.
+        augmentation at twice the network cost. ``landmarks``: ``mesh``,
+        ``head`` or ``fused`` (:class:`CropInference`).
         """
+        if landmarks not in LANDMARK_SOURCES:
+            raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         S = self.cfg.model.image_size
         x = images.contiguous(memory_format=torch.channels_last)
         out = self.net(x)
         v_model, crop_pts, p = decode(out.params, self.spec, self.layer, S)
         R = rotation_6d_to_matrix(p.rotation)
         t, log_f = p.translation[:, :2], out.log_focal
+        head = out.landmarks * S
         if flip:
             out2 = self.net(x.flip(-1))
             _, crop2, p2 = decode(out2.params, self.spec, self.layer, S)
@@ -215,8 +237,13 @@ class DAD3DLightning(L.LightningModule):
             t = (t + p2.translation[:, :2] * M.diagonal()[:2]) / 2
             if log_f is not None and out2.log_focal is not None:
                 log_f = (log_f + out2.log_focal) / 2
+            head2 = out2.landmarks[:, self.landmark_mirror.to(head.device)] * S
+            head2[..., 0] = S - head2[..., 0]
+            head = (head + head2) / 2
+        mesh = self.landmarks68(crop_pts[..., :2])
+        lmk = {"mesh": mesh, "head": head, "fused": (mesh + head) / 2}[landmarks]
         R_cam, f = self.camera_rotation(R, t, log_f, crop, image_size, focal=focal)
-        return CropInference(v_model, crop_pts, p, R, R_cam, t, f)
+        return CropInference(v_model, crop_pts, lmk, p, R, R_cam, t, f)
 
     def _rotation_target(self, batch: dict[str, Any]) -> Tensor:
         """GT rotation in the network's frame (camera, or the viewing ray's)."""

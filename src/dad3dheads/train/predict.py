@@ -76,6 +76,7 @@ def predict_dataset(
     batch_size: int = 32,
     focal: float | None = None,
     flip: bool = False,
+    landmarks: str = "fused",
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
@@ -86,7 +87,8 @@ def predict_dataset(
     ``focal`` (image pixels) is the camera's focal length when known, else a
     view-frame model estimates it. Only the images and boxes are read
     (``targets=False``): no annotation file is opened. ``flip``: average
-    with the mirrored crop (:meth:`DAD3DLightning.infer`).
+    with the mirrored crop; ``landmarks``: the source of ``68_landmarks_2d``
+    (:meth:`DAD3DLightning.infer`; the 3D points always come from the mesh).
     """
     dataset_dir = resolve_root(root)
     read_split(dataset_dir, split)  # fail early, with the file named
@@ -108,13 +110,14 @@ def predict_dataset(
             batch["image_size"],
             focal=focal,
             flip=flip,
+            landmarks=landmarks,
         )
         for b, item in enumerate(batch["item_id"]):
-            pts, lmk = module.crop_to_image(
-                res.crop_points[b], crop_transform_from_tensor(batch["crop"][b])
-            )
+            T = crop_transform_from_tensor(batch["crop"][b])
+            pts, lmk = module.crop_to_image(res.crop_points[b], T)
+            lmk2d = T.invert(res.landmarks[b].double())
             out[item] = {
-                "68_landmarks_2d": lmk[:, :2].numpy().round(3).tolist(),
+                "68_landmarks_2d": lmk2d.numpy().round(3).tolist(),
                 "N_landmarks_3d": pts.numpy().round(3).tolist(),
                 "7_landmarks_3d": lmk[kp7].numpy().round(3).tolist(),
                 "rotation_matrix": res.rotation[b].double().numpy().round(7).tolist(),
