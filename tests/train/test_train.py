@@ -64,7 +64,8 @@ def test_train_predict_score_end_to_end(tmp_path):
         progress=False,
     )
     out = tmp_path / "run"
-    view = ["model.rotation_frame=view", "model.heatmap_prior=0.01"]  # the mobile preset's
+    # the mobile preset's options
+    view = ["model.rotation_frame=view", "model.heatmap_prior=0.01", "loss.mesh_landmarks=0.1"]
     rc = main(
         [
             "train",
@@ -81,6 +82,10 @@ def test_train_predict_score_end_to_end(tmp_path):
     assert ckpt["dad3d"]["config"]["model"]["encoder"] == "resnet18"
     assert ckpt["dad3d"]["config"]["model"]["rotation_frame"] == "view"
     assert any(k.startswith("net.focal_head.") for k in ckpt["state_dict"])
+    (log,) = out.glob("logs/*/metrics.csv")
+    header = log.read_text().splitlines()[0].split(",")
+    for term in ("train/focal", "train/mesh_landmarks", "val/pose_error_view", "val/pose_error"):
+        assert term in header
     assert json.loads((out / "config.json").read_text())["model"]["image_size"] == 64
     sub = tmp_path / "sub.json"
     assert (

@@ -66,6 +66,9 @@ class LossConfig:
     heatmap: float = 1.0
     rotation: float = 0.0  # not in the paper: ||R_pred - R_gt||_F (losses.rotation_loss)
     focal: float = 1.0  # model.rotation_frame=view only: L1 of the log focal length
+    # not in the paper: L1 (crop pixels) of the decoded mesh's 68 landmarks, the
+    # points the NME scores (reprojection covers all head vertices evenly)
+    mesh_landmarks: float = 0.0
     heatmap_loss: str = "soft_iou"  # or "awing"
     smooth_reprojection: bool = False
 

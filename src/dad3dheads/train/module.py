@@ -19,6 +19,7 @@ from torch import Tensor
 from ..benchmark.metrics import zn_accuracy
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
 from ..geometry.crop import CropTransform
+from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
 from ..geometry.rotations import (
     nearest_rotation,
     rotation_6d_to_matrix,
@@ -212,8 +213,9 @@ class DAD3DLightning(L.LightningModule):
 
         ``crop`` ``(B, 5)`` and ``image_size`` ``(B, 2)`` place each crop in its
         image (for the viewing-ray correction). ``flip``: also run the mirrored
-        crops and average (crop points through the mirror map, rotations by
-        their chordal mean, translation and log focal length): test-time
+        crops and average: model-space shapes through the mirror map, rotations
+        by their chordal mean, scale, translation, log focal length and the
+        landmark head's points (through the 68-landmark mirror map); test-time
         augmentation at twice the network cost. ``landmarks``: ``mesh``,
         ``head`` or ``fused`` (:class:`CropInference`).
         """
@@ -228,13 +230,20 @@ class DAD3DLightning(L.LightningModule):
         head = out.landmarks * S
         if flip:
             out2 = self.net(x.flip(-1))
-            _, crop2, p2 = decode(out2.params, self.spec, self.layer, S)
-            back = crop2[:, self.mirror.to(crop2.device)]
-            back[..., 0] = S - back[..., 0]
-            crop_pts = (crop_pts + back) / 2
+            v2, _, p2 = decode(out2.params, self.spec, self.layer, S)
+            mm = self.mirror.to(v2.device)
             M = torch.diag(torch.tensor([-1.0, 1.0, 1.0], dtype=R.dtype, device=R.device))
             R = nearest_rotation(R + M @ rotation_6d_to_matrix(p2.rotation) @ M)
             t = (t + p2.translation[:, :2] * M.diagonal()[:2]) / 2
+            # the shapes are averaged in model space (the mirrored one through the
+            # mirror map), then posed by the averaged camera: averaging posed points
+            # instead blends two poses, which raised Chamfer on atypical poses of
+            # the fresh split from 3.53 to 4.82 (docs/results.md)
+            v_model = (v_model + v2[:, mm] * M.diagonal()) / 2
+            offset = torch.tensor(MESH_OFFSET, dtype=v_model.dtype, device=v_model.device)
+            crop_pts = weak_perspective_to_crop(
+                (v_model + offset) @ R.transpose(-1, -2), (p.scale + p2.scale) / 2, t, S
+            )
             if log_f is not None and out2.log_focal is not None:
                 log_f = (log_f + out2.log_focal) / 2
             head2 = out2.landmarks[:, self.landmark_mirror.to(head.device)] * S
@@ -268,6 +277,10 @@ class DAD3DLightning(L.LightningModule):
             ),
             "heatmap": heat(out.heatmaps, batch["heatmaps"]),
         }
+        if c.mesh_landmarks > 0:  # the benchmark's 68 points of the decoded mesh, crop pixels
+            terms["mesh_landmarks"] = torch.nn.functional.l1_loss(
+                self.landmarks68(crop[..., :2]), batch["landmarks_crop"].to(crop.dtype)
+            )
         if c.rotation > 0:
             R = rotation_6d_to_matrix(p.rotation)
             terms["rotation"] = rotation_loss(R, self._rotation_target(batch).to(R.dtype))
