@@ -57,8 +57,10 @@ def register(sub: Any) -> None:
     p.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
     p.add_argument(
         "--flip",
-        action="store_true",
-        help="average each head with its mirror image (more accurate, twice the network time)",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="average each head with its mirror image (default; --no-flip halves the "
+        "network time)",
     )
     p.add_argument("--batch-size", type=int, default=8, help="images per batch")
     p.add_argument("--score-threshold", type=float, default=0.8, help="detector confidence")

@@ -151,7 +151,7 @@ class Predictor:
             (view-frame models estimate it otherwise); the principal point is
             taken at the image centre.
         flip: average each crop's prediction with its mirror image's
-            (test-time augmentation, twice the network time).
+            (test-time augmentation, twice the network time; default on).
         landmarks: the 68 landmarks' source, ``fused`` (default), ``mesh`` or
             ``head`` (:meth:`~dad3dheads.train.DAD3DLightning.infer`).
     """
@@ -162,7 +162,7 @@ class Predictor:
         detector: Any = None,
         batch_size: int = 16,
         focal_length: float | None = None,
-        flip: bool = False,
+        flip: bool = True,
         landmarks: str = "fused",
     ) -> None:
         if focal_length is not None and not focal_length > 0:

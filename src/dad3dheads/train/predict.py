@@ -75,7 +75,7 @@ def predict_dataset(
     split: str,
     batch_size: int = 32,
     focal: float | None = None,
-    flip: bool = False,
+    flip: bool = True,
     landmarks: str = "fused",
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
