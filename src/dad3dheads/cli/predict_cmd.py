@@ -59,8 +59,7 @@ def register(sub: Any) -> None:
         "--flip",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="average each head with its mirror image (default; --no-flip halves the "
-        "network time)",
+        help="average each head with its mirror image (default; --no-flip halves the network time)",
     )
     p.add_argument("--batch-size", type=int, default=8, help="images per batch")
     p.add_argument("--score-threshold", type=float, default=0.8, help="detector confidence")
