@@ -103,13 +103,13 @@ def test_flip_averaging_is_exact_for_a_mirror_symmetric_network(tiny_view_checkp
     size = b["image_size"]
     one = m.infer(b["image"], crop, size, flip=True)
     two = m.infer(mirrored, crop, size, flip=True)
-    back = two.crop_points[:, m.mirror]
+    mm, _ = m.flip_maps()
+    back = two.crop_points[:, mm]
     back[..., 0] = S - back[..., 0]
     torch.testing.assert_close(one.crop_points, back, atol=1e-3, rtol=0)
     M = torch.diag(torch.tensor([-1.0, 1.0, 1.0]))
     torch.testing.assert_close(one.rotation_net, M @ two.rotation_net @ M, atol=1e-5, rtol=0)
     # the mirror map is an involution pairing vertices at mirror positions (within 1 mm)
-    mm = m.mirror
     assert torch.equal(mm[mm], torch.arange(len(mm)))
     t = m.layer.v_template.T
     torch.testing.assert_close(t[mm] * torch.tensor([-1.0, 1.0, 1.0]), t, atol=1e-3, rtol=0)
@@ -128,7 +128,29 @@ def test_landmark_sources_and_their_mirror_map(tiny_view_checkpoint, synth_root)
     torch.testing.assert_close(fused, (mesh + head) / 2)
     torch.testing.assert_close(mesh, m.landmarks68(m.infer(*args).crop_points[..., :2]))
     # the iBUG 68 left/right pairs: jaw 0<->16, brows 17<->26, eyes 36<->45, mouth 48<->54
-    lm = m.landmark_mirror.tolist()
+    lm = m.flip_maps()[1].tolist()
     assert lm[0] == 16 and lm[17] == 26 and lm[36] == 45 and lm[48] == 54 and lm[30] == 30
     with pytest.raises(ValueError, match="landmarks must be one of"):
         m.infer(*args, landmarks="heatmap")
+
+
+def test_flip_falls_back_to_one_pass_for_an_asymmetric_template(
+    tiny_view_checkpoint, synth_root, caplog
+):
+    m = load_checkpoint(tiny_view_checkpoint)
+    S = m.cfg.model.image_size
+    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
+    b = torch.utils.data.default_collate([ds[0]])
+    with torch.no_grad():
+        m.layer.v_template[0, :50] += 0.02  # 2 cm: no longer left/right symmetric
+    with caplog.at_level("WARNING"):
+        flipped = m.infer(b["image"], b["crop"], b["image_size"], flip=True)
+    assert "flip averaging is off" in caplog.text and m.flip_maps() is None
+    plain = m.infer(b["image"], b["crop"], b["image_size"], flip=False)
+    torch.testing.assert_close(flipped.crop_points, plain.crop_points)
+
+
+def test_a_focal_length_for_a_camera_frame_model_is_reported_unused(tiny_checkpoint, caplog):
+    with caplog.at_level("WARNING"):
+        p = Predictor.load(tiny_checkpoint, focal_length=500.0)
+    assert "focal_length is unused" in caplog.text and not p.module.view_frame

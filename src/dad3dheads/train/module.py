@@ -7,6 +7,7 @@ samplers and devices are left to Lightning (DDP through ``trainer.devices`` /
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,8 @@ from ..model import DAD3DNet, ParameterSpec, decode
 from ..model.pretrained import load_pretrained_encoder
 from .cache import CachedSplit, augment_batch, normalize_batch
 from .config import ExperimentConfig
+
+log = logging.getLogger(__name__)
 
 #: where :meth:`DAD3DLightning.infer` takes the 68 landmarks from
 LANDMARK_SOURCES = ("fused", "mesh", "head")
@@ -131,8 +134,7 @@ class DAD3DLightning(L.LightningModule):
         self.register_buffer("lmk_idx", torch.as_tensor(idx), persistent=False)
         self.register_buffer("lmk_w", torch.as_tensor(w, dtype=torch.float32), persistent=False)
         self.assets = assets
-        self._mirror: Tensor | None = None
-        self._landmark_mirror: Tensor | None = None
+        self._flip_maps: tuple[Tensor, Tensor] | bool | None = None
 
     def forward(self, image: Tensor) -> Any:
         return self.net(image)
@@ -182,22 +184,30 @@ class DAD3DLightning(L.LightningModule):
         K = torch.stack((f, f, size[:, 0] / 2, size[:, 1] / 2), dim=-1)
         return to_camera_frame(rotation.to(dt), anchor, K).to(rotation.dtype), f
 
-    @property
-    def mirror(self) -> Tensor:
-        """The head model's left/right vertex map (for flip test-time augmentation)."""
-        if self._mirror is None:
-            template = self.layer.v_template.T.double().cpu().numpy()
-            self._mirror = torch.as_tensor(mirror_map(template, tolerance=1e-3))
-        return self._mirror
+    def flip_maps(self) -> tuple[Tensor, Tensor] | None:
+        """The head model's left/right vertex map and 68-landmark map, for flip averaging.
 
-    @property
-    def landmark_mirror(self) -> Tensor:
-        """68-landmark index -> its mirror-image landmark (from the template's landmarks)."""
-        if self._landmark_mirror is None:
-            template = self.layer.v_template.T[None].float().cpu()
-            lmk = self.landmarks68(template.to(self.lmk_w.device))[0].double().cpu().numpy()
-            self._landmark_mirror = torch.as_tensor(mirror_map(lmk, tolerance=2e-3))
-        return self._landmark_mirror
+        ``None`` (with a warning, once) when the template is not left/right
+        symmetric to within 1 mm: flip averaging then falls back to one pass.
+        """
+        if self._flip_maps is None:
+            template = self.layer.v_template.T.double().cpu()
+            lmk = self.landmarks68(template[None].float().to(self.lmk_w.device))[0]
+            try:
+                maps = (
+                    torch.as_tensor(mirror_map(template.numpy(), tolerance=1e-3)),
+                    torch.as_tensor(mirror_map(lmk.double().cpu().numpy(), tolerance=2e-3)),
+                )
+                bad = [m for m in maps if not torch.equal(m[m], torch.arange(len(m)))]
+                if bad:
+                    raise ValueError("the mirror map does not pair the vertices one to one")
+                self._flip_maps = maps
+            except ValueError as exc:
+                log.warning(
+                    "%s head model: %s; flip averaging is off (one pass)", self.head_model_name, exc
+                )
+                self._flip_maps = False
+        return self._flip_maps or None
 
     @torch.no_grad()
     def infer(
@@ -228,10 +238,12 @@ class DAD3DLightning(L.LightningModule):
         R = rotation_6d_to_matrix(p.rotation)
         t, log_f = p.translation[:, :2], out.log_focal
         head = out.landmarks * S
-        if flip:
+        maps = self.flip_maps() if flip else None
+        if maps is not None:
+            mm, lm = maps
+            mm, lm = mm.to(x.device), lm.to(x.device)
             out2 = self.net(x.flip(-1))
             v2, _, p2 = decode(out2.params, self.spec, self.layer, S)
-            mm = self.mirror.to(v2.device)
             M = torch.diag(torch.tensor([-1.0, 1.0, 1.0], dtype=R.dtype, device=R.device))
             R = nearest_rotation(R + M @ rotation_6d_to_matrix(p2.rotation) @ M)
             t = (t + p2.translation[:, :2] * M.diagonal()[:2]) / 2
@@ -246,7 +258,7 @@ class DAD3DLightning(L.LightningModule):
             )
             if log_f is not None and out2.log_focal is not None:
                 log_f = (log_f + out2.log_focal) / 2
-            head2 = out2.landmarks[:, self.landmark_mirror.to(head.device)] * S
+            head2 = out2.landmarks[:, lm] * S
             head2[..., 0] = S - head2[..., 0]
             head = (head + head2) / 2
         mesh = self.landmarks68(crop_pts[..., :2])
