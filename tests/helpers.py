@@ -13,6 +13,15 @@ import scipy.sparse
 
 REPO = Path(__file__).resolve().parents[1]
 
+#: a small DAD-3DNet for fast tests (dotted config overrides)
+SMALL_MODEL = [
+    "model.encoder=resnet18",
+    "model.image_size=64",
+    "model.feature_size=32",
+    "model.num_shape=10",
+    "model.num_expression=52",
+]
+
 
 def shared_assets_dir() -> Path | None:
     """The authors' FLAME index files: $DAD3D_ASSETS or ../shared/assets/dad3dheads-static."""

@@ -4,14 +4,7 @@ import pytest
 import torch
 
 from dad3dheads.train import DAD3DLightning, load_config
-
-SMALL = [
-    "model.encoder=resnet18",
-    "model.image_size=64",
-    "model.feature_size=32",
-    "model.num_shape=10",
-    "model.num_expression=52",
-]
+from tests.helpers import SMALL_MODEL as SMALL
 
 
 def _save_tiny(tmp_path_factory, overrides, name):

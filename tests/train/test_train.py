@@ -5,13 +5,10 @@ import pytest
 import torch
 
 from dad3dheads.train import DAD3DLightning, load_config
+from tests.helpers import SMALL_MODEL
 
 SMALL = [
-    "model.encoder=resnet18",
-    "model.image_size=64",
-    "model.feature_size=32",
-    "model.num_shape=10",
-    "model.num_expression=52",
+    *SMALL_MODEL,
     "data.batch_size=4",
     "data.num_workers=0",
     "trainer.max_epochs=1",

@@ -31,6 +31,17 @@ def _focal(text: str) -> float:
     return value
 
 
+def _add_camera_and_flip(parser: Any) -> None:
+    """``--focal`` and ``--flip`` / ``--no-flip``, shared by predict and predict-dataset."""
+    parser.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
+    parser.add_argument(
+        "--flip",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="average each head with its mirror image (default; --no-flip halves the network time)",
+    )
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "predict",
@@ -54,13 +65,7 @@ def register(sub: Any) -> None:
         default="face",
         help="--bbox is a face box (as a detector gives; default) or a dataset-style head box",
     )
-    p.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
-    p.add_argument(
-        "--flip",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="average each head with its mirror image (default; --no-flip halves the network time)",
-    )
+    _add_camera_and_flip(p)
     p.add_argument("--batch-size", type=int, default=8, help="images per batch")
     p.add_argument("--score-threshold", type=float, default=0.8, help="detector confidence")
     p.add_argument("--no-progress", action="store_true")
@@ -71,13 +76,7 @@ def register(sub: Any) -> None:
     q.add_argument("--dataset", type=Path, required=True)
     q.add_argument("--split", choices=SPLITS, default="test")
     q.add_argument("--out", type=Path, required=True, help="sub.json or sub.npz")
-    q.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
-    q.add_argument(
-        "--flip",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="average each crop with its mirror image (default; --no-flip: one pass)",
-    )
+    _add_camera_and_flip(q)
     q.add_argument(
         "--landmarks",
         choices=("fused", "mesh", "head"),

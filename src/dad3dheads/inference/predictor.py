@@ -14,7 +14,6 @@ output is mapped back through that exact crop transform.
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,8 +33,6 @@ from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
 from ..model.dad3dnet import MESH_OFFSET
 from .detector import Detection, RetinaFaceDetector, face_to_head_box
-
-log = logging.getLogger(__name__)
 
 __all__ = ["HeadPrediction", "ImagePrediction", "Predictor"]
 
@@ -177,10 +174,7 @@ class Predictor:
         if landmarks not in LANDMARK_SOURCES:
             raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         self.module = module.eval()
-        if focal_length is not None and not module.view_frame:
-            log.warning(
-                "a camera-frame model (model.rotation_frame=camera): focal_length is unused"
-            )
+        module.warn_if_focal_unused(focal_length)
         self._detector = detector
         self.batch_size = batch_size
         self.focal_length = focal_length
@@ -290,7 +284,7 @@ class Predictor:
         flip = GRAPHICS_TO_VISION.to(torch.float64)
         heads = []
         for b, job in enumerate(jobs):
-            pts, _ = m.crop_to_image(crop_pts[b], job.transform)
+            pts = job.transform.invert(crop_pts[b].double())
             posed = (v_model[b].double() + offset) @ R[b].T
             mesh = posed @ flip.T  # vision -> graphics frame (x right, y up, z to the viewer)
             sets = {

@@ -148,6 +148,13 @@ class DAD3DLightning(L.LightningModule):
         pts = transform.invert(crop_points.double())
         return pts, self.landmarks68(pts[None].float())[0].double()
 
+    def warn_if_focal_unused(self, focal: float | None) -> None:
+        """A focal length given to a camera-frame model has no effect: say so."""
+        if focal is not None and not self.view_frame:
+            log.warning(
+                "a camera-frame model (model.rotation_frame=camera): focal_length is unused"
+            )
+
     def camera_rotation(
         self,
         rotation: Tensor,
@@ -325,8 +332,9 @@ class DAD3DLightning(L.LightningModule):
         bbox = batch["bbox"].to(crop.dtype)
         norm = torch.sqrt(bbox[:, 2] * bbox[:, 3]) * scale
         nme = ((pred_l - gt_l).norm(dim=-1).mean(-1) / norm * 100).mean()
+        Rv = rotation_6d_to_matrix(p.rotation)
         R, _ = self.camera_rotation(
-            rotation_6d_to_matrix(p.rotation),
+            Rv,
             p.translation,
             out.log_focal,
             batch["crop"],
@@ -335,7 +343,6 @@ class DAD3DLightning(L.LightningModule):
         pose = rotation_frobenius_error(R, batch["rotation"].to(R.dtype)).mean()
         extra = {}
         if self.view_frame:
-            Rv = rotation_6d_to_matrix(p.rotation)
             target = self._rotation_target(batch).to(Rv.dtype)
             extra["val/pose_error_view"] = rotation_frobenius_error(Rv, target).mean()
         z5 = []

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 from typing import Any
 
@@ -11,8 +10,6 @@ import torch
 from ..data.format import atomic_write_bytes, read_split, resolve_root
 from ..data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
 from .module import DAD3DLightning
-
-log = logging.getLogger(__name__)
 
 __all__ = ["export_model", "load_checkpoint", "predict_dataset", "write_submission"]
 
@@ -95,10 +92,7 @@ def predict_dataset(
     """
     dataset_dir = resolve_root(root)
     read_split(dataset_dir, split)  # fail early, with the file named
-    if focal is not None and not module.view_frame:
-        log.warning(
-            "a camera-frame model (model.rotation_frame=camera): the focal length is unused"
-        )
+    module.warn_if_focal_unused(focal)
     ds = DAD3DHeadsDataset(
         dataset_dir,
         split,
