@@ -63,6 +63,8 @@ def test_train_predict_score_end_to_end(tmp_path):
     out = tmp_path / "run"
     # the mobile preset's options
     view = ["model.rotation_frame=view", "model.heatmap_prior=0.01", "loss.mesh_landmarks=0.1"]
+    # the wall-clock schedule needs Lightning's timer (trainer.max_time_minutes)
+    view += ["optim.schedule=cosine_time", "trainer.max_time_minutes=30"]
     rc = main(
         [
             "train",
@@ -181,3 +183,21 @@ def test_cosine_schedule_warms_up_then_decays_to_the_floor():
     assert all(a >= b for a, b in itertools.pairwise(values))
     with pytest.raises(ValueError, match=r"optim\.schedule"):
         load_config(None, ["optim.schedule=step"])
+
+
+def test_time_cosine_schedule_follows_the_clock_not_the_step():
+    from dad3dheads.train.module import cosine_over_time
+
+    clock = [0.0]
+    f = cosine_over_time(lambda: clock[0], budget_s=100.0, warmup=10, floor=0.01)
+    assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
+    clock[0] = 50.0  # half the budget: half-way down, whatever the step count
+    assert f(20) == pytest.approx(0.505) and f(5000) == pytest.approx(0.505)
+    clock[0] = 100.0
+    assert f(30) == pytest.approx(0.01)
+    clock[0] = 130.0  # past the budget (the final validation): stays at the floor
+    assert f(40) == pytest.approx(0.01)
+    with pytest.raises(ValueError, match="max_time_minutes"):
+        load_config(None, ["optim.schedule=cosine_time"])
+    cfg = load_config(None, ["optim.schedule=cosine_time", "trainer.max_time_minutes=5"])
+    assert cfg.optim.schedule == "cosine_time"

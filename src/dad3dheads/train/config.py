@@ -81,7 +81,10 @@ class OptimConfig:
     plateau_patience: int = 2
     # "plateau" (the paper's ReduceLROnPlateau on val_loss) or "cosine": linear
     # warm-up for warmup_epochs, then cosine decay to min_lr_ratio * lr by the
-    # last step (for a fixed budget: trainer.max_epochs must be the real length)
+    # last step (for a fixed budget: trainer.max_epochs must be the real length),
+    # or "cosine_time": the same decay over trainer.max_time_minutes of wall
+    # clock, so a slow or busy machine still anneals fully (max_epochs is then
+    # only an upper bound)
     schedule: str = "plateau"
     warmup_epochs: float = 0.0
     min_lr_ratio: float = 0.01
@@ -149,8 +152,13 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
     hp = cfg.model.heatmap_prior
     if hp is not None and not (isinstance(hp, int | float) and 0 < hp < 1):
         raise ValueError(f"{where}: model.heatmap_prior must be a number in (0, 1) or null")
-    if cfg.optim.schedule not in ("plateau", "cosine"):
-        raise ValueError(f"{where}: optim.schedule must be 'plateau' or 'cosine'")
+    if cfg.optim.schedule not in ("plateau", "cosine", "cosine_time"):
+        raise ValueError(f"{where}: optim.schedule must be 'plateau', 'cosine' or 'cosine_time'")
+    if cfg.optim.schedule == "cosine_time" and not cfg.trainer.max_time_minutes:
+        raise ValueError(
+            f"{where}: optim.schedule=cosine_time decays over trainer.max_time_minutes, "
+            "which is not set"
+        )
     return cfg
 
 

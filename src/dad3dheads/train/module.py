@@ -8,11 +8,14 @@ samplers and devices are left to Lightning (DDP through ``trainer.devices`` /
 from __future__ import annotations
 
 import logging
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import lightning as L
+from lightning.pytorch.callbacks import Timer
 import numpy as np
 import torch
 from torch import Tensor
@@ -87,15 +90,38 @@ def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
     return data, assets
 
 
+def _cosine(t: float, floor: float) -> float:
+    return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * min(max(t, 0.0), 1.0)))
+
+
 def cosine_with_warmup(total: int, warmup: int, floor: float) -> Any:
     """LR factor per step: linear warm-up to 1 over ``warmup`` steps, cosine to ``floor``."""
-    import math
 
     def factor(step: int) -> float:
         if step < warmup:
             return (step + 1) / warmup
-        t = min((step - warmup) / max(total - warmup, 1), 1.0)
-        return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t))
+        return _cosine((step - warmup) / max(total - warmup, 1), floor)
+
+    return factor
+
+
+def cosine_over_time(
+    elapsed: Callable[[], float], budget_s: float, warmup: int, floor: float
+) -> Any:
+    """LR factor per step for a wall-clock budget: cosine from 1 to ``floor`` as
+    ``elapsed()`` (seconds of training) goes from 0 to ``budget_s``, times a
+    linear warm-up over the first ``warmup`` steps.
+
+    The decay follows the clock, not a step count, so the run anneals fully
+    however fast the machine is (a fixed-epoch cosine is cut mid-schedule by
+    ``trainer.max_time_minutes`` on a slow or busy host). It depends only on
+    the step and the clock, so a resumed run (Lightning restores its timer)
+    continues the same curve.
+    """
+
+    def factor(step: int) -> float:
+        warm = (step + 1) / warmup if step < warmup else 1.0
+        return warm * _cosine(elapsed() / max(budget_s, 1e-9), floor)
 
     return factor
 
@@ -371,11 +397,18 @@ class DAD3DLightning(L.LightningModule):
     def configure_optimizers(self) -> Any:
         o = self.cfg.optim
         opt = torch.optim.Adam(self.parameters(), lr=o.lr, weight_decay=o.weight_decay)
-        if o.schedule == "cosine":
+        if o.schedule in ("cosine", "cosine_time"):
             total = max(int(self.trainer.estimated_stepping_batches), 1)
             epochs = max(int(self.trainer.max_epochs or 1), 1)
             warm = int(o.warmup_epochs * total / epochs)
-            lam = cosine_with_warmup(total, warm, o.min_lr_ratio)
+            if o.schedule == "cosine":
+                lam = cosine_with_warmup(total, warm, o.min_lr_ratio)
+            else:
+                timer = next(c for c in self.trainer.callbacks if isinstance(c, Timer))
+                budget = 60.0 * float(self.cfg.trainer.max_time_minutes or 0)
+                lam = cosine_over_time(
+                    lambda: float(timer.time_elapsed("train")), budget, warm, o.min_lr_ratio
+                )
             step = torch.optim.lr_scheduler.LambdaLR(opt, lam)
             return {"optimizer": opt, "lr_scheduler": {"scheduler": step, "interval": "step"}}
         sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
