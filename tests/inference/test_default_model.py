@@ -61,3 +61,33 @@ def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, sy
     # 8 images are a small sample, so the bounds leave room over those means
     assert np.mean(nmes) < 6.0, nmes
     assert np.mean(poses) < 0.25, poses
+
+
+def test_zoom_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
+    """A crop zoomed out by 0.5 and read with a 2x test-time zoom sees the original
+    crop again (resampled twice): its prediction, in its own crop, is the
+    original's moved by ``q' = 0.5 (q - S/2) + S/2``, and the camera-frame
+    rotation (which places the crop in the image) is the same."""
+    from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
+    from dad3dheads.train.cache import zoom_crops
+
+    m = predictor.module
+    S = m.cfg.model.image_size
+    ds = DAD3DHeadsDataset(synth_test, "test", m.assets, image_size=S, targets=False)
+    b = torch.utils.data.default_collate([ds[i] for i in range(4)])
+    size = b["image_size"]
+    base = m.infer(b["image"], b["crop"], size)
+    crop = b["crop"].clone()
+    crop[:, 2] *= 0.5
+    crop[:, 3:5] = crop[:, 3:5] * 0.5 + 0.25 * S
+    back = m.infer(zoom_crops(b["image"], 0.5), crop, size, zooms=(2.0,))
+    expect = 0.5 * (base.crop_points[..., :2] - S / 2) + S / 2
+    err = (back.crop_points[..., :2] - expect).norm(dim=-1).mean()
+    # the mapping is exact; what differs is the network on a twice-resampled crop
+    assert err < 0.01 * S, err
+    # R_cam = R_ray @ R_net: with the crop placed right, both passes see the same
+    # viewing ray, so the camera-frame rotations differ exactly as the network's do
+    cam = rotation_frobenius_error(back.rotation, base.rotation)
+    net = rotation_frobenius_error(back.rotation_net, base.rotation_net)
+    assert (cam - net).abs().max() < 0.02, (cam, net)
+    assert cam.mean() < 0.1

@@ -89,6 +89,16 @@ def test_predict_dataset_focal_option(tiny_view_checkpoint, synth_root, tmp_path
     with pytest.raises(SystemExit):
         main([*args, str(synth_root), "--out", str(b), "--focal", "-3"])
     assert "must be positive" in capsys.readouterr().err
+    c = tmp_path / "c.json"
+    assert (
+        main([*args, str(synth_root), "--split", "test", "--out", str(c), "--zoom", "0.9,1.1"]) == 0
+    )
+    ec = json.loads(c.read_text())
+    assert ec[k]["68_landmarks_2d"] != ea[k]["68_landmarks_2d"]
+    for bad, why in (("1,x", "comma-separated zoom factors"), ("0.1", "must lie in [0.5, 2]")):
+        with pytest.raises(SystemExit):
+            main([*args, str(synth_root), "--out", str(c), "--zoom", bad])
+        assert why in capsys.readouterr().err
 
 
 def test_flip_averaging_is_exact_for_a_mirror_symmetric_network(tiny_view_checkpoint, synth_root):
@@ -154,3 +164,33 @@ def test_a_focal_length_for_a_camera_frame_model_is_reported_unused(tiny_checkpo
     with caplog.at_level("WARNING"):
         p = Predictor.load(tiny_checkpoint, focal_length=500.0)
     assert "focal_length is unused" in caplog.text and not p.module.view_frame
+
+
+def test_zoom_crops_moves_pixels_about_the_centre_with_black_borders():
+    from dad3dheads.data.torch_dataset import normalize_images
+    from dad3dheads.train.cache import zoom_crops
+
+    S = 32
+    img = torch.zeros(1, 3, S, S)
+    img[..., 20, 24] = 1.0  # a white dot at pixel (x 24, y 20): centre (24.5, 20.5)
+    out = zoom_crops(normalize_images(img), 0.5)
+    white = out[0, 0] - out[0, 0].min()
+    y, x = torch.nonzero(white == white.max())[0].tolist()
+    # q = z (p - S/2) + S/2 for the pixel centre, then back to the pixel index
+    assert (x, y) == (int(0.5 * (24.5 - 16) + 16), int(0.5 * (20.5 - 16) + 16))
+    # the border is black in pixel terms (normalised black, not 0)
+    torch.testing.assert_close(out[0, :, 0, 0], normalize_images(torch.zeros(3, 1, 1))[:, 0, 0])
+
+
+def test_identical_zoom_passes_average_to_one_pass(tiny_view_checkpoint, synth_root):
+    m = load_checkpoint(tiny_view_checkpoint)
+    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=m.cfg.model.image_size)
+    b = torch.utils.data.default_collate([ds[0]])
+    args = (b["image"], b["crop"], b["image_size"])
+    base = m.infer(*args)
+    twice = m.infer(*args, zooms=(1.0, 1.0))
+    torch.testing.assert_close(twice.crop_points, base.crop_points, atol=1e-3, rtol=0)
+    torch.testing.assert_close(twice.rotation, base.rotation, atol=1e-5, rtol=0)
+    assert not torch.allclose(m.infer(*args, zooms=(0.9, 1.1)).crop_points, base.crop_points)
+    with pytest.raises(ValueError, match="zooms"):
+        m.infer(*args, zooms=(3.0,))

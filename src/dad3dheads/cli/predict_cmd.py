@@ -31,14 +31,35 @@ def _focal(text: str) -> float:
     return value
 
 
+def _zooms(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated zoom factors such as 0.9,1,1.1, got {text!r}"
+        ) from None
+    if not all(0.5 <= v <= 2.0 for v in values):
+        raise argparse.ArgumentTypeError(f"zoom factors must lie in [0.5, 2], got {text!r}")
+    return values
+
+
 def _add_camera_and_flip(parser: Any) -> None:
-    """``--focal`` and ``--flip`` / ``--no-flip``, shared by predict and predict-dataset."""
+    """``--focal``, ``--flip`` / ``--no-flip`` and ``--zoom``, shared by predict and
+    predict-dataset."""
     parser.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
     parser.add_argument(
         "--flip",
         action=argparse.BooleanOptionalAction,
         default=True,
         help="average each head with its mirror image (default; --no-flip halves the network time)",
+    )
+    parser.add_argument(
+        "--zoom",
+        type=_zooms,
+        default=(1.0,),
+        metavar="Z[,Z...]",
+        help="test-time zooms of each crop about its centre, averaged (e.g. 0.9,1,1.1: "
+        "three times the network time; default 1, one scale)",
     )
 
 
@@ -145,7 +166,11 @@ def run_predict(args: argparse.Namespace) -> int:
     files = collect_images(args.inputs)
     detector = None if boxes else RetinaFaceDetector(score_threshold=args.score_threshold)
     predictor = Predictor.load(
-        args.checkpoint, detector=detector, focal_length=args.focal, flip=args.flip
+        args.checkpoint,
+        detector=detector,
+        focal_length=args.focal,
+        flip=args.flip,
+        zooms=args.zoom,
     )
     stems = _stems(files)
     failed = 0
@@ -192,6 +217,7 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
         focal=args.focal,
         flip=args.flip,
         landmarks=args.landmarks,
+        zooms=args.zoom,
     )
     write_submission(sub, args.out)
     print(f"wrote {args.out} ({len(sub)} predictions)")

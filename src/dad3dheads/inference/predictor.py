@@ -154,6 +154,9 @@ class Predictor:
             (test-time augmentation, twice the network time; default on).
         landmarks: the 68 landmarks' source, ``fused`` (default), ``mesh`` or
             ``head`` (:meth:`~dad3dheads.train.DAD3DLightning.infer`).
+        zooms: test-time zooms of each crop about its centre, averaged with
+            the flip (default ``(1.0,)``: one scale; ``(0.9, 1.0, 1.1)``
+            triples the network time).
     """
 
     def __init__(
@@ -164,7 +167,10 @@ class Predictor:
         focal_length: float | None = None,
         flip: bool = True,
         landmarks: str = "fused",
+        zooms: Sequence[float] = (1.0,),
     ) -> None:
+        if not zooms or not all(0.5 <= z <= 2.0 for z in zooms):
+            raise ValueError(f"zooms must be factors in [0.5, 2], got {tuple(zooms)}")
         if focal_length is not None and not focal_length > 0:
             raise ValueError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
@@ -180,6 +186,7 @@ class Predictor:
         self.focal_length = focal_length
         self.flip = flip
         self.landmarks = landmarks
+        self.zooms = tuple(float(z) for z in zooms)
         self.size = int(module.cfg.model.image_size)
         a = module.assets
         faces = np.asarray(a.faces)
@@ -272,7 +279,13 @@ class Predictor:
         crop_t = torch.stack([crop_transform_to_tensor(j.transform) for j in jobs])
         size_t = torch.tensor(sizes, dtype=torch.float64)
         res = m.infer(
-            x, crop_t, size_t, focal=self.focal_length, flip=self.flip, landmarks=self.landmarks
+            x,
+            crop_t,
+            size_t,
+            focal=self.focal_length,
+            flip=self.flip,
+            landmarks=self.landmarks,
+            zooms=self.zooms,
         )
         v_model, crop_pts, p = res.vertices, res.crop_points, res.params
         R = res.rotation.double()
@@ -310,7 +323,7 @@ class Predictor:
                         *(float(t) for t in res.translation[b]),
                         float(p.translation[b, 2]),
                     ],
-                    scale=float(p.scale[b, 0]),
+                    scale=float(res.scale[b, 0]),
                     crop=job.transform,
                     params={
                         "shape": p.shape[b].tolist(),

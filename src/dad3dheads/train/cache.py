@@ -31,7 +31,7 @@ from ..data.torch_dataset import DAD3DHeadsDataset, normalize_images
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CachedSplit", "augment_batch", "normalize_batch"]
+__all__ = ["CachedSplit", "augment_batch", "normalize_batch", "zoom_crops"]
 
 _KEYS = (
     "vertices",
@@ -111,6 +111,21 @@ def normalize_batch(image_u8: Tensor) -> Tensor:
     """uint8 ``(B, 3, S, S)`` -> ImageNet-normalised float (channels-last memory)."""
     x = normalize_images(image_u8.float() / 255.0)
     return x.contiguous(memory_format=torch.channels_last)
+
+
+def zoom_crops(images: Tensor, factor: float) -> Tensor:
+    """ImageNet-normalised crops ``(B, 3, S, S)`` zoomed about their centre by ``factor``
+    (crop pixels move as ``q = factor (p - S/2) + S/2``), borders black as in
+    :func:`augment_batch`; channels-last memory."""
+    black = normalize_images(torch.zeros(1, 3, 1, 1, device=images.device))
+    B, _, S, _ = images.shape
+    theta = torch.zeros(B, 2, 3, device=images.device)
+    theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / factor
+    grid = torch.nn.functional.affine_grid(theta, (B, 3, S, S), align_corners=False)
+    x = torch.nn.functional.grid_sample(
+        images.float() - black, grid, mode="bilinear", padding_mode="zeros", align_corners=False
+    )
+    return (x + black).contiguous(memory_format=torch.channels_last)
 
 
 def augment_batch(

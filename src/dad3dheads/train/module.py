@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,7 +42,7 @@ from ..losses import (
 )
 from ..model import DAD3DNet, ParameterSpec, decode
 from ..model.pretrained import load_pretrained_encoder
-from .cache import CachedSplit, augment_batch, normalize_batch
+from .cache import CachedSplit, augment_batch, normalize_batch, zoom_crops
 from .config import ExperimentConfig
 
 log = logging.getLogger(__name__)
@@ -60,10 +60,12 @@ class CropInference:
     Attributes:
         vertices: ``(B, V, 3)`` model space, shape / expression / jaw only.
         crop_points: ``(B, V, 3)`` the posed mesh in crop pixels (x, y, depth).
-        params: the unpacked network parameters (of the unflipped crop).
+        params: the unpacked network parameters of one pass (the unflipped
+            crop at zoom 1, or at the first zoom when 1 is not among them).
         rotation_net: ``(B, 3, 3)`` the rotation in the network's frame.
         rotation: ``(B, 3, 3)`` the camera-frame rotation (the benchmark's).
         translation: ``(B, 2)`` the weak-perspective translation used.
+        scale: ``(B, 1)`` the weak-perspective ``s`` used (the factor is ``1 + s``).
         focal: ``(B,)`` image-pixel focal lengths used, ``None`` for camera-frame models.
         landmarks: ``(B, 68, 2)`` crop pixels, from the source asked for
             (``mesh``: the decoded mesh's 68; ``head``: the landmark head's;
@@ -78,6 +80,7 @@ class CropInference:
     rotation: Tensor
     translation: Tensor
     focal: Tensor | None
+    scale: Tensor
 
 
 def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
@@ -251,53 +254,69 @@ class DAD3DLightning(L.LightningModule):
         focal: float | None = None,
         flip: bool = False,
         landmarks: str = "fused",
+        zooms: Sequence[float] = (1.0,),
     ) -> CropInference:
         """Network + head layer on ImageNet-normalised crops ``(B, 3, S, S)``.
 
         ``crop`` ``(B, 5)`` and ``image_size`` ``(B, 2)`` place each crop in its
-        image (for the viewing-ray correction). ``flip``: also run the mirrored
-        crops and average: model-space shapes through the mirror map, rotations
-        by their chordal mean, scale, translation, log focal length and the
-        landmark head's points (through the 68-landmark mirror map); test-time
-        augmentation at twice the network cost. ``landmarks``: ``mesh``,
-        ``head`` or ``fused`` (:class:`CropInference`).
+        image (for the viewing-ray correction). Test-time augmentation:
+        ``flip`` also runs the mirrored crops, ``zooms`` the crops zoomed about
+        their centre by each factor (black borders, as the training
+        augmentation makes them). Every pass is mapped back to the unflipped,
+        unzoomed crop and averaged there: model-space shapes (a mirrored one
+        through the head model's mirror map), rotations by their chordal
+        mean, the weak-perspective factor ``1 + s``, translation, log focal
+        length and the landmark head's points; then the averaged shape is
+        posed once. ``landmarks``: ``mesh``, ``head`` or ``fused``
+        (:class:`CropInference`).
         """
         if landmarks not in LANDMARK_SOURCES:
             raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
+        if not zooms or any(not (0.5 <= z <= 2.0) for z in zooms):
+            raise ValueError(f"zooms must be factors in [0.5, 2], got {tuple(zooms)}")
         S = self.cfg.model.image_size
         x = images.contiguous(memory_format=torch.channels_last)
-        out = self.net(x)
-        v_model, crop_pts, p = decode(out.params, self.spec, self.layer, S)
-        R = rotation_6d_to_matrix(p.rotation)
-        t, log_f = p.translation[:, :2], out.log_focal
-        head = out.landmarks * S
         maps = self.flip_maps() if flip else None
-        if maps is not None:
-            mm, lm = maps
-            mm, lm = mm.to(x.device), lm.to(x.device)
-            out2 = self.net(x.flip(-1))
-            v2, _, p2 = decode(out2.params, self.spec, self.layer, S)
-            M = torch.diag(torch.tensor([-1.0, 1.0, 1.0], dtype=R.dtype, device=R.device))
-            R = nearest_rotation(R + M @ rotation_6d_to_matrix(p2.rotation) @ M)
-            t = (t + p2.translation[:, :2] * M.diagonal()[:2]) / 2
-            # the shapes are averaged in model space (the mirrored one through the
-            # mirror map), then posed by the averaged camera: averaging posed points
-            # instead blends two poses, which raised Chamfer on atypical poses of
-            # the fresh split from 3.53 to 4.82 (docs/results.md)
-            v_model = (v_model + v2[:, mm] * M.diagonal()) / 2
-            offset = torch.tensor(MESH_OFFSET, dtype=v_model.dtype, device=v_model.device)
-            crop_pts = weak_perspective_to_crop(
-                (v_model + offset) @ R.transpose(-1, -2), (p.scale + p2.scale) / 2, t, S
-            )
-            if log_f is not None and out2.log_focal is not None:
-                log_f = (log_f + out2.log_focal) / 2
-            head2 = out2.landmarks[:, lm] * S
-            head2[..., 0] = S - head2[..., 0]
-            head = (head + head2) / 2
+        flips = (False, True) if maps is not None else (False,)
+        M = torch.diag(torch.tensor([-1.0, 1.0, 1.0], device=x.device))
+        sums: dict[str, Tensor] = {}
+        first: Any = None
+        for z in zooms:
+            xz = x if z == 1.0 else zoom_crops(x, z)
+            for mirrored in flips:
+                out = self.net(xz.flip(-1) if mirrored else xz)
+                v, _, p = decode(out.params, self.spec, self.layer, S)
+                if not mirrored and (first is None or z == 1.0):
+                    first = p
+                R = rotation_6d_to_matrix(p.rotation)
+                t, k, head = p.translation[:, :2], 1.0 + p.scale, out.landmarks * S
+                if mirrored:
+                    # the shapes are averaged in model space (the mirrored one through
+                    # the mirror map), then posed by the averaged camera: averaging
+                    # posed points instead blends two poses, which raised Chamfer on
+                    # atypical poses of the fresh split from 3.53 to 4.82 (docs/results.md)
+                    mm, lm = (m.to(x.device) for m in maps)  # type: ignore[union-attr]
+                    Mr = M.to(R.dtype)
+                    R, t, v = Mr @ R @ Mr, t * Mr.diagonal()[:2], v[:, mm] * Mr.diagonal()
+                    head = head[:, lm]
+                    head[..., 0] = S - head[..., 0]
+                # crop pixels q' = z (q - S/2) + S/2: (1 + s) and t scale by z
+                terms = {"R": R, "t": t / z, "k": k / z, "v": v, "head": (head - S / 2) / z + S / 2}
+                if out.log_focal is not None:  # focal length in crop units: times z
+                    terms["log_f"] = out.log_focal - math.log(z)
+                for name, value in terms.items():
+                    sums[name] = sums[name] + value if name in sums else value
+        n = len(zooms) * len(flips)
+        R = sums["R"] if n == 1 else nearest_rotation(sums["R"])
+        t, v_model, head = sums["t"] / n, sums["v"] / n, sums["head"] / n
+        log_f = sums["log_f"] / n if "log_f" in sums else None
+        offset = torch.tensor(MESH_OFFSET, dtype=v_model.dtype, device=v_model.device)
+        scale = sums["k"] / n - 1.0
+        crop_pts = weak_perspective_to_crop((v_model + offset) @ R.transpose(-1, -2), scale, t, S)
         mesh = self.landmarks68(crop_pts[..., :2])
         lmk = {"mesh": mesh, "head": head, "fused": (mesh + head) / 2}[landmarks]
         R_cam, f = self.camera_rotation(R, t, log_f, crop, image_size, focal=focal)
-        return CropInference(v_model, crop_pts, lmk, p, R, R_cam, t, f)
+        return CropInference(v_model, crop_pts, lmk, first, R, R_cam, t, f, scale)
 
     def _rotation_target(self, batch: dict[str, Any]) -> Tensor:
         """GT rotation in the network's frame (camera, or the viewing ray's)."""

@@ -77,6 +77,7 @@ def predict_dataset(
     focal: float | None = None,
     flip: bool = True,
     landmarks: str = "fused",
+    zooms: tuple[float, ...] = (1.0,),
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
@@ -112,6 +113,7 @@ def predict_dataset(
             focal=focal,
             flip=flip,
             landmarks=landmarks,
+            zooms=zooms,
         )
         for b, item in enumerate(batch["item_id"]):
             T = crop_transform_from_tensor(batch["crop"][b])
