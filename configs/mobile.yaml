@@ -20,22 +20,24 @@ data:
   cache: true           # preprocess once, augment whole batches (train/cache.py)
 loss:
   vertices_3d: 50.0
-  landmarks: 1.0
+  landmarks: 10.0       # the L1 is in [0, 1] crop units: 1 px = 0.0078 (docs/results.md, run v5)
   reprojection: 0.1     # the paper's 0.05 at 256 px; pixel errors halve at 128 px
   heatmap: 1.0
-  rotation: 1.0          # not in the paper: direct pose supervision (losses.rotation_loss)
+  rotation: 3.0          # not in the paper: direct pose supervision (losses.rotation_loss)
   focal: 1.0             # L1 of the log focal length (rotation_frame: view)
+  mesh_landmarks: 0.1    # L1, crop pixels, of the decoded mesh's 68 landmarks (the NME's points)
   heatmap_loss: soft_iou
 optim:
   lr: 0.001
-  # a fixed CPU budget: warm-up then cosine decay over exactly max_epochs
-  # (the paper's ReduceLROnPlateau is optim.schedule=plateau)
-  schedule: cosine
+  # a fixed CPU budget: warm-up, then cosine decay over trainer.max_time_minutes
+  # of wall clock, however fast the machine is (optim.schedule=cosine decays over
+  # max_epochs; the paper's ReduceLROnPlateau is optim.schedule=plateau)
+  schedule: cosine_time
   warmup_epochs: 1
   plateau_factor: 0.5
   plateau_patience: 2
 trainer:
-  max_epochs: 24         # ~2.3 min per epoch of 6,000 images on 2 cores
-  max_time_minutes: 60
+  max_epochs: 100        # an upper bound: the time budget ends the run (~2 min per epoch of 6,000 images on 2 cores)
+  max_time_minutes: 58
   out_dir: runs/mobile
   seed: 0
