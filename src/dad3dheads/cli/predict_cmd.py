@@ -38,9 +38,15 @@ def _zooms(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated zoom factors such as 0.9,1,1.1, got {text!r}"
         ) from None
-    if not all(0.5 <= v <= 2.0 for v in values):
-        raise argparse.ArgumentTypeError(f"zoom factors must lie in [0.5, 2], got {text!r}")
-    return values
+    from ..train.module import ZOOM_RANGE, check_zooms
+
+    try:
+        return check_zooms(values)
+    except ValueError:
+        lo, hi = ZOOM_RANGE
+        raise argparse.ArgumentTypeError(
+            f"zoom factors must lie in [{lo:g}, {hi:g}], got {text!r}"
+        ) from None
 
 
 def _add_camera_and_flip(parser: Any) -> None:

@@ -169,14 +169,13 @@ class Predictor:
         landmarks: str = "fused",
         zooms: Sequence[float] = (1.0,),
     ) -> None:
-        if not zooms or not all(0.5 <= z <= 2.0 for z in zooms):
-            raise ValueError(f"zooms must be factors in [0.5, 2], got {tuple(zooms)}")
         if focal_length is not None and not focal_length > 0:
             raise ValueError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
             )
-        from ..train.module import LANDMARK_SOURCES
+        from ..train.module import LANDMARK_SOURCES, check_zooms
 
+        self.zooms = check_zooms(zooms)
         if landmarks not in LANDMARK_SOURCES:
             raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         self.module = module.eval()
@@ -186,7 +185,6 @@ class Predictor:
         self.focal_length = focal_length
         self.flip = flip
         self.landmarks = landmarks
-        self.zooms = tuple(float(z) for z in zooms)
         self.size = int(module.cfg.model.image_size)
         a = module.assets
         faces = np.asarray(a.faces)

@@ -49,8 +49,27 @@ log = logging.getLogger(__name__)
 
 #: where :meth:`DAD3DLightning.infer` takes the 68 landmarks from
 LANDMARK_SOURCES = ("fused", "mesh", "head")
+#: the test-time zoom factors :meth:`DAD3DLightning.infer` accepts
+ZOOM_RANGE = (0.5, 2.0)
 
-__all__ = ["LANDMARK_SOURCES", "CropInference", "DAD3DDataModule", "DAD3DLightning", "load_assets"]
+
+def check_zooms(zooms: Sequence[float]) -> tuple[float, ...]:
+    """``zooms`` as floats, or a ``ValueError`` unless non-empty and within :data:`ZOOM_RANGE`."""
+    lo, hi = ZOOM_RANGE
+    if not zooms or not all(lo <= z <= hi for z in zooms):
+        raise ValueError(f"zooms must be factors in [{lo:g}, {hi:g}], got {tuple(zooms)}")
+    return tuple(float(z) for z in zooms)
+
+
+__all__ = [
+    "LANDMARK_SOURCES",
+    "ZOOM_RANGE",
+    "CropInference",
+    "DAD3DDataModule",
+    "DAD3DLightning",
+    "check_zooms",
+    "load_assets",
+]
 
 
 @dataclass
@@ -272,8 +291,7 @@ class DAD3DLightning(L.LightningModule):
         """
         if landmarks not in LANDMARK_SOURCES:
             raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
-        if not zooms or any(not (0.5 <= z <= 2.0) for z in zooms):
-            raise ValueError(f"zooms must be factors in [0.5, 2], got {tuple(zooms)}")
+        zooms = check_zooms(zooms)
         S = self.cfg.model.image_size
         x = images.contiguous(memory_format=torch.channels_last)
         maps = self.flip_maps() if flip else None
