@@ -23,11 +23,25 @@ def test_spec_round_trip_and_release_permutation():
 
 
 @pytest.mark.parametrize(
-    ("encoder", "focal"), [("resnet18", False), ("mobilenetv2_100", False), ("resnet18", True)]
+    ("encoder", "focal", "head_channels"),
+    [
+        ("resnet18", False, 0),
+        ("mobilenetv2_100", False, 0),
+        ("resnet18", True, 0),
+        ("mobilenetv2_100", True, 48),
+    ],
 )
-def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal):
+def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_channels):
     torch.manual_seed(0)
-    net = DAD3DNet(SPEC, encoder, feature_size=32, bifpn_blocks=1, predict_focal=focal)
+    net = DAD3DNet(
+        SPEC,
+        encoder,
+        feature_size=32,
+        bifpn_blocks=1,
+        predict_focal=focal,
+        head_channels=head_channels,
+    )
+    assert (net.head_conv is None) == (head_channels == 0)
     x = torch.randn(2, 3, 64, 64)
     out = net(x)
     assert out.params.shape == (2, SPEC.size)

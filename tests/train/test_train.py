@@ -65,6 +65,7 @@ def test_train_predict_score_end_to_end(tmp_path):
     view = ["model.rotation_frame=view", "model.heatmap_prior=0.01", "loss.mesh_landmarks=0.1"]
     # the wall-clock schedule needs Lightning's timer (trainer.max_time_minutes)
     view += ["optim.schedule=cosine_time", "trainer.max_time_minutes=30"]
+    view += ["optim.ema_decay=0.9"]  # validation and predict-dataset use the average
     rc = main(
         [
             "train",
@@ -81,6 +82,21 @@ def test_train_predict_score_end_to_end(tmp_path):
     assert ckpt["dad3d"]["config"]["model"]["encoder"] == "resnet18"
     assert ckpt["dad3d"]["config"]["model"]["rotation_frame"] == "view"
     assert any(k.startswith("net.focal_head.") for k in ckpt["state_dict"])
+    from dad3dheads.train.predict import export_model, load_checkpoint
+
+    ema = ckpt["dad3d"]["ema_state_dict"]
+    assert ckpt["dad3d"]["ema"]["updates"] == 2  # 8 images, batch 4, one epoch
+    averaged = load_checkpoint(out / "checkpoints" / "last.ckpt").net.state_dict()
+    trained = load_checkpoint(out / "checkpoints" / "last.ckpt", ema=False).net.state_dict()
+    w = "params_head.3.weight"
+    assert torch.equal(averaged[w], ema[w]) and torch.equal(
+        trained[w], ckpt["state_dict"]["net." + w]
+    )
+    assert not torch.equal(averaged[w], trained[w])
+    slim = export_model(out / "checkpoints" / "last.ckpt", tmp_path / "slim.pt", "test")
+    slim_ckpt = torch.load(slim, weights_only=False)
+    assert slim_ckpt["dad3d"]["weights"] == "ema" and "ema_state_dict" not in slim_ckpt["dad3d"]
+    assert torch.equal(load_checkpoint(slim).net.state_dict()[w], ema[w])
     (log,) = out.glob("logs/*/metrics.csv")
     header = log.read_text().splitlines()[0].split(",")
     for term in ("train/focal", "train/mesh_landmarks", "val/pose_error_view", "val/pose_error"):
@@ -201,3 +217,44 @@ def test_time_cosine_schedule_follows_the_clock_not_the_step():
         load_config(None, ["optim.schedule=cosine_time"])
     cfg = load_config(None, ["optim.schedule=cosine_time", "trainer.max_time_minutes=5"])
     assert cfg.optim.schedule == "cosine_time"
+
+
+def test_ema_callback_averages_float_weights_and_swaps_them_in_for_validation():
+    from types import SimpleNamespace
+
+    from dad3dheads.train.ema import EMA_KEY, NetEMA
+
+    torch.manual_seed(0)
+    pl = SimpleNamespace(net=torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.BatchNorm1d(2)))
+    trainer = SimpleNamespace(state=SimpleNamespace(fn="fit"))
+    cb = NetEMA(0.5)
+    cb.on_fit_start(trainer, pl)
+    weight = pl.net[0].weight
+    expected = weight.detach().clone()
+    for n in range(12):
+        with torch.no_grad():
+            weight.add_(torch.randn_like(weight))
+            pl.net[1].num_batches_tracked += 1
+        d = min(0.5, (1 + n) / (10 + n))  # the warm-up of the decay, then 0.5
+        expected = d * expected + (1 - d) * weight.detach()
+        cb.on_train_batch_end(trainer, pl, None, None, n)
+    assert cb.shadow is not None and "1.num_batches_tracked" not in cb.shadow
+    assert torch.allclose(cb.shadow["0.weight"], expected, atol=1e-6)
+    assert "1.running_mean" in cb.shadow
+    trained = weight.detach().clone()
+    cb.on_validation_epoch_start(trainer, pl)
+    assert torch.allclose(weight, expected, atol=1e-6)
+    cb.on_validation_epoch_end(trainer, pl)
+    assert torch.equal(weight, trained)
+    checkpoint: dict = {}
+    cb.on_save_checkpoint(trainer, pl, checkpoint)
+    assert checkpoint["dad3d"]["ema"] == {"decay": 0.5, "updates": 12}
+    resumed = NetEMA(0.5)
+    resumed.on_load_checkpoint(trainer, pl, checkpoint)
+    resumed.on_fit_start(trainer, pl)
+    assert resumed.updates == 12
+    assert torch.equal(resumed.shadow["0.weight"], checkpoint["dad3d"][EMA_KEY]["0.weight"])
+    with pytest.raises(ValueError, match="ema_decay"):
+        NetEMA(1.0)
+    with pytest.raises(ValueError, match="ema_decay"):
+        load_config(None, ["optim.ema_decay=1.5"])

@@ -119,6 +119,25 @@ def _load_encoder_state(model: nn.Module, state: dict[str, Tensor], encoder: str
     model.load_state_dict({k: v for k, v in state.items() if k not in unknown}, strict=False)
 
 
+def _head_conv(cin: int, cout: int, state: dict[str, Tensor] | None) -> nn.Sequential:
+    """1x1 conv + BN + ReLU6 before the pooling, as MobileNetV2's classifier has.
+
+    From the encoder's own ``conv_head`` / ``bn2`` (timm's names) when
+    ``state`` holds them in this shape, so ImageNet's 1280-channel head
+    conv of MobileNetV2 starts pretrained.
+    """
+    block = nn.Sequential(
+        nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU6(inplace=True)
+    )
+    pretrained = state.get("conv_head.weight") if state is not None else None
+    if state is not None and pretrained is not None and pretrained.shape == (cout, cin, 1, 1):
+        block[0].weight.data.copy_(pretrained)
+        bn = block[1]
+        for name in ("weight", "bias", "running_mean", "running_var"):
+            getattr(bn, name).data.copy_(state[f"bn2.{name}"])
+    return block
+
+
 def _head(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(
         nn.Linear(cin, 512), nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(512, cout)
@@ -137,6 +156,8 @@ class DAD3DNet(nn.Module):
         pretrained_state: an optional encoder state dict (e.g. ImageNet weights).
         predict_focal: add the focal-length head (module docstring).
         heatmap_prior: initial heatmap probability (``None``: PyTorch's default init).
+        head_channels: > 0 adds a 1x1 conv to this many channels before the
+            pooling (:func:`_head_conv`; 1280 for MobileNetV2's own); 0: none (the release).
     """
 
     def __init__(
@@ -150,6 +171,7 @@ class DAD3DNet(nn.Module):
         pretrained_state: dict[str, Tensor] | None = None,
         predict_focal: bool = False,
         heatmap_prior: float | None = None,
+        head_channels: int = 0,
     ) -> None:
         super().__init__()
         import timm
@@ -203,9 +225,14 @@ class DAD3DNet(nn.Module):
             _ConvBNAct(feature_size, feature_size), nn.Conv2d(feature_size, num_landmarks, 1)
         )
         self.fusion = nn.Conv2d(c3 + feature_size + num_landmarks, c3, 1)
-        self.params_head = _head(c4, spec.size)
-        self.landmarks_head = _head(c4, 2 * num_landmarks)
-        self.focal_head = _head(c4, 1) if predict_focal else None
+        self.head_conv: nn.Sequential | None = None
+        pooled = c4
+        if head_channels:
+            self.head_conv = _head_conv(c4, head_channels, pretrained_state)
+            pooled = head_channels
+        self.params_head = _head(pooled, spec.size)
+        self.landmarks_head = _head(pooled, 2 * num_landmarks)
+        self.focal_head = _head(pooled, 1) if predict_focal else None
         if heatmap_prior is not None:
             if not 0.0 < heatmap_prior < 1.0:
                 raise ValueError(f"heatmap_prior must be in (0, 1), got {heatmap_prior}")
@@ -233,6 +260,8 @@ class DAD3DNet(nn.Module):
         y = fused
         for module in self.tail:
             y = module(y)
+        if self.head_conv is not None:
+            y = self.head_conv(y)
         pooled = y.mean(dim=(2, 3))
         params = self.params_head(pooled)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)

@@ -42,6 +42,9 @@ class ModelConfig:
     # R_camera = R_ray @ R_view (geometry/view.py)
     rotation_frame: str = "camera"
     heatmap_prior: float | None = None  # initial heatmap probability (None: default init)
+    # > 0: a 1x1 conv to this many channels before the pooling (1280: MobileNetV2's
+    # own ImageNet head conv); 0: the release's pooling of the last stage
+    head_channels: int = 0
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,9 @@ class OptimConfig:
     schedule: str = "plateau"
     warmup_epochs: float = 0.0
     min_lr_ratio: float = 0.01
+    # > 0: validate, rank and ship an exponential moving average of the weights
+    # with this decay (train/ema.py); 0: off
+    ema_decay: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,8 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         raise ValueError(f"{where}: model.heatmap_prior must be a number in (0, 1) or null")
     if cfg.optim.schedule not in ("plateau", "cosine", "cosine_time"):
         raise ValueError(f"{where}: optim.schedule must be 'plateau', 'cosine' or 'cosine_time'")
+    if not 0.0 <= cfg.optim.ema_decay < 1.0:
+        raise ValueError(f"{where}: optim.ema_decay must be in [0, 1) (0: off)")
     if cfg.optim.schedule == "cosine_time" and not cfg.trainer.max_time_minutes:
         raise ValueError(
             f"{where}: optim.schedule=cosine_time decays over trainer.max_time_minutes, "

@@ -11,6 +11,7 @@ from typing import Any
 import lightning as L
 
 from .config import ExperimentConfig
+from .ema import NetEMA
 from .module import DAD3DDataModule, DAD3DLightning
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,9 @@ def fit(cfg: ExperimentConfig, resume: str | None = None, progress: bool = True)
         loggers.append(L.pytorch.loggers.TensorBoardLogger(out, name="tb"))
     except ImportError:
         log.info("tensorboard not installed: CSV logs only")
+    callbacks: list[Any] = [ckpt, L.pytorch.callbacks.LearningRateMonitor()]
+    if cfg.optim.ema_decay > 0:
+        callbacks.append(NetEMA(cfg.optim.ema_decay))
     t = cfg.trainer
     trainer = L.Trainer(
         max_epochs=t.max_epochs,
@@ -50,7 +54,7 @@ def fit(cfg: ExperimentConfig, resume: str | None = None, progress: bool = True)
         strategy=t.strategy,
         precision=t.precision,  # type: ignore[arg-type]
         default_root_dir=out,
-        callbacks=[ckpt, L.pytorch.callbacks.LearningRateMonitor()],
+        callbacks=callbacks,
         logger=loggers,
         log_every_n_steps=t.log_every_n_steps,
         enable_progress_bar=progress,

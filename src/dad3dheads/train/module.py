@@ -174,6 +174,7 @@ class DAD3DLightning(L.LightningModule):
             pretrained_state=state,
             predict_focal=self.view_frame,
             heatmap_prior=m.heatmap_prior,
+            head_channels=m.head_channels,
         ).to(memory_format=torch.channels_last)
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
@@ -454,12 +455,15 @@ class DAD3DLightning(L.LightningModule):
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "monitor": "val_loss"}}
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        checkpoint["dad3d"] = {
-            "config": self.cfg.to_dict(),
-            "head_model": self.head_model_name,
-            "head_model_sha256": self.head_model_hash,
-            "spec": [list(f) for f in self.spec.fields],
-        }
+        # update, not replace: callbacks (train/ema.py) write into it first
+        checkpoint.setdefault("dad3d", {}).update(
+            {
+                "config": self.cfg.to_dict(),
+                "head_model": self.head_model_name,
+                "head_model_sha256": self.head_model_hash,
+                "spec": [list(f) for f in self.spec.fields],
+            }
+        )
 
 
 class DAD3DDataModule(L.LightningDataModule):

@@ -9,13 +9,31 @@ import torch
 
 from ..data.format import atomic_write_bytes, read_split, resolve_root
 from ..data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
+from .ema import EMA_KEY
 from .module import DAD3DLightning
 
 __all__ = ["export_model", "load_checkpoint", "predict_dataset", "write_submission"]
 
 
-def load_checkpoint(path: str | Path) -> DAD3DLightning:
+def _net_state(ckpt: dict[str, Any], ema: bool | None) -> dict[str, Any]:
+    """The network's weights of a checkpoint: its EMA (``optim.ema_decay``) when it has one
+    and ``ema`` is not ``False``, else the trained weights."""
+    averaged = ckpt["dad3d"].get(EMA_KEY)
+    if ema and averaged is None:
+        raise ValueError("the checkpoint has no EMA weights (optim.ema_decay was 0)")
+    if averaged is not None and ema is not False:
+        # the EMA holds the floating-point tensors; BatchNorm's step counters come from the rest
+        trained = {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+        return {**trained, **averaged}
+    return {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+
+
+def load_checkpoint(path: str | Path, ema: bool | None = None) -> DAD3DLightning:
     """A trained module from a checkpoint (its config and head model come with it).
+
+    ``ema``: ``None`` loads the moving average of the weights when the run kept
+    one (``optim.ema_decay``, :mod:`dad3dheads.train.ema`), ``False`` the
+    trained weights, ``True`` the average or an error.
 
     Accepts a full ``dad3d train`` checkpoint or a slim one from
     :func:`export_model`. The head model named in the checkpoint is loaded
@@ -39,7 +57,7 @@ def load_checkpoint(path: str | Path) -> DAD3DLightning:
             f"{want[:12]}..., but {module.cfg.model.head_model!r} now loads "
             f"{module.head_model_hash[:12]}..."
         )
-    state = {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+    state = _net_state(ckpt, ema)
     try:
         module.net.load_state_dict(state)
     except RuntimeError as exc:
@@ -52,14 +70,17 @@ def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
     """A slim copy of a checkpoint: network weights, config, head-model identity, ``label``.
 
     Drops the optimiser state and the head-model layer's buffers (rebuilt from
-    the head model at load time).
+    the head model at load time). The weights are the run's moving average when
+    it kept one (``dad3d.weights`` says which).
     """
     ckpt = torch.load(Path(checkpoint), map_location="cpu", weights_only=False)
     if "dad3d" not in ckpt:
         raise ValueError(f"{checkpoint}: not a dad3dheads checkpoint (no 'dad3d' entry)")
+    meta = {k: v for k, v in ckpt["dad3d"].items() if k != EMA_KEY}
+    meta["weights"] = "ema" if EMA_KEY in ckpt["dad3d"] else "trained"
     slim = {
-        "dad3d": {**ckpt["dad3d"], "label": label, "epoch": ckpt.get("epoch")},
-        "state_dict": {k: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")},
+        "dad3d": {**meta, "label": label, "epoch": ckpt.get("epoch")},
+        "state_dict": {f"net.{k}": v for k, v in _net_state(ckpt, None).items()},
     }
     out = Path(out)
     tmp = out.with_suffix(".tmp")
