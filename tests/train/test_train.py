@@ -97,6 +97,9 @@ def test_train_predict_score_end_to_end(tmp_path):
     slim_ckpt = torch.load(slim, weights_only=False)
     assert slim_ckpt["dad3d"]["weights"] == "ema" and "ema_state_dict" not in slim_ckpt["dad3d"]
     assert torch.equal(load_checkpoint(slim).net.state_dict()[w], ema[w])
+    assert torch.equal(load_checkpoint(slim, ema=True).net.state_dict()[w], ema[w])
+    again = export_model(slim, tmp_path / "slim2.pt", "test")  # a slim copy stays labelled
+    assert torch.load(again, weights_only=False)["dad3d"]["weights"] == "ema"
     (log,) = out.glob("logs/*/metrics.csv")
     header = log.read_text().splitlines()[0].split(",")
     for term in ("train/focal", "train/mesh_landmarks", "val/pose_error_view", "val/pose_error"):

@@ -18,14 +18,15 @@ __all__ = ["export_model", "load_checkpoint", "predict_dataset", "write_submissi
 def _net_state(ckpt: dict[str, Any], ema: bool | None) -> dict[str, Any]:
     """The network's weights of a checkpoint: its EMA (``optim.ema_decay``) when it has one
     and ``ema`` is not ``False``, else the trained weights."""
-    averaged = ckpt["dad3d"].get(EMA_KEY)
-    if ema and averaged is None:
+    meta = ckpt["dad3d"]
+    averaged = meta.get(EMA_KEY)
+    if ema and averaged is None and meta.get("weights") != "ema":  # a slim export holds one set
         raise ValueError("the checkpoint has no EMA weights (optim.ema_decay was 0)")
+    state = {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
     if averaged is not None and ema is not False:
         # the EMA holds the floating-point tensors; BatchNorm's step counters come from the rest
-        trained = {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
-        return {**trained, **averaged}
-    return {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
+        state.update(averaged)
+    return state
 
 
 def load_checkpoint(path: str | Path, ema: bool | None = None) -> DAD3DLightning:
@@ -77,7 +78,7 @@ def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
     if "dad3d" not in ckpt:
         raise ValueError(f"{checkpoint}: not a dad3dheads checkpoint (no 'dad3d' entry)")
     meta = {k: v for k, v in ckpt["dad3d"].items() if k != EMA_KEY}
-    meta["weights"] = "ema" if EMA_KEY in ckpt["dad3d"] else "trained"
+    meta["weights"] = "ema" if EMA_KEY in ckpt["dad3d"] else meta.get("weights", "trained")
     slim = {
         "dad3d": {**meta, "label": label, "epoch": ckpt.get("epoch")},
         "state_dict": {f"net.{k}": v for k, v in _net_state(ckpt, None).items()},
