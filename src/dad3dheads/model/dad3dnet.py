@@ -129,12 +129,13 @@ def _head_conv(cin: int, cout: int, state: dict[str, Tensor] | None) -> nn.Seque
     block = nn.Sequential(
         nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU6(inplace=True)
     )
-    pretrained = state.get("conv_head.weight") if state is not None else None
-    if state is not None and pretrained is not None and pretrained.shape == (cout, cin, 1, 1):
+    source = state or {}
+    pretrained = source.get("conv_head.weight")
+    if pretrained is not None and pretrained.shape == (cout, cin, 1, 1):
         block[0].weight.data.copy_(pretrained)
         bn = block[1]
         for name in ("weight", "bias", "running_mean", "running_var"):
-            getattr(bn, name).data.copy_(state[f"bn2.{name}"])
+            getattr(bn, name).data.copy_(source[f"bn2.{name}"])
     return block
 
 

@@ -49,10 +49,14 @@ class NetEMA(L.Callback):
     def _tensors(pl_module: Any) -> dict[str, Tensor]:
         return {k: v for k, v in pl_module.net.state_dict().items() if torch.is_floating_point(v)}
 
+    @classmethod
+    def _snapshot(cls, pl_module: Any) -> dict[str, Tensor]:
+        return {k: v.detach().clone() for k, v in cls._tensors(pl_module).items()}
+
     def on_fit_start(self, trainer: L.Trainer, pl_module: Any) -> None:
         current = self._tensors(pl_module)
         if self.shadow is None:  # not restored from a checkpoint
-            self.shadow = {k: v.detach().clone() for k, v in current.items()}
+            self.shadow = self._snapshot(pl_module)
         else:
             if self.shadow.keys() != current.keys():
                 raise ValueError("the checkpoint's EMA weights do not fit this network")
@@ -78,9 +82,8 @@ class NetEMA(L.Callback):
     def _swap_in(self, pl_module: Any) -> None:
         if self.shadow is None or self._backup is not None:
             return
-        current = self._tensors(pl_module)
-        self._backup = {k: v.detach().clone() for k, v in current.items()}
-        for k, v in current.items():
+        self._backup = self._snapshot(pl_module)
+        for k, v in self._tensors(pl_module).items():
             v.copy_(self.shadow[k])
 
     def _swap_out(self, pl_module: Any) -> None:
@@ -115,7 +118,7 @@ class NetEMA(L.Callback):
         meta = checkpoint.get("dad3d", {})
         if EMA_KEY not in meta:
             log.warning("the checkpoint has no EMA weights: the average starts from its weights")
-            self.shadow = {k: v.detach().clone() for k, v in self._tensors(pl_module).items()}
+            self.shadow = self._snapshot(pl_module)
             self.updates = 0
             return
         device = next(pl_module.net.parameters()).device
