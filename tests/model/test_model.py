@@ -23,15 +23,18 @@ def test_spec_round_trip_and_release_permutation():
 
 
 @pytest.mark.parametrize(
-    ("encoder", "focal", "head_channels"),
+    ("encoder", "focal", "head_channels", "pool_grid"),
     [
-        ("resnet18", False, 0),
-        ("mobilenetv2_100", False, 0),
-        ("resnet18", True, 0),
-        ("mobilenetv2_100", True, 48),
+        ("resnet18", False, 0, 1),
+        ("mobilenetv2_100", False, 0, 1),
+        ("resnet18", True, 0, 2),
+        ("mobilenetv2_100", True, 48, 1),
+        ("mobilenetv2_100", True, 0, 2),
     ],
 )
-def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_channels):
+def test_forward_backward_every_parameter_gets_a_gradient(
+    encoder, focal, head_channels, pool_grid
+):
     torch.manual_seed(0)
     net = DAD3DNet(
         SPEC,
@@ -40,8 +43,10 @@ def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_c
         bifpn_blocks=1,
         predict_focal=focal,
         head_channels=head_channels,
+        pool_grid=pool_grid,
     )
     assert (net.head_conv is None) == (head_channels == 0)
+    assert (net.pool_reduce is None) == (pool_grid == 1)
     x = torch.randn(2, 3, 64, 64)
     out = net(x)
     assert out.params.shape == (2, SPEC.size)
@@ -74,9 +79,37 @@ def test_heatmap_prior_sets_the_initial_heatmap_probability():
         DAD3DNet(SPEC, "resnet18", feature_size=32, bifpn_blocks=1, heatmap_prior=1.5)
 
 
-def test_batch_equals_single_samples_in_eval_mode():
+def test_grid_pooling_widens_the_heads_and_sees_where_features_are():
+    torch.manual_seed(0)
+    net = DAD3DNet(SPEC, "mobilenetv2_100", feature_size=16, bifpn_blocks=1, pool_grid=2)
+    first = net.params_head[0]
+    assert isinstance(first, torch.nn.Linear) and first.in_features == 64 * 2 * 2
+    net.eval()
+    y = torch.randn(1, net.channels[3], 2, 2)
+    assert net.pool_reduce is not None
+    with torch.no_grad():
+        a = torch.nn.functional.adaptive_avg_pool2d(net.pool_reduce(y), 2).flatten(1)
+        b = torch.nn.functional.adaptive_avg_pool2d(net.pool_reduce(y.flip(-1)), 2).flatten(1)
+    # the same features in mirrored places: the mean pooling could not tell them apart
+    assert not torch.allclose(a, b)
+    with pytest.raises(ValueError, match="pool_grid"):
+        DAD3DNet(SPEC, "mobilenetv2_100", feature_size=16, bifpn_blocks=1, pool_grid=0)
+
+
+@pytest.mark.parametrize(("dropout", "same"), [(0.0, True), (0.3, False)])
+def test_head_dropout_is_what_makes_training_passes_differ(dropout, same):
+    torch.manual_seed(0)
+    net = DAD3DNet(SPEC, "resnet18", feature_size=16, bifpn_blocks=1, head_dropout=dropout)
+    x = torch.randn(2, 3, 64, 64)
+    with torch.no_grad():
+        a, b = net(x).params, net(x).params  # train mode
+    assert torch.equal(a, b) == same
+
+
+@pytest.mark.parametrize("pool_grid", [1, 2])
+def test_batch_equals_single_samples_in_eval_mode(pool_grid):
     torch.manual_seed(1)
-    net = DAD3DNet(SPEC, "resnet18", feature_size=32, bifpn_blocks=1).eval()
+    net = DAD3DNet(SPEC, "resnet18", feature_size=32, bifpn_blocks=1, pool_grid=pool_grid).eval()
     x = torch.randn(3, 3, 64, 64)
     with torch.no_grad():
         batch = net(x)

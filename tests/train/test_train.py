@@ -36,6 +36,10 @@ def test_config_yaml_overrides_and_errors(tmp_path):
         load_config(None, ["model.rotation_frame=world"])
     with pytest.raises(ValueError, match="heatmap_prior"):
         load_config(None, ["model.heatmap_prior=2"])
+    with pytest.raises(ValueError, match="head_dropout"):
+        load_config(None, ["model.head_dropout=1"])
+    with pytest.raises(ValueError, match="pool_grid"):
+        load_config(None, ["model.pool_grid=0"])
 
 
 def test_configured_learning_rate_is_applied():

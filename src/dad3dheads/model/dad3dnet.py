@@ -139,10 +139,14 @@ def _head_conv(cin: int, cout: int, state: dict[str, Tensor] | None) -> nn.Seque
     return block
 
 
-def _head(cin: int, cout: int) -> nn.Sequential:
+def _head(cin: int, cout: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(
-        nn.Linear(cin, 512), nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(512, cout)
+        nn.Linear(cin, 512), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(512, cout)
     )
+
+
+#: channels of the 1x1 reduction before a spatial grid pooling (``pool_grid`` > 1)
+POOL_GRID_CHANNELS = 64
 
 
 class DAD3DNet(nn.Module):
@@ -159,6 +163,13 @@ class DAD3DNet(nn.Module):
         heatmap_prior: initial heatmap probability (``None``: PyTorch's default init).
         head_channels: > 0 adds a 1x1 conv to this many channels before the
             pooling (:func:`_head_conv`; 1280 for MobileNetV2's own); 0: none (the release).
+        head_dropout: dropout before the last linear layer of each regression head
+            (0.3, the release's).
+        pool_grid: 1: the heads see the mean of the last stage over the image (the
+            release). g > 1: a 1x1 conv to :data:`POOL_GRID_CHANNELS` channels, a mean
+            over each cell of a g x g grid, flattened, so that the heads see where
+            in the crop each feature is (at 128 px and g = 4 the grid is the stage's
+            own 4 x 4 map).
     """
 
     def __init__(
@@ -173,6 +184,8 @@ class DAD3DNet(nn.Module):
         predict_focal: bool = False,
         heatmap_prior: float | None = None,
         head_channels: int = 0,
+        head_dropout: float = 0.3,
+        pool_grid: int = 1,
     ) -> None:
         super().__init__()
         import timm
@@ -231,9 +244,20 @@ class DAD3DNet(nn.Module):
         if head_channels:
             self.head_conv = _head_conv(c4, head_channels, pretrained_state)
             pooled = head_channels
-        self.params_head = _head(pooled, spec.size)
-        self.landmarks_head = _head(pooled, 2 * num_landmarks)
-        self.focal_head = _head(pooled, 1) if predict_focal else None
+        if pool_grid < 1:
+            raise ValueError(f"pool_grid must be >= 1, got {pool_grid}")
+        self.pool_grid = pool_grid
+        self.pool_reduce: nn.Sequential | None = None
+        if pool_grid > 1:
+            self.pool_reduce = nn.Sequential(
+                nn.Conv2d(pooled, POOL_GRID_CHANNELS, 1, bias=False),
+                nn.BatchNorm2d(POOL_GRID_CHANNELS),
+                nn.ReLU(inplace=True),
+            )
+            pooled = POOL_GRID_CHANNELS * pool_grid * pool_grid
+        self.params_head = _head(pooled, spec.size, head_dropout)
+        self.landmarks_head = _head(pooled, 2 * num_landmarks, head_dropout)
+        self.focal_head = _head(pooled, 1, head_dropout) if predict_focal else None
         if heatmap_prior is not None:
             if not 0.0 < heatmap_prior < 1.0:
                 raise ValueError(f"heatmap_prior must be in (0, 1), got {heatmap_prior}")
@@ -263,7 +287,10 @@ class DAD3DNet(nn.Module):
             y = module(y)
         if self.head_conv is not None:
             y = self.head_conv(y)
-        pooled = y.mean(dim=(2, 3))
+        if self.pool_reduce is None:
+            pooled = y.mean(dim=(2, 3))
+        else:
+            pooled = F.adaptive_avg_pool2d(self.pool_reduce(y), self.pool_grid).flatten(1)
         params = self.params_head(pooled)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)

@@ -45,6 +45,10 @@ class ModelConfig:
     # > 0: a 1x1 conv to this many channels before the pooling (1280: MobileNetV2's
     # own ImageNet head conv); 0: the release's pooling of the last stage
     head_channels: int = 0
+    head_dropout: float = 0.3  # before each regression head's last linear layer (the release's)
+    # 1: the heads see the last stage's mean over the crop (the release); g > 1: a
+    # 1x1 conv to 64 channels, then the mean over each cell of a g x g grid, flattened
+    pool_grid: int = 1
 
 
 @dataclass(frozen=True)
@@ -158,6 +162,10 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
     hp = cfg.model.heatmap_prior
     if hp is not None and not (isinstance(hp, int | float) and 0 < hp < 1):
         raise ValueError(f"{where}: model.heatmap_prior must be a number in (0, 1) or null")
+    if not 0.0 <= cfg.model.head_dropout < 1.0:
+        raise ValueError(f"{where}: model.head_dropout must be in [0, 1)")
+    if cfg.model.pool_grid < 1:
+        raise ValueError(f"{where}: model.pool_grid must be an integer >= 1 (1: the mean)")
     if cfg.optim.schedule not in ("plateau", "cosine", "cosine_time"):
         raise ValueError(f"{where}: optim.schedule must be 'plateau', 'cosine' or 'cosine_time'")
     if not 0.0 <= cfg.optim.ema_decay < 1.0:

@@ -175,6 +175,8 @@ class DAD3DLightning(L.LightningModule):
             predict_focal=self.view_frame,
             heatmap_prior=m.heatmap_prior,
             head_channels=m.head_channels,
+            head_dropout=m.head_dropout,
+            pool_grid=m.pool_grid,
         ).to(memory_format=torch.channels_last)
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
