@@ -13,6 +13,10 @@ model:
   # camera-frame rotation is R_ray @ R_view (geometry/view.py)
   rotation_frame: view
   heatmap_prior: 0.01    # heatmaps start at p = 0.01, not 0.5 (model/dad3dnet.py)
+  # the heads see a 4 x 4 grid of 64-channel last-stage features, not their mean
+  # over the crop, and no dropout (the release: mean pooling, dropout 0.3)
+  pool_grid: 4
+  head_dropout: 0.0
 data:
   root: data/synth
   batch_size: 32
@@ -36,6 +40,7 @@ optim:
   warmup_epochs: 1
   plateau_factor: 0.5
   plateau_patience: 2
+  ema_decay: 0.999      # validate, rank and ship a moving average of the weights (train/ema.py)
 trainer:
   max_epochs: 100        # an upper bound: the time budget ends the run (~2 min per epoch of 6,000 images on 2 cores)
   max_time_minutes: 58

@@ -32,9 +32,7 @@ def test_spec_round_trip_and_release_permutation():
         ("mobilenetv2_100", True, 0, 2),
     ],
 )
-def test_forward_backward_every_parameter_gets_a_gradient(
-    encoder, focal, head_channels, pool_grid
-):
+def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_channels, pool_grid):
     torch.manual_seed(0)
     net = DAD3DNet(
         SPEC,
