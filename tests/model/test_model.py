@@ -86,8 +86,8 @@ def test_grid_pooling_widens_the_heads_and_sees_where_features_are():
     y = torch.randn(1, net.channels[3], 2, 2)
     assert net.pool_reduce is not None
     with torch.no_grad():
-        a = torch.nn.functional.adaptive_avg_pool2d(net.pool_reduce(y), 2).flatten(1)
-        b = torch.nn.functional.adaptive_avg_pool2d(net.pool_reduce(y.flip(-1)), 2).flatten(1)
+        a, b = net.pool(y), net.pool(y.flip(-1))
+    assert a.shape == (1, 64 * 2 * 2)
     # the same features in mirrored places: the mean pooling could not tell them apart
     assert not torch.allclose(a, b)
     with pytest.raises(ValueError, match="pool_grid"):

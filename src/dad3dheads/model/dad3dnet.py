@@ -265,6 +265,13 @@ class DAD3DNet(nn.Module):
             assert isinstance(last, nn.Conv2d) and last.bias is not None
             nn.init.constant_(last.bias, math.log(heatmap_prior / (1.0 - heatmap_prior)))
 
+    def pool(self, y: Tensor) -> Tensor:
+        """The last stage ``(B, C, h, w)`` -> the heads' input: its mean over the crop
+        (``pool_grid`` 1), or the flattened grid of its reduced features."""
+        if self.pool_reduce is None:
+            return y.mean(dim=(2, 3))
+        return F.adaptive_avg_pool2d(self.pool_reduce(y), self.pool_grid).flatten(1)
+
     def forward(self, image: Tensor) -> DAD3DNetOutput:
         """``image (B, 3, S, S)`` normalised -> :class:`DAD3DNetOutput`."""
         x, taps = image, []
@@ -287,10 +294,7 @@ class DAD3DNet(nn.Module):
             y = module(y)
         if self.head_conv is not None:
             y = self.head_conv(y)
-        if self.pool_reduce is None:
-            pooled = y.mean(dim=(2, 3))
-        else:
-            pooled = F.adaptive_avg_pool2d(self.pool_reduce(y), self.pool_grid).flatten(1)
+        pooled = self.pool(y)
         params = self.params_head(pooled)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)
