@@ -18,7 +18,7 @@ model:
   pool_grid: 4
   head_dropout: 0.0
 data:
-  root: data/synth
+  root: data/synth      # v11: dad3d synth --train 24000 (docs/results.md)
   batch_size: 32
   num_workers: 2        # used to build the cache
   cache: true           # preprocess once, augment whole batches (train/cache.py)
@@ -37,12 +37,12 @@ optim:
   # of wall clock, however fast the machine is (optim.schedule=cosine decays over
   # max_epochs; the paper's ReduceLROnPlateau is optim.schedule=plateau)
   schedule: cosine_time
-  warmup_epochs: 1
+  warmup_epochs: 0.25    # 187 steps on 24,000 images (the shipped v11), as v9's 1 epoch of 6,000
   plateau_factor: 0.5
   plateau_patience: 2
   ema_decay: 0.999      # validate, rank and ship a moving average of the weights (train/ema.py)
 trainer:
-  max_epochs: 100        # an upper bound: the time budget ends the run (~2 min per epoch of 6,000 images on 2 cores)
+  max_epochs: 100        # an upper bound: the time budget ends the run (~8 min per epoch of 24,000 images on 2 cores)
   max_time_minutes: 58
   out_dir: runs/mobile
   seed: 0
