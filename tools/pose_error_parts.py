@@ -15,22 +15,17 @@ of ``R_pred R_gt^T``). It also prints how far the focal estimate is off
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from dad3dheads.data.format import resolve_root
+from dad3dheads.data.format import read_annotation, read_split, resolve_root
 from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
 from dad3dheads.geometry.projection import model_view_to_vision_rotation
-from dad3dheads.geometry.view import to_camera_frame
+from dad3dheads.geometry.rotations import rotation_frobenius_error
 from dad3dheads.inference.default_model import default_checkpoint
 from dad3dheads.train.predict import load_checkpoint
-
-
-def _error(R: torch.Tensor, R_gt: torch.Tensor) -> float:
-    return float(torch.linalg.norm(torch.eye(3, dtype=R.dtype) - R @ R_gt.T))
 
 
 def main() -> None:
@@ -45,6 +40,7 @@ def main() -> None:
     if not module.view_frame:
         raise SystemExit(f"{args.checkpoint}: a camera-frame model has no focal estimate to test")
     root = resolve_root(args.dataset)
+    annotation_paths = {r.item_id: r.annotation_path for r in read_split(root, args.split)}
     ds = DAD3DHeadsDataset(
         root,
         args.split,
@@ -53,28 +49,28 @@ def main() -> None:
         train=False,
         targets=False,
     )
-    S = module.cfg.model.image_size
     scored, known_f, axes, log_f = [], [], [], []
     for batch in torch.utils.data.DataLoader(ds, batch_size=args.batch_size):
         with torch.no_grad():
             res = module.infer(batch["image"], batch["crop"], batch["image_size"], flip=True)
         for b, item in enumerate(batch["item_id"]):
-            path = root / args.split / "annotations" / f"{item}.json"
-            ann = json.loads(path.read_text())
-            P = torch.tensor(ann["projection_matrix"], dtype=torch.float64)
-            R_gt = model_view_to_vision_rotation(
-                torch.tensor(ann["model_view_matrix"], dtype=torch.float64)
+            if annotation_paths[item] is None:
+                raise SystemExit(f"{root}: {args.split}.json lists {item} without an annotation")
+            ann = read_annotation(root / str(annotation_paths[item]))
+            R_gt = model_view_to_vision_rotation(torch.from_numpy(ann.model_view).double())
+            f_true = float(ann.projection[0, 0])
+            one = slice(b, b + 1)
+            R_known, _ = module.camera_rotation(
+                res.rotation_net[one],
+                res.translation[one],
+                None,
+                batch["crop"][one],
+                batch["image_size"][one],
+                focal=f_true,
             )
-            W, H = (float(v) for v in batch["image_size"][b])
-            f_true = float(P[0, 0])
-            crop = batch["crop"][b].double()
-            anchor_crop = (res.translation[b].double()[:2] + 1.0) / 2.0 * S
-            anchor = (anchor_crop - crop[3:5]) / crop[2] + crop[0:2]
-            K = torch.tensor([[f_true, f_true, W / 2, H / 2]], dtype=torch.float64)
-            R_known = to_camera_frame(res.rotation_net[b].double()[None], anchor[None], K)[0]
             R = res.rotation[b].double()
-            scored.append(_error(R, R_gt))
-            known_f.append(_error(R_known, R_gt))
+            scored.append(float(rotation_frobenius_error(R, R_gt)))
+            known_f.append(float(rotation_frobenius_error(R_known[0].double(), R_gt)))
             axes.append(np.abs(Rotation.from_matrix((R @ R_gt.T).numpy()).as_rotvec()))
             log_f.append(abs(np.log(float(res.focal[b]) / f_true)))
     deg = np.degrees(np.mean(axes, axis=0))
