@@ -1,11 +1,15 @@
-"""Training-step speed of a preset on the CPU: images/s, with and without channels-last memory.
+"""Training-step speed of a preset on the CPU: images/s by memory format and encoder norms.
 
 Usage: python benchmarks/train_speed.py [--config configs/mobile.yaml] [--batch 32] [--steps 5]
 
 One step = the network forward, the head-model decode, a loss over every
 output and Adam's update, on random inputs of the preset's size (so data
 loading is excluded: it is what ``data.cache`` removes). The median of
-``--steps`` steps after one warm-up step is reported for each memory format.
+``--steps`` steps after one warm-up step is reported for each variant:
+contiguous, channels-last, and channels-last with the encoder's batch norms
+folded (``model.fold_encoder_bn``, model/fold.py). The variants take turns
+``--rounds`` times, so that a machine whose speed drifts affects them alike;
+each round's figure is printed.
 """
 
 from __future__ import annotations
@@ -39,27 +43,41 @@ def main() -> None:
     ap.add_argument("--config", default="configs/mobile.yaml")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     torch.manual_seed(0)
-    cfg = load_config(args.config, ["model.pretrained=none"])
-    S = cfg.model.image_size
-    print(f"{args.config}: {cfg.model.encoder} at {S} px, batch {args.batch}, "
-          f"torch threads {torch.get_num_threads()}")  # fmt: skip
-    for fmt in (torch.contiguous_format, torch.channels_last):
+    cl = torch.channels_last
+    variants = {
+        "contiguous": (torch.contiguous_format, False),
+        "channels-last": (cl, False),
+        "channels-last, folded encoder norms": (cl, True),
+    }
+    steps, S = {}, 0
+    for name, (fmt, fold) in variants.items():
+        cfg = load_config(
+            args.config, ["model.pretrained=none", f"model.fold_encoder_bn={str(fold).lower()}"]
+        )
+        S = cfg.model.image_size
         module = DAD3DLightning(cfg.to_dict())
         net = module.net.to(memory_format=fmt).train()
         opt = torch.optim.Adam(net.parameters(), 1e-4)
         x = torch.randn(args.batch, 3, S, S).contiguous(memory_format=fmt)
-
-        step = _stepper(module, net, opt, x)
-        step()
-        times = []
-        for _ in range(args.steps):
-            t = time.perf_counter()
-            step()
-            times.append(time.perf_counter() - t)
-        name = "channels-last" if fmt is torch.channels_last else "contiguous"
-        print(f"{name:>14}: {args.batch / statistics.median(times):6.1f} images/s")
+        steps[name] = _stepper(module, net, opt, x)
+        steps[name]()
+    print(f"{args.config}: {cfg.model.encoder} at {S} px, batch {args.batch}, "
+          f"torch threads {torch.get_num_threads()}")  # fmt: skip
+    rates: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(args.rounds):
+        for name, step in steps.items():
+            times = []
+            for _ in range(args.steps):
+                t = time.perf_counter()
+                step()
+                times.append(time.perf_counter() - t)
+            rates[name].append(args.batch / statistics.median(times))
+    for name, r in rates.items():
+        each = " ".join(f"{v:5.1f}" for v in r)
+        print(f"{name:>36}: {statistics.median(r):6.1f} images/s (rounds: {each})")
 
 
 if __name__ == "__main__":

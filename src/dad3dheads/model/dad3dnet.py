@@ -170,6 +170,9 @@ class DAD3DNet(nn.Module):
             over each cell of a g x g grid, flattened, so that the heads see where
             in the crop each feature is (at 128 px and g = 4 the grid is the stage's
             own 4 x 4 map).
+        fold_encoder_bn: fold the encoder's batch norms into its convolutions once
+            ``pretrained_state`` is loaded (:func:`~dad3dheads.model.fold.fold_batchnorms`):
+            the same function at the start, then no normalisation, a faster CPU step.
     """
 
     def __init__(
@@ -186,6 +189,7 @@ class DAD3DNet(nn.Module):
         head_channels: int = 0,
         head_dropout: float = 0.3,
         pool_grid: int = 1,
+        fold_encoder_bn: bool = False,
     ) -> None:
         super().__init__()
         import timm
@@ -209,6 +213,10 @@ class DAD3DNet(nn.Module):
             flattened = True
         elif pretrained_state is not None:
             _load_encoder_state(backbone, pretrained_state, encoder)
+        if fold_encoder_bn:  # after the pretrained weights: fold their statistics
+            from .fold import fold_batchnorms
+
+            fold_batchnorms(backbone, torch.zeros(1, 3, 64, 64))
         info = backbone.feature_info
         self.channels = info.channels()  # strides 4, 8, 16, 32
         # split the backbone: modules up to stage 3, then the rest (stage 4)

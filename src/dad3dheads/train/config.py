@@ -49,6 +49,10 @@ class ModelConfig:
     # 1: the heads see the last stage's mean over the crop (the release); g > 1: a
     # 1x1 conv to 64 channels, then the mean over each cell of a g x g grid, flattened
     pool_grid: int = 1
+    # true: the encoder's batch norms are folded into its convolutions once its
+    # (pretrained) weights are loaded, and it trains without normalisation
+    # (model/fold.py): about a quarter less CPU time per step
+    fold_encoder_bn: bool = False
 
 
 @dataclass(frozen=True)

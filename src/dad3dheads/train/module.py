@@ -177,6 +177,7 @@ class DAD3DLightning(L.LightningModule):
             head_channels=m.head_channels,
             head_dropout=m.head_dropout,
             pool_grid=m.pool_grid,
+            fold_encoder_bn=m.fold_encoder_bn,
         ).to(memory_format=torch.channels_last)
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
