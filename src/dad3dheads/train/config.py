@@ -51,7 +51,8 @@ class ModelConfig:
     pool_grid: int = 1
     # true: the encoder's batch norms are folded into its convolutions once its
     # (pretrained) weights are loaded, and it trains without normalisation
-    # (model/fold.py): about a quarter less CPU time per step
+    # (model/fold.py): a 1.37x faster step, but with frozen ImageNet statistics the
+    # mobile preset learned far more slowly per step (docs/results.md, run 15)
     fold_encoder_bn: bool = False
 
 
