@@ -59,16 +59,18 @@ class FoldedConv2d(nn.Module):
 def _pairs(module: nn.Module, example: Tensor) -> list[tuple[str, str]]:
     """``(conv name, batch-norm name)`` where the norm's input is exactly that conv's output."""
     names = {m: n for n, m in module.named_modules()}
-    last: dict[int, nn.Conv2d] = {}
+    # each conv output is kept alive with its conv, so that no later tensor can
+    # take its id and pass for it
+    last: dict[int, tuple[nn.Module, Tensor]] = {}
     pairs: list[tuple[str, str]] = []
     hooks = []
 
     def after_conv(m: nn.Module, _inp: tuple[Tensor, ...], out: Tensor) -> None:
-        last[id(out)] = m  # type: ignore[assignment]
+        last[id(out)] = (m, out)
 
     def before_bn(m: nn.Module, inp: tuple[Tensor, ...]) -> None:
-        conv = last.get(id(inp[0]))
-        if conv is not None and conv.out_channels == m.num_features:  # type: ignore[attr-defined]
+        conv, out = last.get(id(inp[0]), (None, None))
+        if out is inp[0] and conv.out_channels == m.num_features:  # type: ignore[union-attr]
             pairs.append((names[conv], names[m]))
 
     for m in module.modules():
@@ -76,13 +78,13 @@ def _pairs(module: nn.Module, example: Tensor) -> list[tuple[str, str]]:
             hooks.append(m.register_forward_hook(after_conv))
         elif isinstance(m, nn.BatchNorm2d):
             hooks.append(m.register_forward_pre_hook(before_bn))
+    was = module.training
     try:
+        module.eval()
         with torch.no_grad():
-            was = module.training
-            module.eval()
             module(example)
-            module.train(was)
     finally:
+        module.train(was)
         for h in hooks:
             h.remove()
     return pairs
