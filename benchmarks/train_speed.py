@@ -1,4 +1,4 @@
-"""Training-step speed of a preset on the CPU: images/s by memory format and encoder norms.
+"""Training-step speed of a preset on the CPU: images/s by memory format and encoder variant.
 
 Usage: python benchmarks/train_speed.py [--config configs/mobile.yaml] [--batch 32] [--steps 5]
 
@@ -6,10 +6,12 @@ One step = the network forward, the head-model decode, a loss over every
 output and Adam's update, on random inputs of the preset's size (so data
 loading is excluded: it is what ``data.cache`` removes). The median of
 ``--steps`` steps after one warm-up step is reported for each variant:
-contiguous, channels-last, and channels-last with the encoder's batch norms
-folded (``model.fold_encoder_bn``, model/fold.py). The variants take turns
-``--rounds`` times, so that a machine whose speed drifts affects them alike;
-each round's figure is printed.
+contiguous, channels-last, channels-last with the encoder's batch norms
+folded (``model.fold_encoder_bn``, model/fold.py), and channels-last with
+the encoder's first one or two feature stages frozen
+(``model.freeze_encoder_stages``). The variants take turns ``--rounds``
+times, so that a machine whose speed drifts affects them alike; each round's
+figure is printed.
 """
 
 from __future__ import annotations
@@ -47,20 +49,22 @@ def main() -> None:
     args = ap.parse_args()
     torch.manual_seed(0)
     cl = torch.channels_last
-    variants = {
-        "contiguous": (torch.contiguous_format, False),
-        "channels-last": (cl, False),
-        "channels-last, folded encoder norms": (cl, True),
+    variants = {  # memory format, folded norms, frozen encoder stages
+        "contiguous": (torch.contiguous_format, False, 0),
+        "channels-last": (cl, False, 0),
+        "channels-last, folded encoder norms": (cl, True, 0),
+        "channels-last, stride-4 stage frozen": (cl, False, 1),
+        "channels-last, stride-8 stages frozen": (cl, False, 2),
     }
     steps, S = {}, 0
-    for name, (fmt, fold) in variants.items():
-        cfg = load_config(
-            args.config, ["model.pretrained=none", f"model.fold_encoder_bn={str(fold).lower()}"]
-        )
+    for name, (fmt, fold, frozen) in variants.items():
+        overrides = [f"model.fold_encoder_bn={str(fold).lower()}"]
+        overrides.append(f"model.freeze_encoder_stages={frozen}")
+        cfg = load_config(args.config, ["model.pretrained=none", *overrides])
         S = cfg.model.image_size
         module = DAD3DLightning(cfg.to_dict())
         net = module.net.to(memory_format=fmt).train()
-        opt = torch.optim.Adam(net.parameters(), 1e-4)
+        opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], 1e-4)
         x = torch.randn(args.batch, 3, S, S).contiguous(memory_format=fmt)
         steps[name] = _stepper(module, net, opt, x)
         steps[name]()

@@ -1,6 +1,7 @@
 """How low can a crop-based model's pose error go on a dataset? Two measurements.
 
-    python tools/pose_floor.py --dataset /work/data/fresh --split test [--oracle 120]
+    python tools/pose_floor.py --dataset /work/data/fresh --split test \
+        [--oracle 120 [--submission sub.json]]
 
 1. **Off-axis angle.** The benchmark's GT rotation is in the CAMERA frame (from
    the model-view matrix). A network that sees only the head crop sees the
@@ -20,7 +21,14 @@
    GT rotation, Adam). Its NME is what a perfect weak-perspective model would
    score; its pose error is how far the rotation that best explains the
    image is from the GT, first as it is, then taken as a view-frame rotation
-   and composed with the ray.
+   and composed with the ray. The same fit is then made with a perspective
+   camera about the crop's centre ray (the true focal length in crop
+   pixels, ``p = t + k x / (1 + k z / f)``): how much of the weak-perspective
+   NME is the camera model's.
+   ``--submission`` compares a submission's rotations with both the GT and
+   the weak-perspective oracle's: a network pulled by its 2D losses towards
+   the rotation that best explains the image under its weak-perspective
+   camera would sit nearer the oracle than the GT.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import argparse
 import numpy as np
 import torch
 from PIL import Image
+from torch import Tensor
 
 from dad3dheads.data.format import read_annotation, read_split, resolve_root
 from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
@@ -72,7 +81,9 @@ def off_axis(root, split: str, num_vertices: int, focal_guess: float) -> None:
               f"residual pose error mean {e.mean():.4f}, median {e.median():.4f}")  # fmt: skip
 
 
-def oracle(root, split: str, assets, n: int) -> None:
+def oracle(root, split: str, assets, n: int, perspective: bool = False) -> Tensor:
+    """Fit the oracle on the first ``n`` samples, print its scores, return its camera-frame
+    rotations (``R_ray @ R_fit``, ``(n, 3, 3)``)."""
     ds = DAD3DHeadsDataset(root, split, assets, image_size=128)
     items = [ds[i] for i in range(min(n, len(ds)))]
     N = len(items)
@@ -81,6 +92,17 @@ def oracle(root, split: str, assets, n: int) -> None:
     Y = torch.stack([it["vertices_crop"][head][:, :2] for it in items]).double()
     Rgt = torch.stack([it["rotation"] for it in items]).double()
     Xm = X.mean(1, keepdim=True)
+    # focal length in crop pixels (perspective: a point at depth z, in model units,
+    # in front of the centre is magnified by 1 / (1 + k z / f))
+    f = torch.tensor(
+        [float(it["intrinsics"][:2].mean() * it["crop"][2]) for it in items], dtype=X.dtype
+    ).view(N, 1, 1)
+
+    def project(points: Tensor, R: Tensor) -> Tensor:
+        q = points @ R.transpose(-1, -2)
+        d = 1.0 + q[..., 2:] * logs.exp() / f if perspective else 1.0
+        return logs.exp() * q[..., :2] / d + t
+
     Xc = X - Xm
     p6 = Rgt[..., :2].transpose(-1, -2).reshape(N, 6).clone().requires_grad_(True)
     proj = (Xc @ Rgt.transpose(-1, -2))[..., :2]
@@ -90,7 +112,7 @@ def oracle(root, split: str, assets, n: int) -> None:
     opt = torch.optim.Adam([{"params": [p6, logs], "lr": 0.01}, {"params": [t], "lr": 0.5}])
     for step in range(2000):
         R = rotation_6d_to_matrix(p6)
-        loss = (logs.exp() * (Xc @ R.transpose(-1, -2))[..., :2] + t - Y).abs().mean()
+        loss = (project(Xc, R) - Y).abs().mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -101,21 +123,48 @@ def oracle(root, split: str, assets, n: int) -> None:
         R = rotation_6d_to_matrix(p6)
         Xall = torch.stack([it["vertices"] for it in items]).double() - Xm
         Yall = torch.stack([it["vertices_crop"][:, :2] for it in items]).double()
-        P = logs.exp() * (Xall @ R.transpose(-1, -2))[..., :2] + t
+        P = project(Xall, R)
         lp, lg = assets.landmarks68(P.float()), assets.landmarks68(Yall.float())
         norm = torch.tensor(
-            [float(np.sqrt(it["bbox"][2] * it["bbox"][3]) * it["crop"][2]) for it in items]
+            [
+                float(np.sqrt(float(it["bbox"][2] * it["bbox"][3]))) * float(it["crop"][2])
+                for it in items
+            ]
         )
         nme = (lp - lg).norm(dim=-1).mean(-1) / norm * 100
         pose = rotation_frobenius_error(R, Rgt)
         anchor = torch.stack([it["anchor"] for it in items])
         k = torch.stack([it["intrinsics"] for it in items])
-        pose_ray = rotation_frobenius_error(ray_rotation(anchor, k) @ R, Rgt)
+        R_cam = ray_rotation(anchor, k).to(R.dtype) @ R
+        pose_ray = rotation_frobenius_error(R_cam, Rgt)
+    camera = "perspective" if perspective else "orthographic"
     print(
-        f"orthographic oracle on {N} samples: NME {nme.mean():.3f}, pose error "
+        f"{camera} oracle on {N} samples: NME {nme.mean():.3f}, pose error "
         f"{pose.mean():.4f} (median {pose.median():.4f}), head-vertex L1 {loss.item():.3f} px; "
         f"its rotation as a view-frame one (R_ray @ R_fit, true intrinsics): pose error "
         f"{pose_ray.mean():.4f} (median {pose_ray.median():.4f})"
+    )
+    return R_cam
+
+
+def compare(root, split: str, assets, submission: str, R_oracle: Tensor) -> None:
+    """A submission's rotations against the GT and the oracle's, first N samples."""
+    from dad3dheads.benchmark.io import load_submission, validate_prediction
+
+    ds = DAD3DHeadsDataset(root, split, assets, image_size=128)
+    ids = [ds[i]["item_id"] for i in range(len(R_oracle))]
+    preds = load_submission(submission)
+    missing = [i for i in ids if i not in preds]
+    if missing:
+        raise SystemExit(f"{submission}: no prediction for {len(missing)} ids, e.g. {missing[0]}")
+    Rp = torch.stack(
+        [torch.as_tensor(validate_prediction(preds[i], i, submission).rotation) for i in ids]
+    ).double()
+    Rgt = torch.stack([ds[i]["rotation"] for i in range(len(ids))]).double()
+    print(
+        f"{submission}: pose error against the GT {rotation_frobenius_error(Rp, Rgt).mean():.4f}, "
+        f"against the orthographic oracle's rotation "
+        f"{rotation_frobenius_error(Rp, R_oracle.double()).mean():.4f}"
     )
 
 
@@ -124,13 +173,17 @@ def main() -> None:
     ap.add_argument("--dataset", required=True)
     ap.add_argument("--split", default="test")
     ap.add_argument("--oracle", type=int, default=0, help="also fit the oracle on N samples")
+    ap.add_argument("--submission", help="with --oracle: compare its rotations with the oracle's")
     ap.add_argument("--focal-guess", type=float, default=1.5, help="in image heights")
     args = ap.parse_args()
     assets = assets_from_model(load_head_model("open"))
     root = resolve_root(args.dataset)
     off_axis(root, args.split, assets.num_vertices, args.focal_guess)
     if args.oracle:
-        oracle(root, args.split, assets, args.oracle)
+        R_oracle = oracle(root, args.split, assets, args.oracle)
+        oracle(root, args.split, assets, args.oracle, perspective=True)
+        if args.submission:
+            compare(root, args.split, assets, args.submission, R_oracle)
 
 
 if __name__ == "__main__":

@@ -67,6 +67,33 @@ def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_c
     assert zero == []
 
 
+@pytest.mark.parametrize(("encoder", "stages"), [("mobilenetv2_100", 2), ("resnet18", 1)])
+def test_frozen_encoder_stages_get_no_gradient_but_keep_adapting_their_norms(encoder, stages):
+    torch.manual_seed(0)
+    kw = dict(feature_size=16, bifpn_blocks=1)
+    net = DAD3DNet(SPEC, encoder, freeze_stages=stages, **kw).train()
+    ref = DAD3DNet(SPEC, encoder, **kw)
+    frozen = {n for n, p in net.named_parameters() if not p.requires_grad}
+    assert frozen and all(n.startswith("stem.") for n in frozen)
+    # exactly the modules up to the k-th feature tap are frozen
+    tap = sorted(net._taps)[stages - 1]
+    assert frozen == {
+        f"stem.{i}.{n}" for i, m in enumerate(net.stem) if i <= tap for n, _ in m.named_parameters()
+    }
+    assert sum(p.numel() for p in net.parameters()) == sum(p.numel() for p in ref.parameters())
+    norms = [m for m in net.stem[: tap + 1].modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    before = [m.running_mean.clone() for m in norms]
+    out = net(torch.randn(2, 3, 64, 64))
+    (out.params.square().mean() + out.landmarks.mean() + out.heatmaps.square().mean()).backward()
+    for n, p in net.named_parameters():
+        assert (p.grad is None) == (n in frozen), n
+    # training-mode batch statistics: the frozen norms still follow the data
+    moved = [not torch.equal(b, m.running_mean) for b, m in zip(before, norms, strict=True)]
+    assert norms and all(moved)
+    with pytest.raises(ValueError, match="freeze_stages"):
+        DAD3DNet(SPEC, encoder, freeze_stages=5, **kw)
+
+
 def test_heatmap_prior_sets_the_initial_heatmap_probability():
     torch.manual_seed(0)
     net = DAD3DNet(SPEC, "resnet18", feature_size=32, bifpn_blocks=1, heatmap_prior=0.01).eval()

@@ -173,6 +173,11 @@ class DAD3DNet(nn.Module):
         fold_encoder_bn: fold the encoder's batch norms into its convolutions once
             ``pretrained_state`` is loaded (:func:`~dad3dheads.model.fold.fold_batchnorms`):
             the same function at the start, then no normalisation, a faster CPU step.
+        freeze_stages: k > 0 freezes the encoder's modules up to and including its
+            k-th feature stage (1: stride 4, ..., 4: the whole encoder): their
+            weights get no gradient, so autograd skips their backward pass (the
+            high-resolution layers, the costliest per parameter on a CPU). Their
+            batch norms still use batch statistics in training mode.
     """
 
     def __init__(
@@ -190,6 +195,7 @@ class DAD3DNet(nn.Module):
         head_dropout: float = 0.3,
         pool_grid: int = 1,
         fold_encoder_bn: bool = False,
+        freeze_stages: int = 0,
     ) -> None:
         super().__init__()
         import timm
@@ -231,6 +237,13 @@ class DAD3DNet(nn.Module):
         self.stem = nn.ModuleList(modules[n] for n in names[:cut])
         self.tail = nn.ModuleList(modules[n] for n in names[cut:])
         self._taps = set(taps)
+        if not 0 <= freeze_stages <= 4:
+            raise ValueError(f"freeze_stages must be in 0..4, got {freeze_stages}")
+        self.freeze_stages = freeze_stages
+        if freeze_stages:
+            last = taps[freeze_stages - 1] if freeze_stages <= 3 else len(names) - 1
+            for n in names[: last + 1]:
+                modules[n].requires_grad_(False)
         c1, c2, c3, c4 = self.channels
         self.lateral = nn.ModuleList(nn.Conv2d(c, feature_size, 1) for c in (c1, c2, c3))
         self.extra = nn.ModuleList(

@@ -54,6 +54,13 @@ class ModelConfig:
     # (model/fold.py): a 1.37x faster step, but with frozen ImageNet statistics the
     # mobile preset learned far more slowly per step (docs/results.md, run 15)
     fold_encoder_bn: bool = False
+    # k > 0: the encoder's modules up to its k-th feature stage (1: stride 4,
+    # 2: stride 8, ...) keep their (ImageNet) weights: no gradient flows into them,
+    # so their backward pass is skipped; their batch norms still normalise with
+    # batch statistics and update their running ones (model/dad3dnet.py). A faster
+    # step, but within the hour neither 1 nor 2 beat the mobile preset without it
+    # (docs/results.md, runs 17 and 18)
+    freeze_encoder_stages: int = 0
 
 
 @dataclass(frozen=True)
