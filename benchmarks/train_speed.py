@@ -59,8 +59,8 @@ def main() -> None:
     steps, S = {}, 0
     for name, (fmt, fold, frozen) in variants.items():
         overrides = [f"model.fold_encoder_bn={str(fold).lower()}"]
-        overrides.append(f"model.freeze_encoder_stages={frozen}")
-        cfg = load_config(args.config, ["model.pretrained=none", *overrides])
+        overrides += ["model.pretrained=none", f"model.freeze_encoder_stages={frozen}"]
+        cfg = load_config(args.config, overrides)
         S = cfg.model.image_size
         module = DAD3DLightning(cfg.to_dict())
         net = module.net.to(memory_format=fmt).train()

@@ -81,11 +81,9 @@ def off_axis(root, split: str, num_vertices: int, focal_guess: float) -> None:
               f"residual pose error mean {e.mean():.4f}, median {e.median():.4f}")  # fmt: skip
 
 
-def oracle(root, split: str, assets, n: int, perspective: bool = False) -> Tensor:
-    """Fit the oracle on the first ``n`` samples, print its scores, return its camera-frame
-    rotations (``R_ray @ R_fit``, ``(n, 3, 3)``)."""
-    ds = DAD3DHeadsDataset(root, split, assets, image_size=128)
-    items = [ds[i] for i in range(min(n, len(ds)))]
+def oracle(items: list[dict], assets, perspective: bool = False) -> Tensor:
+    """Fit the oracle on dataset ``items``, print its scores, return its camera-frame
+    rotations (``R_ray @ R_fit``, ``(N, 3, 3)``)."""
     N = len(items)
     head = torch.as_tensor(assets.vertex_set("head"))
     X = torch.stack([it["vertices"][head] for it in items]).double()
@@ -147,12 +145,11 @@ def oracle(root, split: str, assets, n: int, perspective: bool = False) -> Tenso
     return R_cam
 
 
-def compare(root, split: str, assets, submission: str, R_oracle: Tensor) -> None:
-    """A submission's rotations against the GT and the oracle's, first N samples."""
+def compare(items: list[dict], submission: str, R_oracle: Tensor) -> None:
+    """A submission's rotations against the GT and the oracle's, on the oracle's ``items``."""
     from dad3dheads.benchmark.io import load_submission, validate_prediction
 
-    ds = DAD3DHeadsDataset(root, split, assets, image_size=128)
-    ids = [ds[i]["item_id"] for i in range(len(R_oracle))]
+    ids = [it["item_id"] for it in items]
     preds = load_submission(submission)
     missing = [i for i in ids if i not in preds]
     if missing:
@@ -160,7 +157,7 @@ def compare(root, split: str, assets, submission: str, R_oracle: Tensor) -> None
     Rp = torch.stack(
         [torch.as_tensor(validate_prediction(preds[i], i, submission).rotation) for i in ids]
     ).double()
-    Rgt = torch.stack([ds[i]["rotation"] for i in range(len(ids))]).double()
+    Rgt = torch.stack([it["rotation"] for it in items]).double()
     print(
         f"{submission}: pose error against the GT {rotation_frobenius_error(Rp, Rgt).mean():.4f}, "
         f"against the orthographic oracle's rotation "
@@ -176,14 +173,18 @@ def main() -> None:
     ap.add_argument("--submission", help="with --oracle: compare its rotations with the oracle's")
     ap.add_argument("--focal-guess", type=float, default=1.5, help="in image heights")
     args = ap.parse_args()
+    if args.submission and not args.oracle:
+        ap.error("--submission needs --oracle N (it is compared on the oracle's samples)")
     assets = assets_from_model(load_head_model("open"))
     root = resolve_root(args.dataset)
     off_axis(root, args.split, assets.num_vertices, args.focal_guess)
     if args.oracle:
-        R_oracle = oracle(root, args.split, assets, args.oracle)
-        oracle(root, args.split, assets, args.oracle, perspective=True)
+        ds = DAD3DHeadsDataset(root, args.split, assets, image_size=128)
+        items = [ds[i] for i in range(min(args.oracle, len(ds)))]
+        R_oracle = oracle(items, assets)
+        oracle(items, assets, perspective=True)
         if args.submission:
-            compare(root, args.split, assets, args.submission, R_oracle)
+            compare(items, args.submission, R_oracle)
 
 
 if __name__ == "__main__":

@@ -239,7 +239,6 @@ class DAD3DNet(nn.Module):
         self._taps = set(taps)
         if not 0 <= freeze_stages <= 4:
             raise ValueError(f"freeze_stages must be in 0..4, got {freeze_stages}")
-        self.freeze_stages = freeze_stages
         if freeze_stages:
             last = taps[freeze_stages - 1] if freeze_stages <= 3 else len(names) - 1
             for n in names[: last + 1]:
