@@ -121,6 +121,34 @@ def test_grid_pooling_widens_the_heads_and_sees_where_features_are():
         DAD3DNet(SPEC, "mobilenetv2_100", feature_size=16, bifpn_blocks=1, pool_grid=0)
 
 
+def test_rotation_head_owns_the_rotation_slice_and_every_weight_trains():
+    torch.manual_seed(0)
+    kw = dict(feature_size=16, bifpn_blocks=1, pool_grid=2, head_dropout=0.0)
+    net = DAD3DNet(SPEC, "mobilenetv2_100", rotation_head=True, **kw)
+    rot = SPEC.slices()["rotation"]
+    assert net.rotation_head is not None and net.rotation_head[-1].out_features == 6
+    assert net.params_head[-1].out_features == SPEC.size - 6
+    seen = {}
+    net.params_head.register_forward_hook(lambda m, i, o: seen.update(pooled=i[0], shared=o))
+    x = torch.randn(2, 3, 64, 64)
+    out = net(x)
+    assert out.params.shape == (2, SPEC.size)
+    with torch.no_grad():
+        torch.testing.assert_close(out.params[:, rot], net.rotation_head(seen["pooled"]))
+    shared = seen["shared"].detach()
+    torch.testing.assert_close(out.params[:, : rot.start].detach(), shared[:, : rot.start])
+    torch.testing.assert_close(out.params[:, rot.stop :].detach(), shared[:, rot.start :])
+    # a loss on the rotation alone trains the rotation head, not the shared head's last layer
+    out.params[:, rot].square().sum().backward()
+    assert net.rotation_head[-1].weight.grad.abs().sum() > 0
+    shared_grad = net.params_head[-1].weight.grad
+    assert shared_grad is None or not shared_grad.any()
+    net.zero_grad(set_to_none=True)
+    out = net(x)
+    (out.params.square().mean() + out.landmarks.mean() + out.heatmaps.square().mean()).backward()
+    assert [n for n, p in net.named_parameters() if p.grad is None or p.grad.abs().sum() == 0] == []
+
+
 @pytest.mark.parametrize(("dropout", "same"), [(0.0, True), (0.3, False)])
 def test_head_dropout_is_what_makes_training_passes_differ(dropout, same):
     torch.manual_seed(0)

@@ -178,6 +178,10 @@ class DAD3DNet(nn.Module):
             weights get no gradient, so autograd skips their backward pass (the
             high-resolution layers, the costliest per parameter on a CPU). Their
             batch norms still use batch statistics in training mode.
+        rotation_head: the 6D rotation from a head of its own (same form), not from
+            the shared parameter head, whose hidden layer then serves shape,
+            expression, jaw, translation and scale only; the packed ``params``
+            are the same either way.
     """
 
     def __init__(
@@ -196,6 +200,7 @@ class DAD3DNet(nn.Module):
         pool_grid: int = 1,
         fold_encoder_bn: bool = False,
         freeze_stages: int = 0,
+        rotation_head: bool = False,
     ) -> None:
         super().__init__()
         import timm
@@ -275,7 +280,15 @@ class DAD3DNet(nn.Module):
                 nn.ReLU(inplace=True),
             )
             pooled = POOL_GRID_CHANNELS * pool_grid * pool_grid
-        self.params_head = _head(pooled, spec.size, head_dropout)
+        self.rotation_slice: slice | None = None
+        self.rotation_head: nn.Sequential | None = None
+        if rotation_head:
+            self.rotation_slice = spec.slices()["rotation"]
+            width = self.rotation_slice.stop - self.rotation_slice.start
+            self.rotation_head = _head(pooled, width, head_dropout)
+            self.params_head = _head(pooled, spec.size - width, head_dropout)
+        else:
+            self.params_head = _head(pooled, spec.size, head_dropout)
         self.landmarks_head = _head(pooled, 2 * num_landmarks, head_dropout)
         self.focal_head = _head(pooled, 1, head_dropout) if predict_focal else None
         if heatmap_prior is not None:
@@ -316,6 +329,10 @@ class DAD3DNet(nn.Module):
             y = self.head_conv(y)
         pooled = self.pool(y)
         params = self.params_head(pooled)
+        if self.rotation_head is not None:
+            assert self.rotation_slice is not None
+            a = self.rotation_slice.start  # the shared head's output lacks the rotation
+            params = torch.cat([params[:, :a], self.rotation_head(pooled), params[:, a:]], dim=1)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)
         return DAD3DNetOutput(

@@ -49,6 +49,9 @@ class ModelConfig:
     # 1: the heads see the last stage's mean over the crop (the release); g > 1: a
     # 1x1 conv to 64 channels, then the mean over each cell of a g x g grid, flattened
     pool_grid: int = 1
+    # true: the 6D rotation comes from a regression head of its own instead of the
+    # shared parameter head (model/dad3dnet.py)
+    rotation_head: bool = False
     # true: the encoder's batch norms are folded into its convolutions once its
     # (pretrained) weights are loaded, and it trains without normalisation
     # (model/fold.py): a 1.37x faster step, but with frozen ImageNet statistics the
