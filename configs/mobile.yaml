@@ -17,8 +17,11 @@ model:
   # over the crop, and no dropout (the release: mean pooling, dropout 0.3)
   pool_grid: 4
   head_dropout: 0.0
+  # the 6D rotation from a regression head of its own, not the shared parameter
+  # head (v18: fresh-split pose error 0.1037 against v11's 0.1100, docs/results.md)
+  rotation_head: true
 data:
-  root: data/synth      # v11: dad3d synth --train 24000 (docs/results.md)
+  root: data/synth      # v18: dad3d synth --train 24000 (docs/results.md)
   batch_size: 32
   num_workers: 2        # used to build the cache
   cache: true           # preprocess once, augment whole batches (train/cache.py)
@@ -37,7 +40,7 @@ optim:
   # of wall clock, however fast the machine is (optim.schedule=cosine decays over
   # max_epochs; the paper's ReduceLROnPlateau is optim.schedule=plateau)
   schedule: cosine_time
-  warmup_epochs: 0.25    # 187 steps on 24,000 images (the shipped v11), as v9's 1 epoch of 6,000
+  warmup_epochs: 0.25    # 187 steps on 24,000 images (v11 and the shipped v18), as v9's 1 epoch of 6,000
   plateau_factor: 0.5
   plateau_patience: 2
   ema_decay: 0.999      # validate, rank and ship a moving average of the weights (train/ema.py)

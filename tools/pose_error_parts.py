@@ -7,7 +7,7 @@ ways: as scored (the viewing-ray correction with the network's focal length),
 with each image's true focal length from its projection matrix instead (same
 network rotation, same anchor), and the mean absolute error angle about each
 camera axis (pitch about x, yaw about y, roll about z, from the rotation vector
-of ``R_pred R_gt^T``). It also prints how far the focal estimate is off
+of ``R_pred R_gt^T``) and its signed mean (a systematic bias). It also prints how far the focal estimate is off
 (``|log(f_pred / f_true)|``). Reads the split's annotations; without
 ``--checkpoint`` it uses the shipped default model.
 """
@@ -71,9 +71,10 @@ def main() -> None:
             R = res.rotation[b].double()
             scored.append(float(rotation_frobenius_error(R, R_gt)))
             known_f.append(float(rotation_frobenius_error(R_known[0].double(), R_gt)))
-            axes.append(np.abs(Rotation.from_matrix((R @ R_gt.T).numpy()).as_rotvec()))
+            axes.append(Rotation.from_matrix((R @ R_gt.T).numpy()).as_rotvec())
             log_f.append(abs(np.log(float(res.focal[b]) / f_true)))
-    deg = np.degrees(np.mean(axes, axis=0))
+    deg = np.degrees(np.mean(np.abs(axes), axis=0))
+    bias = np.degrees(np.mean(axes, axis=0))
     print(
         f"{len(scored)} samples: pose error as scored {np.mean(scored):.4f}; "
         f"with the true focal length {np.mean(known_f):.4f}"
@@ -85,6 +86,10 @@ def main() -> None:
     print(
         f"mean |error angle| about x (pitch) {deg[0]:.2f} deg, y (yaw) {deg[1]:.2f}, "
         f"z (roll) {deg[2]:.2f}"
+    )
+    print(
+        f"mean signed error angle (a bias) about x {bias[0]:+.2f} deg, y {bias[1]:+.2f}, "
+        f"z {bias[2]:+.2f}"
     )
 
 
