@@ -7,9 +7,9 @@ ways: as scored (the viewing-ray correction with the network's focal length),
 with each image's true focal length from its projection matrix instead (same
 network rotation, same anchor), and the mean absolute error angle about each
 camera axis (pitch about x, yaw about y, roll about z, from the rotation vector
-of ``R_pred R_gt^T``) and its signed mean (a systematic bias). It also prints how far the focal estimate is off
-(``|log(f_pred / f_true)|``). Reads the split's annotations; without
-``--checkpoint`` it uses the shipped default model.
+of ``R_pred R_gt^T``) and its signed mean (a systematic bias). It also prints
+how far the focal estimate is off (``|log(f_pred / f_true)|``). Reads the
+split's annotations; without ``--checkpoint`` it uses the shipped default model.
 """
 
 from __future__ import annotations
