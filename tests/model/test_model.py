@@ -1,5 +1,6 @@
 import pytest
 import torch
+import torch.nn.functional as F
 
 from dad3dheads.headmodel import HeadModelLayer, load_head_model
 from dad3dheads.model import DAD3DNet, ParameterSpec, decode
@@ -184,3 +185,30 @@ def test_decode_known_values():
     torch.testing.assert_close(v[0], torch.as_tensor(model.v_template))
     posed = (v[0] + torch.tensor([0, 0, 0.05], dtype=torch.float64)) * torch.tensor([1.0, -1, -1])
     torch.testing.assert_close(crop[0, :, :2], (posed[:, :2] + 1) / 2 * 256)
+
+
+def test_rotation_channels_give_the_rotation_head_a_reduction_of_its_own():
+    torch.manual_seed(0)
+    kw = dict(feature_size=16, bifpn_blocks=1, pool_grid=2, head_dropout=0.0, rotation_head=True)
+    net = DAD3DNet(SPEC, "mobilenetv2_100", rotation_channels=24, **kw)
+    assert net.rotation_reduce is not None and net.rotation_head is not None
+    assert net.rotation_head[0].in_features == 24 * 2 * 2
+    assert net.params_head[0].in_features == 64 * 2 * 2
+    seen = {}
+    net.rotation_reduce.register_forward_hook(lambda m, i, o: seen.update(last=i[0]))
+    out = net(torch.randn(2, 3, 64, 64))
+    rot = SPEC.slices()["rotation"]
+    with torch.no_grad():
+        grid = F.adaptive_avg_pool2d(net.rotation_reduce(seen["last"]), 2).flatten(1)
+        torch.testing.assert_close(out.params[:, rot], net.rotation_head(grid))
+    # the rotation alone trains its own reduction, not the shared one
+    out.params[:, rot].square().sum().backward()
+    assert net.rotation_reduce[0].weight.grad.abs().sum() > 0
+    shared = net.pool_reduce[0].weight.grad
+    assert shared is None or not shared.any()
+    for bad in (
+        dict(kw, rotation_head=False),
+        dict(kw, pool_grid=1),
+    ):
+        with pytest.raises(ValueError, match="rotation_channels"):
+            DAD3DNet(SPEC, "mobilenetv2_100", rotation_channels=24, **bad)

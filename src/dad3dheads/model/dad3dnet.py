@@ -145,6 +145,11 @@ def _head(cin: int, cout: int, dropout: float) -> nn.Sequential:
     )
 
 
+def _grid_reduce(cin: int, cout: int) -> nn.Sequential:
+    """The 1x1 conv + BN + ReLU before a grid pooling (``pool_grid`` > 1)."""
+    return nn.Sequential(nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(True))
+
+
 #: channels of the 1x1 reduction before a spatial grid pooling (``pool_grid`` > 1)
 POOL_GRID_CHANNELS = 64
 
@@ -182,6 +187,9 @@ class DAD3DNet(nn.Module):
             the shared parameter head, whose hidden layer then serves shape,
             expression, jaw, translation and scale only; the packed ``params``
             are the same either way.
+        rotation_channels: c > 0 (with ``rotation_head`` and ``pool_grid`` > 1): the
+            rotation head sees a grid of its own, a 1x1 conv of the last stage to c
+            channels, instead of the 64-channel reduction the other heads share.
     """
 
     def __init__(
@@ -201,6 +209,7 @@ class DAD3DNet(nn.Module):
         fold_encoder_bn: bool = False,
         freeze_stages: int = 0,
         rotation_head: bool = False,
+        rotation_channels: int = 0,
     ) -> None:
         super().__init__()
         import timm
@@ -273,19 +282,26 @@ class DAD3DNet(nn.Module):
             raise ValueError(f"pool_grid must be >= 1, got {pool_grid}")
         self.pool_grid = pool_grid
         self.pool_reduce: nn.Sequential | None = None
-        if pool_grid > 1:
-            self.pool_reduce = nn.Sequential(
-                nn.Conv2d(pooled, POOL_GRID_CHANNELS, 1, bias=False),
-                nn.BatchNorm2d(POOL_GRID_CHANNELS),
-                nn.ReLU(inplace=True),
+        if rotation_channels < 0 or (rotation_channels and not (rotation_head and pool_grid > 1)):
+            raise ValueError(
+                f"rotation_channels {rotation_channels}: must be 0, or > 0 with "
+                f"rotation_head and pool_grid > 1 (got {rotation_head}, {pool_grid})"
             )
+        last_channels = pooled
+        if pool_grid > 1:
+            self.pool_reduce = _grid_reduce(pooled, POOL_GRID_CHANNELS)
             pooled = POOL_GRID_CHANNELS * pool_grid * pool_grid
         self.rotation_slice: slice | None = None
         self.rotation_head: nn.Sequential | None = None
+        self.rotation_reduce: nn.Sequential | None = None
         if rotation_head:
             self.rotation_slice = spec.slices()["rotation"]
             width = self.rotation_slice.stop - self.rotation_slice.start
-            self.rotation_head = _head(pooled, width, head_dropout)
+            rotation_in = pooled
+            if rotation_channels:
+                self.rotation_reduce = _grid_reduce(last_channels, rotation_channels)
+                rotation_in = rotation_channels * pool_grid * pool_grid
+            self.rotation_head = _head(rotation_in, width, head_dropout)
             self.params_head = _head(pooled, spec.size - width, head_dropout)
         else:
             self.params_head = _head(pooled, spec.size, head_dropout)
@@ -332,7 +348,11 @@ class DAD3DNet(nn.Module):
         if self.rotation_head is not None:
             assert self.rotation_slice is not None
             a = self.rotation_slice.start  # the shared head's output lacks the rotation
-            params = torch.cat([params[:, :a], self.rotation_head(pooled), params[:, a:]], dim=1)
+            rot_in = pooled
+            if self.rotation_reduce is not None:
+                rot_in = F.adaptive_avg_pool2d(self.rotation_reduce(y), self.pool_grid).flatten(1)
+            rotation = self.rotation_head(rot_in)
+            params = torch.cat([params[:, :a], rotation, params[:, a:]], dim=1)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)
         return DAD3DNetOutput(

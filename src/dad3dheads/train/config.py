@@ -52,6 +52,9 @@ class ModelConfig:
     # true: the 6D rotation comes from a regression head of its own instead of the
     # shared parameter head (model/dad3dnet.py)
     rotation_head: bool = False
+    # c > 0 (with rotation_head and pool_grid > 1): the rotation head sees its own
+    # c-channel reduction of the last stage, not the 64 channels the heads share
+    rotation_channels: int = 0
     # true: the encoder's batch norms are folded into its convolutions once its
     # (pretrained) weights are loaded, and it trains without normalisation
     # (model/fold.py): a 1.37x faster step, but with frozen ImageNet statistics the

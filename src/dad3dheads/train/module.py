@@ -180,6 +180,7 @@ class DAD3DLightning(L.LightningModule):
             fold_encoder_bn=m.fold_encoder_bn,
             freeze_stages=m.freeze_encoder_stages,
             rotation_head=m.rotation_head,
+            rotation_channels=m.rotation_channels,
         ).to(memory_format=torch.channels_last)
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
