@@ -53,7 +53,9 @@ class ModelConfig:
     # shared parameter head (model/dad3dnet.py)
     rotation_head: bool = False
     # c > 0 (with rotation_head and pool_grid > 1): the rotation head sees its own
-    # c-channel reduction of the last stage, not the 64 channels the heads share
+    # c-channel reduction of the last stage, not the 64 channels the heads share;
+    # 128 trailed the mobile preset by 13 % in pose error after 3 epochs
+    # (docs/results.md, run 22)
     rotation_channels: int = 0
     # true: the encoder's batch norms are folded into its convolutions once its
     # (pretrained) weights are loaded, and it trains without normalisation
