@@ -314,12 +314,14 @@ class DAD3DNet(nn.Module):
             assert isinstance(last, nn.Conv2d) and last.bias is not None
             nn.init.constant_(last.bias, math.log(heatmap_prior / (1.0 - heatmap_prior)))
 
-    def pool(self, y: Tensor) -> Tensor:
+    def pool(self, y: Tensor, reduce: nn.Module | None = None) -> Tensor:
         """The last stage ``(B, C, h, w)`` -> the heads' input: its mean over the crop
-        (``pool_grid`` 1), or the flattened grid of its reduced features."""
-        if self.pool_reduce is None:
+        (``pool_grid`` 1), or the flattened grid of its reduced features (by
+        ``reduce``, the shared :attr:`pool_reduce` when not given)."""
+        reduce = self.pool_reduce if reduce is None else reduce
+        if reduce is None:
             return y.mean(dim=(2, 3))
-        return F.adaptive_avg_pool2d(self.pool_reduce(y), self.pool_grid).flatten(1)
+        return F.adaptive_avg_pool2d(reduce(y), self.pool_grid).flatten(1)
 
     def forward(self, image: Tensor) -> DAD3DNetOutput:
         """``image (B, 3, S, S)`` normalised -> :class:`DAD3DNetOutput`."""
@@ -348,9 +350,7 @@ class DAD3DNet(nn.Module):
         if self.rotation_head is not None:
             assert self.rotation_slice is not None
             a = self.rotation_slice.start  # the shared head's output lacks the rotation
-            rot_in = pooled
-            if self.rotation_reduce is not None:
-                rot_in = F.adaptive_avg_pool2d(self.rotation_reduce(y), self.pool_grid).flatten(1)
+            rot_in = pooled if self.rotation_reduce is None else self.pool(y, self.rotation_reduce)
             rotation = self.rotation_head(rot_in)
             params = torch.cat([params[:, :a], rotation, params[:, a:]], dim=1)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
