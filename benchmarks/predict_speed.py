@@ -1,7 +1,7 @@
 """Inference speed of ``dad3d predict`` on the CPU: images/s one at a time and batched.
 
 Usage: python benchmarks/predict_speed.py [--checkpoint CKPT] [--images 32] [--threads N]
-                                         [--no-flip]
+                                         [--no-flip] [--shift PX]
 
 Uses the shipped default model unless ``--checkpoint`` is given, on copies of
 matplotlib's ``grace_hopper.jpg`` (one face, 512 x 600). Reported, each as
@@ -12,9 +12,10 @@ the median of 5 runs after a warm-up:
   back), one image per call;
 * the same with ``--images`` images per ``predict_many`` call (crops batched
   through the network);
-* the network and head layer alone on a batch of crops, with and without the
-  flip averaging (the pipeline lines use the default, flip on, unless
-  ``--no-flip``).
+* the network and head layer alone on a batch of crops: one pass, with the
+  flip averaging, and with the flip and the test-time shifts (the pipeline
+  lines use the defaults, flip on and shift 2 px, unless ``--no-flip`` or
+  ``--shift``).
 Writing files (JSON / OBJ / overlay) is not included.
 """
 
@@ -43,6 +44,7 @@ def main() -> None:
     ap.add_argument("--images", type=int, default=32)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--no-flip", action="store_true", help="pipeline without flip averaging")
+    ap.add_argument("--shift", type=float, default=None, help="pipeline test-time shift, crop px")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -52,7 +54,9 @@ def main() -> None:
     from dad3dheads.inference import Predictor
 
     image = np.asarray(Image.open(cbook.get_sample_data("grace_hopper.jpg")).convert("RGB"))
-    predictor = Predictor.load(args.checkpoint, batch_size=args.images, flip=not args.no_flip)
+    predictor = Predictor.load(
+        args.checkpoint, batch_size=args.images, flip=not args.no_flip, shift=args.shift
+    )
     images = [image] * args.images
     predictor.predict(image)  # warm-up (detector session, first conv calls)
     det = _median_rate(lambda: [predictor.detect(im) for im in images[:8]], 8)
@@ -66,20 +70,28 @@ def main() -> None:
     h = predictor.predict(image).heads[0]
     jobs = [_Job(0, Detection(h.bbox, h.score), h.head_box, h.crop)] * args.images
     sizes = [(image.shape[1], image.shape[0])] * args.images
-    flip = predictor.flip
+    from dad3dheads.train.module import DEFAULT_SHIFT, diagonal_shifts
+
+    flip, shifts = predictor.flip, predictor.shifts
     nets = {}
-    for predictor.flip in (False, True):
-        nets[predictor.flip] = _median_rate(lambda: predictor._run(crops, jobs, sizes), args.images)
-    predictor.flip = flip
+    for name, f, s in [
+        ("one", False, 0.0),
+        ("flip", True, 0.0),
+        ("flip+shift", True, predictor.shift or DEFAULT_SHIFT),
+    ]:
+        predictor.flip, predictor.shifts = f, diagonal_shifts(s)
+        nets[name] = _median_rate(lambda: predictor._run(crops, jobs, sizes), args.images)
+    predictor.flip, predictor.shifts = flip, shifts
     print(
         f"torch threads: {torch.get_num_threads()}; input {S} px; image 512 x 600, one face; "
-        f"pipeline flip averaging {'on' if flip else 'off'}"
+        f"pipeline flip averaging {'on' if flip else 'off'}, shift {predictor.shift:g} px"
     )
     print(f"detection only          : {det:7.1f} images/s")
     print(f"pipeline, one at a time : {single:7.1f} images/s")
     print(f"pipeline, {args.images} per call   : {batched:7.1f} images/s")
-    print(f"network + head layer    : {nets[False]:7.1f} crops/s (batch {args.images}, one pass)")
-    print(f"  with flip averaging   : {nets[True]:7.1f} crops/s")
+    print(f"network + head layer    : {nets['one']:7.1f} crops/s (batch {args.images}, one pass)")
+    print(f"  with flip averaging   : {nets['flip']:7.1f} crops/s")
+    print(f"  with flip and shifts  : {nets['flip+shift']:7.1f} crops/s (5 shifted views)")
 
 
 if __name__ == "__main__":

@@ -91,3 +91,28 @@ def test_zoom_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
     net = rotation_frobenius_error(back.rotation_net, base.rotation_net)
     assert (cam - net).abs().max() < 0.02, (cam, net)
     assert cam.mean() < 0.1
+
+
+def test_shift_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
+    """A crop shifted by d and read with a test-time shift of -d sees the original
+    crop again (less a border strip): its prediction, in its own crop, is the
+    original's moved by d, and the camera-frame rotation is the same."""
+    from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
+    from dad3dheads.train.cache import zoom_crops
+
+    m = predictor.module
+    S = m.cfg.model.image_size
+    ds = DAD3DHeadsDataset(synth_test, "test", m.assets, image_size=S, targets=False)
+    b = torch.utils.data.default_collate([ds[i] for i in range(4)])
+    size = b["image_size"]
+    base = m.infer(b["image"], b["crop"], size)
+    d = (5.0, -3.0)
+    crop = b["crop"].clone()
+    crop[:, 3:5] += torch.tensor(d, dtype=crop.dtype)
+    back = m.infer(zoom_crops(b["image"], 1.0, d), crop, size, shifts=((-d[0], -d[1]),))
+    expect = base.crop_points[..., :2] + torch.tensor(d)
+    err = (back.crop_points[..., :2] - expect).norm(dim=-1).mean()
+    assert err < 0.01 * S, err
+    # a wrong sign would put the mesh 2 |d| (11.7 px) away
+    cam = rotation_frobenius_error(back.rotation, base.rotation)
+    assert cam.mean() < 0.05, cam

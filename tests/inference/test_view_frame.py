@@ -194,3 +194,25 @@ def test_identical_zoom_passes_average_to_one_pass(tiny_view_checkpoint, synth_r
     assert not torch.allclose(m.infer(*args, zooms=(0.9, 1.1)).crop_points, base.crop_points)
     with pytest.raises(ValueError, match="zooms"):
         m.infer(*args, zooms=(3.0,))
+
+
+def test_shift_views_average_and_are_checked(tiny_view_checkpoint, synth_root):
+    from dad3dheads.train.module import diagonal_shifts
+
+    m = load_checkpoint(tiny_view_checkpoint)
+    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=m.cfg.model.image_size)
+    b = torch.utils.data.default_collate([ds[0]])
+    args = (b["image"], b["crop"], b["image_size"])
+    base = m.infer(*args)
+    same = m.infer(*args, shifts=((0, 0), (0, 0)))
+    torch.testing.assert_close(same.crop_points, base.crop_points, atol=1e-3, rtol=0)
+    torch.testing.assert_close(same.rotation, base.rotation, atol=1e-5, rtol=0)
+    shifted = m.infer(*args, shifts=diagonal_shifts(3))
+    assert not torch.allclose(shifted.crop_points, base.crop_points)
+    assert diagonal_shifts(0) == ((0.0, 0.0),)
+    assert diagonal_shifts(2) == ((0, 0), (2, 2), (-2, -2), (2, -2), (-2, 2))
+    for bad in ((), ((1.0,),), ((0.0, 99.0),)):
+        with pytest.raises(ValueError, match="shifts"):
+            m.infer(*args, shifts=bad)
+    with pytest.raises(ValueError, match="shift"):
+        diagonal_shifts(-1)

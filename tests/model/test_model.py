@@ -212,3 +212,14 @@ def test_rotation_channels_give_the_rotation_head_a_reduction_of_its_own():
     ):
         with pytest.raises(ValueError, match="rotation_channels"):
             DAD3DNet(SPEC, "mobilenetv2_100", rotation_channels=24, **bad)
+
+
+def test_anchor_head_predicts_an_offset_per_sample_and_trains():
+    torch.manual_seed(0)
+    kw = dict(feature_size=16, bifpn_blocks=1, predict_focal=True, pool_grid=2)
+    net = DAD3DNet(SPEC, "mobilenetv2_100", anchor_head=True, **kw)
+    out = net(torch.randn(3, 3, 64, 64))
+    assert out.anchor.shape == (3, 2) and torch.isfinite(out.anchor).all()
+    out.anchor.square().sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.anchor_head.parameters())
+    assert DAD3DNet(SPEC, "mobilenetv2_100", **kw)(torch.randn(2, 3, 64, 64)).anchor is None

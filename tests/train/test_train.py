@@ -40,6 +40,8 @@ def test_config_yaml_overrides_and_errors(tmp_path):
         load_config(None, ["model.head_dropout=1"])
     with pytest.raises(ValueError, match="pool_grid"):
         load_config(None, ["model.pool_grid=0"])
+    with pytest.raises(ValueError, match=r"anchor_head needs model\.rotation_frame=view"):
+        load_config(None, ["model.anchor_head=true"])
 
 
 def test_configured_learning_rate_is_applied():
@@ -265,3 +267,48 @@ def test_ema_callback_averages_float_weights_and_swaps_them_in_for_validation():
         NetEMA(1.0)
     with pytest.raises(ValueError, match="ema_decay"):
         load_config(None, ["optim.ema_decay=1.5"])
+
+
+def test_anchor_loss_targets_the_projected_rotation_centre_and_leaves_the_translation(tmp_path):
+    """The anchor term's target is the GT anchor in translation units (the inverse of
+    the camera-rotation mapping); it trains the anchor head, never the translation."""
+    from dad3dheads.data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    root = tmp_path / "d"
+    synthesize(root, {"val": 3}, SynthConfig(width=160, height=120, antialias=1), progress=False)
+    over = [*SMALL_MODEL, "model.rotation_frame=view", "model.anchor_head=true", "loss.anchor=5"]
+    torch.manual_seed(0)
+    m = DAD3DLightning(load_config(None, over).to_dict())
+    S = m.cfg.model.image_size
+    ds = DAD3DHeadsDataset(root, "val", m.assets, image_size=S)
+    b = torch.utils.data.default_collate([ds[i] for i in range(3)])
+    visible = in_crop(b["landmarks_crop"], S)
+    b["landmarks_visible"] = visible
+    b["heatmaps"] = batch_heatmaps(b["landmarks_crop"], visible, S, 4, 2.0)
+    target = m._anchor_target(b)
+    crop = b["crop"].double()
+    back = ((target + 1) / 2 * S - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
+    torch.testing.assert_close(back, b["anchor"].double())
+    terms, p, _, out = m._losses(b)
+    want = (p.translation[:, :2] + out.anchor - target.float()).abs().mean()
+    torch.testing.assert_close(terms["anchor"], want)
+    terms["anchor"].backward()
+    last = m.net.params_head[-1]
+    tr = m.spec.slices()["translation"]
+    a = m.net.rotation_slice.stop - m.net.rotation_slice.start if m.net.rotation_slice else 0
+    rows = slice(tr.start - a, tr.stop - a) if m.net.rotation_slice else tr
+    assert last.weight.grad is None or not last.weight.grad[rows].any()
+    assert m.net.anchor_head[-1].weight.grad.abs().sum() > 0
+    # at inference the viewing ray runs through the anchor, not the translation
+    m.eval()
+    res = m.infer(b["image"], b["crop"], b["image_size"])
+    assert not torch.allclose(res.anchor, res.translation)
+    R, _ = m.camera_rotation(
+        res.rotation_net,
+        res.anchor,
+        torch.log(res.focal * crop[:, 2] / S)[:, None].float(),
+        b["crop"],
+        b["image_size"],
+    )
+    torch.testing.assert_close(res.rotation, R.to(res.rotation.dtype), atol=1e-5, rtol=0)

@@ -49,9 +49,26 @@ def _zooms(text: str) -> tuple[float, ...]:
         ) from None
 
 
+def _shift(text: str) -> float:
+    from ..train.module import SHIFT_RANGE
+
+    lo, hi = SHIFT_RANGE
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number of crop pixels, got {text!r}"
+        ) from None
+    if not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"must lie in [{lo:g}, {hi:g}], got {text!r}")
+    return value
+
+
 def _add_camera_and_flip(parser: Any) -> None:
-    """``--focal``, ``--flip`` / ``--no-flip`` and ``--zoom``, shared by predict and
-    predict-dataset."""
+    """``--focal``, ``--flip`` / ``--no-flip``, ``--zoom`` and ``--shift``, shared by
+    predict and predict-dataset."""
+    from ..train.module import DEFAULT_SHIFT
+
     parser.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
     parser.add_argument(
         "--flip",
@@ -66,6 +83,15 @@ def _add_camera_and_flip(parser: Any) -> None:
         metavar="Z[,Z...]",
         help="test-time zooms of each crop about its centre, averaged (e.g. 0.9,1,1.1: "
         "three times the network time; default 1, one scale)",
+    )
+    parser.add_argument(
+        "--shift",
+        type=_shift,
+        default=DEFAULT_SHIFT,
+        metavar="PX",
+        help="test-time shifts: also run each crop shifted by (+-PX, +-PX) crop pixels and "
+        f"average the five views (default {DEFAULT_SHIFT:g}; 0: one view, a fifth of the "
+        "network time)",
     )
 
 
@@ -177,6 +203,7 @@ def run_predict(args: argparse.Namespace) -> int:
         focal_length=args.focal,
         flip=args.flip,
         zooms=args.zoom,
+        shift=args.shift,
     )
     stems = _stems(files)
     failed = 0
@@ -224,6 +251,7 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
         flip=args.flip,
         landmarks=args.landmarks,
         zooms=args.zoom,
+        shift=args.shift,
     )
     write_submission(sub, args.out)
     print(f"wrote {args.out} ({len(sub)} predictions)")

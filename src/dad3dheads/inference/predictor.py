@@ -157,6 +157,10 @@ class Predictor:
         zooms: test-time zooms of each crop about its centre, averaged with
             the flip (default ``(1.0,)``: one scale; ``(0.9, 1.0, 1.1)``
             triples the network time).
+        shift: test-time shifts, crop pixels: each crop is also run shifted by
+            ``(+-shift, +-shift)`` and the five views averaged (default
+            :data:`~dad3dheads.train.module.DEFAULT_SHIFT`; 0: one view, a
+            fifth of the network time).
     """
 
     def __init__(
@@ -168,14 +172,17 @@ class Predictor:
         flip: bool = True,
         landmarks: str = "fused",
         zooms: Sequence[float] = (1.0,),
+        shift: float | None = None,
     ) -> None:
         if focal_length is not None and not focal_length > 0:
             raise ValueError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
             )
-        from ..train.module import LANDMARK_SOURCES, check_zooms
+        from ..train.module import DEFAULT_SHIFT, LANDMARK_SOURCES, check_zooms, diagonal_shifts
 
         self.zooms = check_zooms(zooms)
+        self.shift = DEFAULT_SHIFT if shift is None else float(shift)
+        self.shifts = diagonal_shifts(self.shift)
         if landmarks not in LANDMARK_SOURCES:
             raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         self.module = module.eval()
@@ -284,6 +291,7 @@ class Predictor:
             flip=self.flip,
             landmarks=self.landmarks,
             zooms=self.zooms,
+            shifts=self.shifts,
         )
         v_model, crop_pts, p = res.vertices, res.crop_points, res.params
         R = res.rotation.double()

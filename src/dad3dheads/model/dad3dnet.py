@@ -18,12 +18,17 @@ generic (any timm model with ``features_only``; channels read from
 * decoding by the head-model layer: ``posed = R (v + [0, 0, 0.05])``, crop
   pixels by the weak-perspective camera (``docs/conventions.md`` §4).
 
-Two options that are not in the release (both off by default):
+Options that are not in the release (all off by default):
 
 * ``predict_focal``: one more head of the same form, the log focal length in
   crop units (``log(f * crop_scale / S)``), which the perspective of a head
   reveals; with it the rotation can be predicted in the viewing ray's frame
   and turned into the camera frame (:mod:`dad3dheads.geometry.view`);
+* ``anchor_head``: one more head, the offset of the head's anchor (the image
+  of the rotation centre, through which the viewing ray runs) from the
+  weak-perspective translation. The translation fits the projected mesh, not
+  the anchor: for v18 it missed the anchor by 2.8 crop pixels on average,
+  which cost 4 % of its pose error (docs/results.md);
 * ``heatmap_prior``: the heatmap logits' bias starts at ``logit(prior)``
   (RetinaNet's prior initialisation). From the default 0 every heatmap is 0.5
   everywhere, the soft IoU is about 0.05 and barely moves, and on 2 CPU cores
@@ -50,12 +55,15 @@ __all__ = ["MESH_OFFSET", "DAD3DNet", "DAD3DNetOutput", "decode"]
 @dataclass
 class DAD3DNetOutput:
     """Network outputs. Shapes: ``params (B, P)``, ``landmarks (B, 68, 2)`` in [0, 1],
-    ``heatmaps (B, 68, S/4, S/4)`` (logits), ``log_focal (B, 1)`` or ``None``."""
+    ``heatmaps (B, 68, S/4, S/4)`` (logits), ``log_focal (B, 1)`` or ``None``,
+    ``anchor (B, 2)`` or ``None``: the head's anchor (the image of the rotation
+    centre) minus the weak-perspective translation, in the translation's units."""
 
     params: Tensor
     landmarks: Tensor
     heatmaps: Tensor
     log_focal: Tensor | None = None
+    anchor: Tensor | None = None
 
 
 class _ConvBNAct(nn.Sequential):
@@ -210,6 +218,7 @@ class DAD3DNet(nn.Module):
         freeze_stages: int = 0,
         rotation_head: bool = False,
         rotation_channels: int = 0,
+        anchor_head: bool = False,
     ) -> None:
         super().__init__()
         import timm
@@ -307,6 +316,7 @@ class DAD3DNet(nn.Module):
             self.params_head = _head(pooled, spec.size, head_dropout)
         self.landmarks_head = _head(pooled, 2 * num_landmarks, head_dropout)
         self.focal_head = _head(pooled, 1, head_dropout) if predict_focal else None
+        self.anchor_head = _head(pooled, 2, head_dropout) if anchor_head else None
         if heatmap_prior is not None:
             if not 0.0 < heatmap_prior < 1.0:
                 raise ValueError(f"heatmap_prior must be in (0, 1), got {heatmap_prior}")
@@ -355,8 +365,13 @@ class DAD3DNet(nn.Module):
             params = torch.cat([params[:, :a], rotation, params[:, a:]], dim=1)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)
+        anchor = None if self.anchor_head is None else self.anchor_head(pooled)
         return DAD3DNetOutput(
-            params=params, landmarks=landmarks, heatmaps=heatmaps, log_focal=log_focal
+            params=params,
+            landmarks=landmarks,
+            heatmaps=heatmaps,
+            log_focal=log_focal,
+            anchor=anchor,
         )
 
 

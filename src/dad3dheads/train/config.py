@@ -69,6 +69,10 @@ class ModelConfig:
     # step, but within the hour neither 1 nor 2 beat the mobile preset without it
     # (docs/results.md, runs 17 and 18)
     freeze_encoder_stages: int = 0
+    # true (rotation_frame view only): a head for the anchor's offset from the
+    # weak-perspective translation, trained by loss.anchor; the viewing ray runs
+    # through that anchor instead of the translation (model/dad3dnet.py)
+    anchor_head: bool = False
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,9 @@ class LossConfig:
     heatmap: float = 1.0
     rotation: float = 0.0  # not in the paper: ||R_pred - R_gt||_F (losses.rotation_loss)
     focal: float = 1.0  # model.rotation_frame=view only: L1 of the log focal length
+    # model.anchor_head only: L1 of the anchor (translation units, [-1, 1] over the
+    # crop) against the projected rotation centre; the translation is not moved by it
+    anchor: float = 5.0
     # not in the paper: L1 (crop pixels) of the decoded mesh's 68 landmarks, the
     # points the NME scores (reprojection covers all head vertices evenly)
     mesh_landmarks: float = 0.0
@@ -179,6 +186,11 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         raise ValueError(f"{where}: optim.lr must be positive")
     if cfg.model.rotation_frame not in ("camera", "view"):
         raise ValueError(f"{where}: model.rotation_frame must be 'camera' or 'view'")
+    if cfg.model.anchor_head and cfg.model.rotation_frame != "view":
+        raise ValueError(
+            f"{where}: model.anchor_head needs model.rotation_frame=view (only the viewing "
+            "ray uses the anchor)"
+        )
     hp = cfg.model.heatmap_prior
     if hp is not None and not (isinstance(hp, int | float) and 0 < hp < 1):
         raise ValueError(f"{where}: model.heatmap_prior must be a number in (0, 1) or null")

@@ -51,6 +51,39 @@ log = logging.getLogger(__name__)
 LANDMARK_SOURCES = ("fused", "mesh", "head")
 #: the test-time zoom factors :meth:`DAD3DLightning.infer` accepts
 ZOOM_RANGE = (0.5, 2.0)
+#: the test-time shifts (crop pixels) :meth:`DAD3DLightning.infer` accepts
+SHIFT_RANGE = (0.0, 16.0)
+#: the test-time shift (crop pixels) of ``dad3d predict`` / ``predict-dataset`` and
+#: :class:`~dad3dheads.inference.Predictor` (docs/results.md)
+DEFAULT_SHIFT = 2.0
+
+
+def diagonal_shifts(shift: float) -> tuple[tuple[float, float], ...]:
+    """The test-time shifts of ``dad3d predict`` / ``predict-dataset`` (crop pixels):
+    the crop itself for ``shift`` 0, else it and its four diagonal shifts by
+    ``shift`` (a ``ValueError`` outside :data:`SHIFT_RANGE`)."""
+    lo, hi = SHIFT_RANGE
+    if not lo <= shift <= hi:
+        raise ValueError(f"shift must be in [{lo:g}, {hi:g}] crop pixels, got {shift}")
+    if shift == 0:
+        return ((0.0, 0.0),)
+    s = float(shift)
+    return ((0.0, 0.0), (s, s), (-s, -s), (s, -s), (-s, s))
+
+
+def check_shifts(shifts: Sequence[Sequence[float]]) -> tuple[tuple[float, float], ...]:
+    """``shifts`` as ``(dx, dy)`` float pairs, or a ``ValueError`` unless non-empty and
+    each component within ``+-`` the top of :data:`SHIFT_RANGE`."""
+    hi = SHIFT_RANGE[1]
+    out = []
+    for d in shifts:
+        pair = tuple(float(v) for v in d)
+        if len(pair) != 2 or not all(abs(v) <= hi for v in pair):
+            raise ValueError(f"shifts must be (dx, dy) pairs within +-{hi:g} crop pixels, got {d}")
+        out.append(pair)
+    if not out:
+        raise ValueError("shifts must not be empty (use ((0, 0),) for the crop itself)")
+    return tuple(out)  # type: ignore[return-value]
 
 
 def check_zooms(zooms: Sequence[float]) -> tuple[float, ...]:
@@ -62,12 +95,16 @@ def check_zooms(zooms: Sequence[float]) -> tuple[float, ...]:
 
 
 __all__ = [
+    "DEFAULT_SHIFT",
     "LANDMARK_SOURCES",
+    "SHIFT_RANGE",
     "ZOOM_RANGE",
     "CropInference",
     "DAD3DDataModule",
     "DAD3DLightning",
+    "check_shifts",
     "check_zooms",
+    "diagonal_shifts",
     "load_assets",
 ]
 
@@ -80,7 +117,7 @@ class CropInference:
         vertices: ``(B, V, 3)`` model space, shape / expression / jaw only.
         crop_points: ``(B, V, 3)`` the posed mesh in crop pixels (x, y, depth).
         params: the unpacked network parameters of one pass (the unflipped
-            crop at zoom 1, or at the first zoom when 1 is not among them).
+            crop, unshifted, at zoom 1; else the first view).
         rotation_net: ``(B, 3, 3)`` the rotation in the network's frame.
         rotation: ``(B, 3, 3)`` the camera-frame rotation (the benchmark's).
         translation: ``(B, 2)`` the weak-perspective translation used.
@@ -89,6 +126,9 @@ class CropInference:
         landmarks: ``(B, 68, 2)`` crop pixels, from the source asked for
             (``mesh``: the decoded mesh's 68; ``head``: the landmark head's;
             ``fused``: their mean).
+        anchor: ``(B, 2)`` where the viewing ray meets the crop, in the
+            translation's units: the translation, or with an anchor head the
+            translation plus its offset.
     """
 
     vertices: Tensor
@@ -100,6 +140,7 @@ class CropInference:
     translation: Tensor
     focal: Tensor | None
     scale: Tensor
+    anchor: Tensor
 
 
 def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
@@ -181,6 +222,7 @@ class DAD3DLightning(L.LightningModule):
             freeze_stages=m.freeze_encoder_stages,
             rotation_head=m.rotation_head,
             rotation_channels=m.rotation_channels,
+            anchor_head=m.anchor_head,
         ).to(memory_format=torch.channels_last)
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
@@ -226,7 +268,8 @@ class DAD3DLightning(L.LightningModule):
         returned as it is. With ``view`` it is ``R_ray @ R_view``
         (:mod:`dad3dheads.geometry.view`): the ray through the head's anchor
         (the crop pixel ``(t + 1) / 2 * S`` of ``translation``, mapped to the
-        image by ``crop`` ``(B, 5)``), the principal point at the centre of
+        image by ``crop`` ``(B, 5)``; a model with an anchor head passes its
+        anchor, :attr:`CropInference.anchor`, instead), the principal point at the centre of
         ``image_size`` ``(B, 2)`` (W, H), and the focal length ``focal`` (a
         known camera) or else the network's estimate ``exp(log_focal) * S / crop_scale``.
         """
@@ -281,6 +324,7 @@ class DAD3DLightning(L.LightningModule):
         flip: bool = False,
         landmarks: str = "fused",
         zooms: Sequence[float] = (1.0,),
+        shifts: Sequence[Sequence[float]] = ((0.0, 0.0),),
     ) -> CropInference:
         """Network + head layer on ImageNet-normalised crops ``(B, 3, S, S)``.
 
@@ -288,8 +332,10 @@ class DAD3DLightning(L.LightningModule):
         image (for the viewing-ray correction). Test-time augmentation:
         ``flip`` also runs the mirrored crops, ``zooms`` the crops zoomed about
         their centre by each factor (black borders, as the training
-        augmentation makes them). Every pass is mapped back to the unflipped,
-        unzoomed crop and averaged there: model-space shapes (a mirrored one
+        augmentation makes them), ``shifts`` the crops shifted by each ``(dx,
+        dy)`` crop pixels after the zoom (:func:`diagonal_shifts` gives the CLI's
+        five). Every pass is mapped back to the unflipped, unzoomed,
+        unshifted crop and averaged there: model-space shapes (a mirrored one
         through the head model's mirror map), rotations by their chordal
         mean, the weak-perspective factor ``1 + s``, translation, log focal
         length and the landmark head's points; then the averaged shape is
@@ -299,6 +345,7 @@ class DAD3DLightning(L.LightningModule):
         if landmarks not in LANDMARK_SOURCES:
             raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         zooms = check_zooms(zooms)
+        offsets = check_shifts(shifts)
         S = self.cfg.model.image_size
         x = images.contiguous(memory_format=torch.channels_last)
         maps = self.flip_maps() if flip else None
@@ -307,41 +354,56 @@ class DAD3DLightning(L.LightningModule):
         sums: dict[str, Tensor] = {}
         first: Any = None
         for z in zooms:
-            xz = x if z == 1.0 else zoom_crops(x, z)
-            for mirrored in flips:
-                out = self.net(xz.flip(-1) if mirrored else xz)
-                v, _, p = decode(out.params, self.spec, self.layer, S)
-                if not mirrored and (first is None or z == 1.0):
-                    first = p
-                R = rotation_6d_to_matrix(p.rotation)
-                t, k, head = p.translation[:, :2], 1.0 + p.scale, out.landmarks * S
-                if mirrored:
-                    # the shapes are averaged in model space (the mirrored one through
-                    # the mirror map), then posed by the averaged camera: averaging
-                    # posed points instead blends two poses, which raised Chamfer on
-                    # atypical poses of the fresh split from 3.53 to 4.82 (docs/results.md)
-                    mm, lm = (m.to(x.device) for m in maps)  # type: ignore[union-attr]
-                    Mr = M.to(R.dtype)
-                    R, t, v = Mr @ R @ Mr, t * Mr.diagonal()[:2], v[:, mm] * Mr.diagonal()
-                    head = head[:, lm]
-                    head[..., 0] = S - head[..., 0]
-                # crop pixels q' = z (q - S/2) + S/2: (1 + s) and t scale by z
-                terms = {"R": R, "t": t / z, "k": k / z, "v": v, "head": (head - S / 2) / z + S / 2}
-                if out.log_focal is not None:  # focal length in crop units: times z
-                    terms["log_f"] = out.log_focal - math.log(z)
-                for name, value in terms.items():
-                    sums[name] = sums[name] + value if name in sums else value
-        n = len(zooms) * len(flips)
+            for d in offsets:
+                xz = x if z == 1.0 and d == (0.0, 0.0) else zoom_crops(x, z, d)
+                for mirrored in flips:
+                    out = self.net(xz.flip(-1) if mirrored else xz)
+                    v, _, p = decode(out.params, self.spec, self.layer, S)
+                    if not mirrored and (first is None or (z == 1.0 and d == (0.0, 0.0))):
+                        first = p
+                    R = rotation_6d_to_matrix(p.rotation)
+                    t, k, head = p.translation[:, :2], 1.0 + p.scale, out.landmarks * S
+                    if mirrored:
+                        # the shapes are averaged in model space (the mirrored one through
+                        # the mirror map), then posed by the averaged camera: averaging
+                        # posed points instead blends two poses, which raised Chamfer on
+                        # atypical poses of the fresh split from 3.53 to 4.82 (docs/results.md)
+                        mm, lm = (m.to(x.device) for m in maps)  # type: ignore[union-attr]
+                        Mr = M.to(R.dtype)
+                        R, t, v = Mr @ R @ Mr, t * Mr.diagonal()[:2], v[:, mm] * Mr.diagonal()
+                        head = head[:, lm]
+                        head[..., 0] = S - head[..., 0]
+                    # crop pixels q' = z (q - S/2) + S/2 + d: (1 + s) scales by z, the
+                    # translation (crop pixel (t + 1) S / 2) moves by d, then scales by z;
+                    # rotations (in the view frame, or the camera's) do not change
+                    dt = torch.tensor(d, dtype=t.dtype, device=t.device)
+                    terms = {
+                        "R": R,
+                        "t": (t - 2.0 * dt / S) / z,
+                        "k": k / z,
+                        "v": v,
+                        "head": (head - dt.to(head.dtype) - S / 2) / z + S / 2,
+                    }
+                    if out.log_focal is not None:  # focal length in crop units: times z
+                        terms["log_f"] = out.log_focal - math.log(z)
+                    if out.anchor is not None:  # t + the offset, mapped back as t is
+                        a = out.anchor.to(t.dtype)
+                        a = a * M.to(a.dtype).diagonal()[:2] if mirrored else a
+                        terms["anchor"] = (t + a - 2.0 * dt / S) / z
+                    for name, value in terms.items():
+                        sums[name] = sums[name] + value if name in sums else value
+        n = len(zooms) * len(offsets) * len(flips)
         R = sums["R"] if n == 1 else nearest_rotation(sums["R"])
         t, v_model, head = sums["t"] / n, sums["v"] / n, sums["head"] / n
         log_f = sums["log_f"] / n if "log_f" in sums else None
+        anchor = sums["anchor"] / n if "anchor" in sums else t
         offset = torch.tensor(MESH_OFFSET, dtype=v_model.dtype, device=v_model.device)
         scale = sums["k"] / n - 1.0
         crop_pts = weak_perspective_to_crop((v_model + offset) @ R.transpose(-1, -2), scale, t, S)
         mesh = self.landmarks68(crop_pts[..., :2])
         lmk = {"mesh": mesh, "head": head, "fused": (mesh + head) / 2}[landmarks]
-        R_cam, f = self.camera_rotation(R, t, log_f, crop, image_size, focal=focal)
-        return CropInference(v_model, crop_pts, lmk, first, R, R_cam, t, f, scale)
+        R_cam, f = self.camera_rotation(R, anchor, log_f, crop, image_size, focal=focal)
+        return CropInference(v_model, crop_pts, lmk, first, R, R_cam, t, f, scale, anchor)
 
     def _rotation_target(self, batch: dict[str, Any]) -> Tensor:
         """GT rotation in the network's frame (camera, or the viewing ray's)."""
@@ -349,6 +411,13 @@ class DAD3DLightning(L.LightningModule):
         if not self.view_frame:
             return R
         return to_view_frame(R.double(), batch["anchor"].double(), batch["intrinsics"].double())
+
+    def _anchor_target(self, batch: dict[str, Any]) -> Tensor:
+        """The projected rotation centre ``(B, 2)`` in the translation's units: the
+        inverse of the mapping in :meth:`camera_rotation`."""
+        crop = batch["crop"].to(torch.float64)
+        pixel = (batch["anchor"].to(crop.dtype) - crop[:, 0:2]) * crop[:, 2:3] + crop[:, 3:5]
+        return pixel * 2.0 / self.cfg.model.image_size - 1.0
 
     def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
         out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
@@ -377,6 +446,9 @@ class DAD3DLightning(L.LightningModule):
             fx, fy = batch["intrinsics"][:, 0], batch["intrinsics"][:, 1]
             target = torch.log(0.5 * (fx + fy) * batch["crop"][:, 2] / S).to(out.log_focal.dtype)
             terms["focal"] = (out.log_focal[:, 0] - target).abs().mean()
+        if out.anchor is not None:  # the translation is detached: the fit of the mesh stays
+            pred = p.translation[:, :2].detach() + out.anchor
+            terms["anchor"] = (pred - self._anchor_target(batch).to(pred.dtype)).abs().mean()
         terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
         return terms, p, crop, out
 
@@ -403,9 +475,10 @@ class DAD3DLightning(L.LightningModule):
         norm = torch.sqrt(bbox[:, 2] * bbox[:, 3]) * scale
         nme = ((pred_l - gt_l).norm(dim=-1).mean(-1) / norm * 100).mean()
         Rv = rotation_6d_to_matrix(p.rotation)
+        anchor = p.translation if out.anchor is None else p.translation[:, :2] + out.anchor
         R, _ = self.camera_rotation(
             Rv,
-            p.translation,
+            anchor,
             out.log_focal,
             batch["crop"],
             batch["image_size"],

@@ -10,7 +10,7 @@ import torch
 from ..data.format import atomic_write_bytes, read_split, resolve_root
 from ..data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
 from .ema import EMA_KEY
-from .module import DAD3DLightning
+from .module import DEFAULT_SHIFT, DAD3DLightning, diagonal_shifts
 
 __all__ = ["export_model", "load_checkpoint", "predict_dataset", "write_submission"]
 
@@ -100,6 +100,7 @@ def predict_dataset(
     flip: bool = True,
     landmarks: str = "fused",
     zooms: tuple[float, ...] = (1.0,),
+    shift: float = DEFAULT_SHIFT,
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
@@ -110,7 +111,8 @@ def predict_dataset(
     ``focal`` (image pixels) is the camera's focal length when known, else a
     view-frame model estimates it. Only the images and boxes are read
     (``targets=False``): no annotation file is opened. ``flip``: average
-    with the mirrored crop; ``landmarks``: the source of ``68_landmarks_2d``
+    with the mirrored crop; ``zooms``, ``shift``: more test-time views
+    (:meth:`DAD3DLightning.infer`); ``landmarks``: the source of ``68_landmarks_2d``
     (:meth:`DAD3DLightning.infer`; the 3D points always come from the mesh).
     """
     dataset_dir = resolve_root(root)
@@ -136,6 +138,7 @@ def predict_dataset(
             flip=flip,
             landmarks=landmarks,
             zooms=zooms,
+            shifts=diagonal_shifts(shift),
         )
         for b, item in enumerate(batch["item_id"]):
             T = crop_transform_from_tensor(batch["crop"][b])
