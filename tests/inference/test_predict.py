@@ -29,7 +29,7 @@ def test_face_to_head_box_scales_about_a_shifted_centre():
 def test_predictor_crop_is_the_datasets_and_points_map_back_exactly(tiny_checkpoint, synth_root):
     from PIL import Image
 
-    predictor = Predictor.load(tiny_checkpoint, flip=False)  # one pass: compared with the net's
+    predictor = Predictor.load(tiny_checkpoint, flip=False, shift=0)  # one pass, as the net
     ds = DAD3DHeadsDataset(synth_root, "test", predictor.module.assets, image_size=64)
     rec = ds.records[1]
     image = np.asarray(Image.open(ds.dataset_dir / rec.img_path).convert("RGB"))
