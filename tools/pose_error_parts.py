@@ -70,7 +70,7 @@ def main() -> None:
         f = res.focal.double()
         K_pred = torch.stack((f, f, centre[:, 0], centre[:, 1]), dim=-1)
         K_known = torch.stack((K_true[:, 0], K_true[:, 0], centre[:, 0], centre[:, 1]), dim=-1)
-        anchor = ((res.anchor.double() + 1) / 2 * S - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
+        anchor = module.anchor_to_image(res.anchor, crop)
         true_anchor = batch["anchor"].double()
         Rv = res.rotation_net.double()
         for key, a, K in (

@@ -63,20 +63,27 @@ def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, sy
     assert np.mean(poses) < 0.25, poses
 
 
-def test_zoom_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
-    """A crop zoomed out by 0.5 and read with a 2x test-time zoom sees the original
-    crop again (resampled twice): its prediction, in its own crop, is the
-    original's moved by ``q' = 0.5 (q - S/2) + S/2``, and the camera-frame
-    rotation (which places the crop in the image) is the same."""
+def _four_crops(predictor, synth_test):
+    """The default model, its crop size, a batch of four test crops and their one-pass
+    prediction: the reference the test-time-augmentation tests map back to."""
     from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
-    from dad3dheads.train.cache import zoom_crops
 
     m = predictor.module
     S = m.cfg.model.image_size
     ds = DAD3DHeadsDataset(synth_test, "test", m.assets, image_size=S, targets=False)
     b = torch.utils.data.default_collate([ds[i] for i in range(4)])
+    return m, S, b, m.infer(b["image"], b["crop"], b["image_size"])
+
+
+def test_zoom_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
+    """A crop zoomed out by 0.5 and read with a 2x test-time zoom sees the original
+    crop again (resampled twice): its prediction, in its own crop, is the
+    original's moved by ``q' = 0.5 (q - S/2) + S/2``, and the camera-frame
+    rotation (which places the crop in the image) is the same."""
+    from dad3dheads.train.cache import zoom_crops
+
+    m, S, b, base = _four_crops(predictor, synth_test)
     size = b["image_size"]
-    base = m.infer(b["image"], b["crop"], size)
     crop = b["crop"].clone()
     crop[:, 2] *= 0.5
     crop[:, 3:5] = crop[:, 3:5] * 0.5 + 0.25 * S
@@ -97,15 +104,10 @@ def test_shift_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
     """A crop shifted by d and read with a test-time shift of -d sees the original
     crop again (less a border strip): its prediction, in its own crop, is the
     original's moved by d, and the camera-frame rotation is the same."""
-    from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
     from dad3dheads.train.cache import zoom_crops
 
-    m = predictor.module
-    S = m.cfg.model.image_size
-    ds = DAD3DHeadsDataset(synth_test, "test", m.assets, image_size=S, targets=False)
-    b = torch.utils.data.default_collate([ds[i] for i in range(4)])
+    m, S, b, base = _four_crops(predictor, synth_test)
     size = b["image_size"]
-    base = m.infer(b["image"], b["crop"], size)
     d = (5.0, -3.0)
     crop = b["crop"].clone()
     crop[:, 3:5] += torch.tensor(d, dtype=crop.dtype)

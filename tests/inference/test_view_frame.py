@@ -182,12 +182,17 @@ def test_zoom_crops_moves_pixels_about_the_centre_with_black_borders():
     torch.testing.assert_close(out[0, :, 0, 0], normalize_images(torch.zeros(3, 1, 1))[:, 0, 0])
 
 
-def test_identical_zoom_passes_average_to_one_pass(tiny_view_checkpoint, synth_root):
-    m = load_checkpoint(tiny_view_checkpoint)
-    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=m.cfg.model.image_size)
+def _one_crop(checkpoint, root):
+    """The module, the inputs of ``infer`` for one test crop, and its one-pass result."""
+    m = load_checkpoint(checkpoint)
+    ds = DAD3DHeadsDataset(root, "test", m.assets, image_size=m.cfg.model.image_size)
     b = torch.utils.data.default_collate([ds[0]])
     args = (b["image"], b["crop"], b["image_size"])
-    base = m.infer(*args)
+    return m, args, m.infer(*args)
+
+
+def test_identical_zoom_passes_average_to_one_pass(tiny_view_checkpoint, synth_root):
+    m, args, base = _one_crop(tiny_view_checkpoint, synth_root)
     twice = m.infer(*args, zooms=(1.0, 1.0))
     torch.testing.assert_close(twice.crop_points, base.crop_points, atol=1e-3, rtol=0)
     torch.testing.assert_close(twice.rotation, base.rotation, atol=1e-5, rtol=0)
@@ -199,11 +204,7 @@ def test_identical_zoom_passes_average_to_one_pass(tiny_view_checkpoint, synth_r
 def test_shift_views_average_and_are_checked(tiny_view_checkpoint, synth_root):
     from dad3dheads.train.module import diagonal_shifts
 
-    m = load_checkpoint(tiny_view_checkpoint)
-    ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=m.cfg.model.image_size)
-    b = torch.utils.data.default_collate([ds[0]])
-    args = (b["image"], b["crop"], b["image_size"])
-    base = m.infer(*args)
+    m, args, base = _one_crop(tiny_view_checkpoint, synth_root)
     same = m.infer(*args, shifts=((0, 0), (0, 0)))
     torch.testing.assert_close(same.crop_points, base.crop_points, atol=1e-3, rtol=0)
     torch.testing.assert_close(same.rotation, base.rotation, atol=1e-5, rtol=0)

@@ -50,17 +50,19 @@ def _zooms(text: str) -> tuple[float, ...]:
 
 
 def _shift(text: str) -> float:
-    from ..train.module import SHIFT_RANGE
+    from ..train.module import SHIFT_RANGE, diagonal_shifts
 
-    lo, hi = SHIFT_RANGE
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected a number of crop pixels, got {text!r}"
         ) from None
-    if not lo <= value <= hi:
-        raise argparse.ArgumentTypeError(f"must lie in [{lo:g}, {hi:g}], got {text!r}")
+    try:
+        diagonal_shifts(value)
+    except ValueError:
+        lo, hi = SHIFT_RANGE
+        raise argparse.ArgumentTypeError(f"must lie in [{lo:g}, {hi:g}], got {text!r}") from None
     return value
 
 

@@ -278,8 +278,7 @@ class DAD3DLightning(L.LightningModule):
         dt, dev = torch.float64, rotation.device
         crop, size = crop.to(dev, dt), image_size.to(dev, dt)
         S = self.cfg.model.image_size
-        anchor_crop = (translation[:, :2].to(dt) + 1.0) / 2.0 * S
-        anchor = (anchor_crop - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
+        anchor = self.anchor_to_image(translation, crop)
         if focal is not None:
             f = torch.full((rotation.shape[0],), float(focal), dtype=dt, device=dev)
         elif log_focal is not None:
@@ -288,6 +287,14 @@ class DAD3DLightning(L.LightningModule):
             raise ValueError("a view-frame model needs a focal length or its focal head")
         K = torch.stack((f, f, size[:, 0] / 2, size[:, 1] / 2), dim=-1)
         return to_camera_frame(rotation.to(dt), anchor, K).to(rotation.dtype), f
+
+    def anchor_to_image(self, anchor: Tensor, crop: Tensor) -> Tensor:
+        """Image pixels ``(B, 2)`` (float64) of an anchor in the translation's units
+        (the crop pixel ``(t + 1) / 2 * S``, mapped by ``crop`` ``(B, 5)``); the
+        inverse of :meth:`_anchor_target`."""
+        crop = crop.to(torch.float64)
+        pixel = (anchor[:, :2].to(crop) + 1.0) / 2.0 * self.cfg.model.image_size
+        return (pixel - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
 
     def flip_maps(self) -> tuple[Tensor, Tensor] | None:
         """The head model's left/right vertex map and 68-landmark map, for flip averaging.
@@ -363,6 +370,7 @@ class DAD3DLightning(L.LightningModule):
                         first = p
                     R = rotation_6d_to_matrix(p.rotation)
                     t, k, head = p.translation[:, :2], 1.0 + p.scale, out.landmarks * S
+                    a = None if out.anchor is None else out.anchor.to(t.dtype)
                     if mirrored:
                         # the shapes are averaged in model space (the mirrored one through
                         # the mirror map), then posed by the averaged camera: averaging
@@ -371,6 +379,7 @@ class DAD3DLightning(L.LightningModule):
                         mm, lm = (m.to(x.device) for m in maps)  # type: ignore[union-attr]
                         Mr = M.to(R.dtype)
                         R, t, v = Mr @ R @ Mr, t * Mr.diagonal()[:2], v[:, mm] * Mr.diagonal()
+                        a = None if a is None else a * Mr.diagonal()[:2]
                         head = head[:, lm]
                         head[..., 0] = S - head[..., 0]
                     # crop pixels q' = z (q - S/2) + S/2 + d: (1 + s) scales by z, the
@@ -386,9 +395,7 @@ class DAD3DLightning(L.LightningModule):
                     }
                     if out.log_focal is not None:  # focal length in crop units: times z
                         terms["log_f"] = out.log_focal - math.log(z)
-                    if out.anchor is not None:  # t + the offset, mapped back as t is
-                        a = out.anchor.to(t.dtype)
-                        a = a * M.to(a.dtype).diagonal()[:2] if mirrored else a
+                    if a is not None:  # t + the offset, mapped back as t is
                         terms["anchor"] = (t + a - 2.0 * dt / S) / z
                     for name, value in terms.items():
                         sums[name] = sums[name] + value if name in sums else value
@@ -412,9 +419,16 @@ class DAD3DLightning(L.LightningModule):
             return R
         return to_view_frame(R.double(), batch["anchor"].double(), batch["intrinsics"].double())
 
+    @staticmethod
+    def _net_anchor(p: Any, out: Any) -> Tensor:
+        """One pass's anchor, translation units: the (detached) translation, plus the
+        anchor head's offset when the network has one."""
+        t = p.translation[:, :2].detach()
+        return t if out.anchor is None else t + out.anchor
+
     def _anchor_target(self, batch: dict[str, Any]) -> Tensor:
         """The projected rotation centre ``(B, 2)`` in the translation's units: the
-        inverse of the mapping in :meth:`camera_rotation`."""
+        inverse of :meth:`anchor_to_image`."""
         crop = batch["crop"].to(torch.float64)
         pixel = (batch["anchor"].to(crop.dtype) - crop[:, 0:2]) * crop[:, 2:3] + crop[:, 3:5]
         return pixel * 2.0 / self.cfg.model.image_size - 1.0
@@ -447,7 +461,7 @@ class DAD3DLightning(L.LightningModule):
             target = torch.log(0.5 * (fx + fy) * batch["crop"][:, 2] / S).to(out.log_focal.dtype)
             terms["focal"] = (out.log_focal[:, 0] - target).abs().mean()
         if out.anchor is not None:  # the translation is detached: the fit of the mesh stays
-            pred = p.translation[:, :2].detach() + out.anchor
+            pred = self._net_anchor(p, out)
             terms["anchor"] = (pred - self._anchor_target(batch).to(pred.dtype)).abs().mean()
         terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
         return terms, p, crop, out
@@ -475,10 +489,9 @@ class DAD3DLightning(L.LightningModule):
         norm = torch.sqrt(bbox[:, 2] * bbox[:, 3]) * scale
         nme = ((pred_l - gt_l).norm(dim=-1).mean(-1) / norm * 100).mean()
         Rv = rotation_6d_to_matrix(p.rotation)
-        anchor = p.translation if out.anchor is None else p.translation[:, :2] + out.anchor
         R, _ = self.camera_rotation(
             Rv,
-            anchor,
+            self._net_anchor(p, out),
             out.log_focal,
             batch["crop"],
             batch["image_size"],
