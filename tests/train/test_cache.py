@@ -87,3 +87,66 @@ def test_batch_heatmaps_equal_the_dataset_heatmaps():
     ref = gaussian_heatmaps(pts, vis.astype(np.float32), 64, 4, 2.0)
     got = batch_heatmaps(torch.from_numpy(pts)[None], torch.from_numpy(vis)[None], 64, 4, 2.0)
     np.testing.assert_allclose(got[0].numpy(), ref, atol=1e-6)
+
+
+def test_flip_batch_mirrors_the_scene_with_every_target(synth_root, assets):
+    """A flipped sample is the mirror image of its scene: its own model-view and
+    projection matrices re-project its vertices, anchor and landmarks onto its
+    crop targets, its crop image is the mirrored photo's crop, and its view-frame
+    rotation is the original's mirrored (what flip averaging at test time assumes)."""
+    from dad3dheads.data.torch_dataset import crop_image
+    from dad3dheads.geometry.projection import (
+        MESH_OFFSET,
+        model_view_to_vision_rotation,
+        project_to_image,
+    )
+    from dad3dheads.geometry.view import intrinsics_from_projection, to_view_frame
+    from dad3dheads.headmodel.symmetry import mirror_maps
+    from dad3dheads.train.cache import flip_batch
+
+    S = 64
+    head = load_head_model("open")
+    template = np.asarray(head.v_template, np.float64)
+    lmk = assets.landmarks68(torch.as_tensor(template)[None])[0].numpy()
+    maps = tuple(torch.as_tensor(m) for m in mirror_maps(template, lmk))
+    ds = DAD3DHeadsDataset(synth_root, "train", assets, image_size=S, normalize=False)
+    b = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
+    out = flip_batch(b, S, maps, p=1.0)
+    assert not torch.equal(out["vertices_crop"], b["vertices_crop"])
+    anchor_model = -torch.tensor([MESH_OFFSET], dtype=torch.float64)
+    for i in range(len(ds)):
+        H = float(b["image_size"][i, 1])
+        mv, P = out["model_view"][i].double(), out["projection"][i].double()
+        T = crop_transform_from_tensor(out["crop"][i])
+        px, _ = project_to_image(out["vertices"][i].double(), mv, P, H)
+        torch.testing.assert_close(T.apply(px)[:, :2].float(), out["vertices_crop"][i][:, :2])
+        a, _ = project_to_image(anchor_model, mv, P, H)
+        torch.testing.assert_close(a[0, :2], out["anchor"][i])
+        lmk3d = assets.landmarks68(out["vertices"][i].double()[None])[0]
+        lm_px, _ = project_to_image(lmk3d, mv, P, H)
+        got = T.apply(lm_px)[:, :2].float()
+        # the mirrored landmarks, renumbered, are the mirrored mesh's to within the
+        # embedding's asymmetry (0.06 crop px at 64 px)
+        assert (got - out["landmarks_crop"][i]).abs().max() < 0.1
+        torch.testing.assert_close(model_view_to_vision_rotation(mv).float(), out["rotation"][i])
+        torch.testing.assert_close(intrinsics_from_projection(P, H), out["intrinsics"][i])
+        # the crop image is the mirrored photo's crop through the mirrored transform
+        from PIL import Image
+
+        rec = ds.records[i]
+        with Image.open(ds.dataset_dir / rec.img_path) as im:
+            photo = np.asarray(im.convert("RGB"))[:, ::-1].copy()
+        want = torch.from_numpy(crop_image(photo, T, S).transpose(2, 0, 1))  # 0..1
+        torch.testing.assert_close(out["image"][i], want, atol=1e-5, rtol=0)
+    M = torch.diag(torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64))
+    view = to_view_frame(b["rotation"].double(), b["anchor"], b["intrinsics"])
+    view_flipped = to_view_frame(out["rotation"].double(), out["anchor"], out["intrinsics"])
+    torch.testing.assert_close(view_flipped, M @ view @ M)
+    # twice is the identity, p = 0 changes nothing, the input is left as it was
+    again = flip_batch(out, S, maps, p=1.0)
+    for k in ("image", "vertices", "vertices_crop", "landmarks_crop", "rotation", "crop", "bbox"):
+        torch.testing.assert_close(again[k], b[k], msg=k)
+    unchanged = flip_batch(b, S, maps, p=0.0)
+    assert all(unchanged[k] is b[k] for k in b)
+    with pytest.raises(ValueError, match="flip probability"):
+        flip_batch(b, S, maps, p=1.5)

@@ -42,6 +42,8 @@ def test_config_yaml_overrides_and_errors(tmp_path):
         load_config(None, ["model.pool_grid=0"])
     with pytest.raises(ValueError, match=r"anchor_head needs model\.rotation_frame=view"):
         load_config(None, ["model.anchor_head=true"])
+    with pytest.raises(ValueError, match=r"data\.aug_flip must be in \[0, 1\]"):
+        load_config(None, ["data.aug_flip=1.5"])
 
 
 def test_configured_learning_rate_is_applied():
@@ -72,6 +74,7 @@ def test_train_predict_score_end_to_end(tmp_path):
     # the wall-clock schedule needs Lightning's timer (trainer.max_time_minutes)
     view += ["optim.schedule=cosine_time", "trainer.max_time_minutes=30"]
     view += ["optim.ema_decay=0.9"]  # validation and predict-dataset use the average
+    view += ["data.aug_flip=0.5"]  # the per-sample pipeline's batches, mirrored
     rc = main(
         [
             "train",
@@ -312,3 +315,37 @@ def test_anchor_loss_targets_the_projected_rotation_centre_and_leaves_the_transl
         b["image_size"],
     )
     torch.testing.assert_close(res.rotation, R.to(res.rotation.dtype), atol=1e-5, rtol=0)
+
+
+def test_flip_augmentation_mirrors_cached_training_batches_only(tmp_path):
+    """``data.aug_flip`` mirrors training batches before their heatmaps are made;
+    validation batches are left as they are."""
+    from types import SimpleNamespace
+
+    from dad3dheads.synth import SynthConfig, synthesize
+    from dad3dheads.train.module import DAD3DDataModule
+
+    root = tmp_path / "d"
+    synthesize(root, {"train": 4}, SynthConfig(width=96, height=96, antialias=1), progress=False)
+    over = [*SMALL, f"data.root={root}", f"trainer.out_dir={tmp_path / 'run'}", "data.cache=true"]
+    over += ["data.aug_flip=1", "data.aug_zoom=0", "data.aug_shift=0", "data.aug_color=0"]
+    dm = DAD3DDataModule(load_config(None, over))
+    S = dm.cfg.model.image_size
+    raw = next(iter(torch.utils.data.DataLoader(dm._cached("train"), batch_size=4)))
+    lm = dm.mirror[1]
+    for training in (True, False):
+        dm.trainer = SimpleNamespace(training=training)
+        batch = {k: v.clone() if torch.is_tensor(v) else v for k, v in raw.items()}
+        b = dm.on_after_batch_transfer(batch, 0)
+        want = raw["landmarks_crop"].clone()
+        if training:
+            want = want[:, lm]
+            want[..., 0] = S - want[..., 0]
+        torch.testing.assert_close(b["landmarks_crop"], want)
+        # each visible landmark's heatmap peaks at its (mirrored) position
+        peak = b["heatmaps"][0].flatten(1).argmax(-1)
+        cols, rows = (peak % (S // 4)).float(), (peak // (S // 4)).float()
+        vis = b["landmarks_visible"][0]
+        assert vis.sum() > 30
+        assert ((cols + 0.5) * 4 - want[0, :, 0]).abs()[vis].max() <= 4
+        assert ((rows + 0.5) * 4 - want[0, :, 1]).abs()[vis].max() <= 4

@@ -8,7 +8,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["mirror_map"]
+__all__ = ["mirror_map", "mirror_maps"]
 
 
 def mirror_map(reference: np.ndarray, tolerance: float | None = None) -> np.ndarray:
@@ -32,3 +32,25 @@ def mirror_map(reference: np.ndarray, tolerance: float | None = None) -> np.ndar
             f"from the nearest vertex (tolerance {tolerance:g})"
         )
     return idx.astype(np.int64)
+
+
+def mirror_maps(
+    template: np.ndarray, landmarks: np.ndarray, tolerance: float = 1e-3
+) -> tuple[np.ndarray, np.ndarray]:
+    """The left/right maps of a head model: its vertices and its 68 landmarks.
+
+    ``template`` ``(V, 3)`` (metres) and ``landmarks`` ``(68, 3)`` (the
+    template's landmarks) must be symmetric about ``x = 0``: the vertices to
+    within ``tolerance``, the landmarks (barycentric points, a little looser)
+    to within twice it, and each map must pair its points one to one
+    (``map[map] == identity``); otherwise a ``ValueError`` says which.
+    Flip averaging at test time and the flip augmentation use these maps.
+    """
+    maps = (
+        mirror_map(template, tolerance=tolerance),
+        mirror_map(landmarks, tolerance=2 * tolerance),
+    )
+    for name, m in zip(("vertex", "landmark"), maps, strict=True):
+        if not np.array_equal(m[m], np.arange(len(m))):
+            raise ValueError(f"the {name} mirror map does not pair the points one to one")
+    return maps

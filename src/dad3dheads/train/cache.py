@@ -31,7 +31,7 @@ from ..data.torch_dataset import DAD3DHeadsDataset, normalize_images
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CachedSplit", "augment_batch", "normalize_batch", "zoom_crops"]
+__all__ = ["CachedSplit", "augment_batch", "flip_batch", "normalize_batch", "zoom_crops"]
 
 _KEYS = (
     "vertices",
@@ -129,6 +129,92 @@ def zoom_crops(images: Tensor, factor: float, shift: tuple[float, float] = (0.0,
         images.float() - black, grid, mode="bilinear", padding_mode="zeros", align_corners=False
     )
     return (x + black).contiguous(memory_format=torch.channels_last)
+
+
+#: diag(-1, 1, 1, 1): mirrors x of homogeneous points (model space, or either camera's)
+_MIRROR4 = (-1.0, 1.0, 1.0, 1.0)
+
+
+def flip_batch(
+    batch: dict[str, Any],
+    size: int,
+    maps: tuple[Tensor, Tensor],
+    p: float = 0.5,
+    generator: torch.Generator | None = None,
+) -> dict[str, Any]:
+    """Mirror a random share ``p`` of the samples left/right, with all their targets.
+
+    A mirrored sample is the mirror image of its whole scene about the image's
+    vertical centre line (``X' = W - X`` in image pixels, ``x' = S - x`` in
+    crop pixels), so it is another valid sample of the same camera model: the
+    head becomes its mirror image (model-space vertices ``v' = M v[map]`` with
+    ``M = diag(-1, 1, 1)``, the points renumbered by the head model's
+    left/right ``maps``, vertices and 68 landmarks, from
+    :func:`~dad3dheads.headmodel.symmetry.mirror_maps`), the rotation becomes
+    ``M R M``, the model-view matrix ``M4 MV M4`` (``M4 = diag(-1, 1, 1, 1)``), the
+    projection (to pixels) ``A P M4`` with ``A`` taking ``X`` to ``W - X``, the
+    principal point, anchor and box mirror in x and the crop transform maps
+    ``X'`` onto ``S - x``. Keys that a batch lacks are left out; visibility and
+    heatmaps must be made after this, from the mirrored landmarks. A new dict
+    is returned; the input's tensors are not changed.
+    """
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"the flip probability must be in [0, 1], got {p}")
+    img = batch["image"]
+    B, dev = img.shape[0], img.device
+    pick = (torch.rand(B, generator=generator) < p).nonzero()[:, 0].to(dev)
+    out = dict(batch)
+    if len(pick) == 0:
+        return out
+    vmap, lmap = (m.to(dev) for m in maps)
+    W = batch["image_size"][pick, 0] if "image_size" in batch else None
+
+    def put(key: str, value: Tensor) -> None:
+        full = batch[key].clone()
+        full[pick] = value.to(full.dtype)
+        out[key] = full
+
+    put("image", img[pick].flip(-1))
+    if "vertices" in batch:
+        put("vertices", batch["vertices"][pick][:, vmap] * torch.tensor([-1.0, 1.0, 1.0]).to(dev))
+    for key, m in (("vertices_crop", vmap), ("landmarks_crop", lmap)):
+        if key in batch:
+            pts = batch[key][pick][:, m].clone()
+            pts[..., 0] = size - pts[..., 0]
+            put(key, pts)
+    if "rotation" in batch:
+        M = torch.tensor([-1.0, 1.0, 1.0], dtype=batch["rotation"].dtype, device=dev)
+        put("rotation", batch["rotation"][pick] * M[:, None] * M[None, :])
+    needs_width = [k for k in ("crop", "bbox", "anchor", "intrinsics", "projection") if k in batch]
+    if needs_width and W is None:
+        raise KeyError(f"flip_batch: mirroring {needs_width} needs the batch's image_size")
+    if "model_view" in batch:
+        M = torch.tensor(_MIRROR4, dtype=batch["model_view"].dtype, device=dev)
+        put("model_view", batch["model_view"][pick] * M[:, None] * M[None, :])
+    if "projection" in batch:  # pixels x = c0 / c3: P' = A P M4, A: c0 -> W c3 - c0
+        P = batch["projection"][pick]
+        M = torch.tensor(_MIRROR4, dtype=P.dtype, device=dev)
+        A = torch.diag(M).expand(len(pick), 4, 4).clone()
+        A[:, 0, 3] = W.to(P.dtype)
+        put("projection", A @ (P * M[None, :]))
+    if "crop" in batch:  # x = (X - ox) k + px  ->  S - x = (X' - (W - ox)) k + (S - px)
+        crop = batch["crop"][pick].clone()
+        crop[:, 0] = W - crop[:, 0]
+        crop[:, 3] = size - crop[:, 3]
+        put("crop", crop)
+    if "bbox" in batch:  # x, y, w, h
+        box = batch["bbox"][pick].clone()
+        box[:, 0] = W - box[:, 0] - box[:, 2]
+        put("bbox", box)
+    if "anchor" in batch:
+        a = batch["anchor"][pick].clone()
+        a[:, 0] = W - a[:, 0]
+        put("anchor", a)
+    if "intrinsics" in batch:  # fx, fy, cx, cy
+        k = batch["intrinsics"][pick].clone()
+        k[:, 2] = W - k[:, 2]
+        put("intrinsics", k)
+    return out
 
 
 def augment_batch(

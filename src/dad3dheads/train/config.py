@@ -87,6 +87,9 @@ class DataConfig:
     aug_zoom: float = 0.1
     aug_shift: float = 0.05
     aug_color: float = 0.2
+    # the share of training samples mirrored left/right, with all their targets
+    # (train/cache.py flip_batch); 0: off
+    aug_flip: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -198,6 +201,8 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         raise ValueError(f"{where}: model.head_dropout must be in [0, 1)")
     if cfg.model.pool_grid < 1:
         raise ValueError(f"{where}: model.pool_grid must be an integer >= 1 (1: the mean)")
+    if not 0.0 <= cfg.data.aug_flip <= 1.0:
+        raise ValueError(f"{where}: data.aug_flip must be in [0, 1] (a share of the samples)")
     if cfg.optim.schedule not in ("plateau", "cosine", "cosine_time"):
         raise ValueError(f"{where}: optim.schedule must be 'plateau', 'cosine' or 'cosine_time'")
     if not 0.0 <= cfg.optim.ema_decay < 1.0:

@@ -31,7 +31,7 @@ from ..geometry.rotations import (
 )
 from ..geometry.view import to_camera_frame, to_view_frame
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
-from ..headmodel.symmetry import mirror_map
+from ..headmodel.symmetry import mirror_maps
 from ..losses import (
     awing_loss,
     landmark_loss,
@@ -42,7 +42,7 @@ from ..losses import (
 )
 from ..model import DAD3DNet, ParameterSpec, decode
 from ..model.pretrained import load_pretrained_encoder
-from .cache import CachedSplit, augment_batch, normalize_batch, zoom_crops
+from .cache import CachedSplit, augment_batch, flip_batch, normalize_batch, zoom_crops
 from .config import ExperimentConfig
 
 log = logging.getLogger(__name__)
@@ -306,13 +306,8 @@ class DAD3DLightning(L.LightningModule):
             template = self.layer.v_template.T.double().cpu()
             lmk = self.landmarks68(template[None].float().to(self.lmk_w.device))[0]
             try:
-                maps = (
-                    torch.as_tensor(mirror_map(template.numpy(), tolerance=1e-3)),
-                    torch.as_tensor(mirror_map(lmk.double().cpu().numpy(), tolerance=2e-3)),
-                )
-                bad = [m for m in maps if not torch.equal(m[m], torch.arange(len(m)))]
-                if bad:
-                    raise ValueError("the mirror map does not pair the vertices one to one")
+                vm, lm = mirror_maps(template.numpy(), lmk.double().cpu().numpy())
+                maps = (torch.as_tensor(vm), torch.as_tensor(lm))
                 self._flip_maps = maps
             except ValueError as exc:
                 log.warning(
@@ -562,8 +557,17 @@ class DAD3DDataModule(L.LightningDataModule):
     def __init__(self, cfg: ExperimentConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        _, self.assets = load_assets(cfg)
+        head, self.assets = load_assets(cfg)
         self._cache: dict[str, CachedSplit] = {}
+        self.mirror: tuple[Tensor, Tensor] | None = None
+        if cfg.data.aug_flip > 0:  # the head model must be left/right symmetric
+            template = np.asarray(head.v_template, dtype=np.float64)
+            lmk = self.assets.landmarks68(torch.as_tensor(template)[None])[0].numpy()
+            try:
+                vm, lm = mirror_maps(template, lmk)
+            except ValueError as exc:
+                raise ValueError(f"data.aug_flip needs a symmetric head model: {exc}") from exc
+            self.mirror = (torch.as_tensor(vm), torch.as_tensor(lm))
 
     def _dataset(self, split: str, train: bool, normalize: bool = True) -> DAD3DHeadsDataset:
         d = self.cfg.data
@@ -586,12 +590,20 @@ class DAD3DDataModule(L.LightningDataModule):
         return self._cache[split]
 
     def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
-        """Cached batches: augmentation (training only), normalisation, visibility, heatmaps."""
-        if not self.cfg.data.cache:
-            return batch
+        """Training batches: the flip (``data.aug_flip``); cached batches also: zoom, shift
+        and colour (training only), normalisation, visibility, heatmaps."""
         S = self.cfg.model.image_size
-        if self.trainer is not None and self.trainer.training:
-            a = self.cfg.data
+        a = self.cfg.data
+        training = self.trainer is not None and self.trainer.training
+        if training and self.mirror is not None:
+            batch = flip_batch(batch, S, self.mirror, a.aug_flip)
+        if not a.cache:
+            if training and self.mirror is not None:  # the per-sample ones are stale
+                lc = batch["landmarks_crop"]
+                batch["landmarks_visible"] = visible = in_crop(lc, S)
+                batch["heatmaps"] = batch_heatmaps(lc, visible, S, 4, a.heatmap_sigma)
+            return batch
+        if training:
             batch = augment_batch(batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color)
         batch["image"] = normalize_batch(batch["image"])
         lc = batch["landmarks_crop"]
