@@ -105,10 +105,7 @@ def test_flip_batch_mirrors_the_scene_with_every_target(synth_root, assets):
     from dad3dheads.train.cache import flip_batch
 
     S = 64
-    head = load_head_model("open")
-    template = np.asarray(head.v_template, np.float64)
-    lmk = assets.landmarks68(torch.as_tensor(template)[None])[0].numpy()
-    maps = tuple(torch.as_tensor(m) for m in mirror_maps(template, lmk))
+    maps = mirror_maps(load_head_model("open").v_template, assets)
     ds = DAD3DHeadsDataset(synth_root, "train", assets, image_size=S, normalize=False)
     b = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
     out = flip_batch(b, S, maps, p=1.0)

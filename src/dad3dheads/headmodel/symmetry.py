@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 import numpy as np
+import torch
+from torch import Tensor
+
+if TYPE_CHECKING:
+    from .assets import HeadAssets
 
 log = logging.getLogger(__name__)
 
@@ -35,17 +41,19 @@ def mirror_map(reference: np.ndarray, tolerance: float | None = None) -> np.ndar
 
 
 def mirror_maps(
-    template: np.ndarray, landmarks: np.ndarray, tolerance: float = 1e-3
-) -> tuple[np.ndarray, np.ndarray]:
+    template: np.ndarray, assets: HeadAssets, tolerance: float = 1e-3
+) -> tuple[Tensor, Tensor]:
     """The left/right maps of a head model: its vertices and its 68 landmarks.
 
-    ``template`` ``(V, 3)`` (metres) and ``landmarks`` ``(68, 3)`` (the
-    template's landmarks) must be symmetric about ``x = 0``: the vertices to
-    within ``tolerance``, the landmarks (barycentric points, a little looser)
-    to within twice it, and each map must pair its points one to one
-    (``map[map] == identity``); otherwise a ``ValueError`` says which.
-    Flip averaging at test time and the flip augmentation use these maps.
+    ``template`` ``(V, 3)`` (metres) and its 68 landmarks (from ``assets``)
+    must be symmetric about ``x = 0``: the vertices to within ``tolerance``,
+    the landmarks (barycentric points, a little looser) to within twice it,
+    and each map must pair its points one to one (``map[map] == identity``);
+    otherwise a ``ValueError`` says which. Flip averaging at test time and
+    the flip augmentation use these maps.
     """
+    template = np.asarray(template, dtype=np.float64)
+    landmarks = assets.landmarks68(torch.as_tensor(template)[None])[0].numpy()
     maps = (
         mirror_map(template, tolerance=tolerance),
         mirror_map(landmarks, tolerance=2 * tolerance),
@@ -53,4 +61,4 @@ def mirror_maps(
     for name, m in zip(("vertex", "landmark"), maps, strict=True):
         if not np.array_equal(m[m], np.arange(len(m))):
             raise ValueError(f"the {name} mirror map does not pair the points one to one")
-    return maps
+    return torch.as_tensor(maps[0]), torch.as_tensor(maps[1])

@@ -174,6 +174,15 @@ def flip_batch(
         full[pick] = value.to(full.dtype)
         out[key] = full
 
+    def conjugate(key: str, diagonal: tuple[float, ...]) -> Tensor:  # D A D
+        d = torch.tensor(diagonal, dtype=batch[key].dtype, device=dev)
+        return batch[key][pick] * d[:, None] * d[None, :]
+
+    def mirror_column(key: str, column: int) -> Tensor:  # X -> W - X
+        v = batch[key][pick].clone()
+        v[:, column] = W - v[:, column]
+        return v
+
     put("image", img[pick].flip(-1))
     if "vertices" in batch:
         put("vertices", batch["vertices"][pick][:, vmap] * torch.tensor([-1.0, 1.0, 1.0]).to(dev))
@@ -183,14 +192,12 @@ def flip_batch(
             pts[..., 0] = size - pts[..., 0]
             put(key, pts)
     if "rotation" in batch:
-        M = torch.tensor([-1.0, 1.0, 1.0], dtype=batch["rotation"].dtype, device=dev)
-        put("rotation", batch["rotation"][pick] * M[:, None] * M[None, :])
+        put("rotation", conjugate("rotation", _MIRROR4[:3]))
     needs_width = [k for k in ("crop", "bbox", "anchor", "intrinsics", "projection") if k in batch]
     if needs_width and W is None:
         raise KeyError(f"flip_batch: mirroring {needs_width} needs the batch's image_size")
     if "model_view" in batch:
-        M = torch.tensor(_MIRROR4, dtype=batch["model_view"].dtype, device=dev)
-        put("model_view", batch["model_view"][pick] * M[:, None] * M[None, :])
+        put("model_view", conjugate("model_view", _MIRROR4))
     if "projection" in batch:  # pixels x = c0 / c3: P' = A P M4, A: c0 -> W c3 - c0
         P = batch["projection"][pick]
         M = torch.tensor(_MIRROR4, dtype=P.dtype, device=dev)
@@ -198,22 +205,17 @@ def flip_batch(
         A[:, 0, 3] = W.to(P.dtype)
         put("projection", A @ (P * M[None, :]))
     if "crop" in batch:  # x = (X - ox) k + px  ->  S - x = (X' - (W - ox)) k + (S - px)
-        crop = batch["crop"][pick].clone()
-        crop[:, 0] = W - crop[:, 0]
+        crop = mirror_column("crop", 0)
         crop[:, 3] = size - crop[:, 3]
         put("crop", crop)
-    if "bbox" in batch:  # x, y, w, h
-        box = batch["bbox"][pick].clone()
-        box[:, 0] = W - box[:, 0] - box[:, 2]
+    if "bbox" in batch:  # x, y, w, h: the left edge is W - (x + w)
+        box = mirror_column("bbox", 0)
+        box[:, 0] -= box[:, 2]
         put("bbox", box)
     if "anchor" in batch:
-        a = batch["anchor"][pick].clone()
-        a[:, 0] = W - a[:, 0]
-        put("anchor", a)
+        put("anchor", mirror_column("anchor", 0))
     if "intrinsics" in batch:  # fx, fy, cx, cy
-        k = batch["intrinsics"][pick].clone()
-        k[:, 2] = W - k[:, 2]
-        put("intrinsics", k)
+        put("intrinsics", mirror_column("intrinsics", 2))
     return out
 
 

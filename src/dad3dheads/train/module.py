@@ -303,12 +303,9 @@ class DAD3DLightning(L.LightningModule):
         symmetric to within 1 mm: flip averaging then falls back to one pass.
         """
         if self._flip_maps is None:
-            template = self.layer.v_template.T.double().cpu()
-            lmk = self.landmarks68(template[None].float().to(self.lmk_w.device))[0]
+            template = self.layer.v_template.T.double().cpu().numpy()
             try:
-                vm, lm = mirror_maps(template.numpy(), lmk.double().cpu().numpy())
-                maps = (torch.as_tensor(vm), torch.as_tensor(lm))
-                self._flip_maps = maps
+                self._flip_maps = mirror_maps(template, self.assets)
             except ValueError as exc:
                 log.warning(
                     "%s head model: %s; flip averaging is off (one pass)", self.head_model_name, exc
@@ -561,13 +558,10 @@ class DAD3DDataModule(L.LightningDataModule):
         self._cache: dict[str, CachedSplit] = {}
         self.mirror: tuple[Tensor, Tensor] | None = None
         if cfg.data.aug_flip > 0:  # the head model must be left/right symmetric
-            template = np.asarray(head.v_template, dtype=np.float64)
-            lmk = self.assets.landmarks68(torch.as_tensor(template)[None])[0].numpy()
             try:
-                vm, lm = mirror_maps(template, lmk)
+                self.mirror = mirror_maps(head.v_template, self.assets)
             except ValueError as exc:
                 raise ValueError(f"data.aug_flip needs a symmetric head model: {exc}") from exc
-            self.mirror = (torch.as_tensor(vm), torch.as_tensor(lm))
 
     def _dataset(self, split: str, train: bool, normalize: bool = True) -> DAD3DHeadsDataset:
         d = self.cfg.data
@@ -595,21 +589,21 @@ class DAD3DDataModule(L.LightningDataModule):
         S = self.cfg.model.image_size
         a = self.cfg.data
         training = self.trainer is not None and self.trainer.training
-        if training and self.mirror is not None:
-            batch = flip_batch(batch, S, self.mirror, a.aug_flip)
-        if not a.cache:
-            if training and self.mirror is not None:  # the per-sample ones are stale
-                lc = batch["landmarks_crop"]
-                batch["landmarks_visible"] = visible = in_crop(lc, S)
-                batch["heatmaps"] = batch_heatmaps(lc, visible, S, 4, a.heatmap_sigma)
+        flipped = training and self.mirror is not None
+        if flipped:
+            batch = flip_batch(batch, S, self.mirror, a.aug_flip)  # type: ignore[arg-type]
+        if a.cache:
+            if training:
+                batch = augment_batch(
+                    batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color
+                )
+            batch["image"] = normalize_batch(batch["image"])
+        elif not flipped:  # the per-sample pipeline's visibility and heatmaps stand
             return batch
-        if training:
-            batch = augment_batch(batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color)
-        batch["image"] = normalize_batch(batch["image"])
         lc = batch["landmarks_crop"]
         visible = in_crop(lc, S)
         batch["landmarks_visible"] = visible
-        batch["heatmaps"] = batch_heatmaps(lc, visible, S, 4, self.cfg.data.heatmap_sigma)
+        batch["heatmaps"] = batch_heatmaps(lc, visible, S, 4, a.heatmap_sigma)
         return batch
 
     def train_dataloader(self) -> Any:
