@@ -1,7 +1,7 @@
 """Training-step speed of a preset on the CPU: images/s by memory format and encoder variant.
 
 Usage: python benchmarks/train_speed.py [--config configs/mobile.yaml] [--batch 32] [--steps 5]
-       [--compile]
+       [--compile] [--shapes 32x128,64x128,32x160]
 
 One step = the network forward, the head-model decode, a loss over every
 output and Adam's update, on random inputs of the preset's size (so data
@@ -12,7 +12,9 @@ folded (``model.fold_encoder_bn``, model/fold.py), and channels-last with
 the encoder's first one or two feature stages frozen
 (``model.freeze_encoder_stages``); with ``--compile`` also channels-last
 through ``torch.compile`` (its compile time is printed; the warm-up step
-compiles). The variants take turns ``--rounds``
+compiles). ``--shapes BxS,...`` instead compares channels-last steps at
+other batch sizes B and image sizes S, reporting images/s and steps/s (what
+a fixed time budget buys). The variants take turns ``--rounds``
 times, so that a machine whose speed drifts affects them alike; each round's
 figure is printed.
 """
@@ -43,6 +45,44 @@ def _stepper(module, net, opt, x):
     return step
 
 
+def _parse_shapes(text: str) -> list[tuple[int, int]]:
+    shapes = []
+    for item in text.split(","):
+        parts = item.strip().lower().split("x")
+        if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
+            raise SystemExit(f"--shapes: expected BATCHxSIZE items such as 32x128, got {item!r}")
+        shapes.append((int(parts[0]), int(parts[1])))
+    return shapes
+
+
+def _compare_shapes(args: argparse.Namespace) -> None:
+    cl = torch.channels_last
+    steps = {}
+    for batch, size in _parse_shapes(args.shapes):
+        cfg = load_config(args.config, ["model.pretrained=none", f"model.image_size={size}"])
+        module = DAD3DLightning(cfg.to_dict())
+        net = module.net.to(memory_format=cl).train()
+        opt = torch.optim.Adam(net.parameters(), 1e-4)
+        x = torch.randn(batch, 3, size, size).contiguous(memory_format=cl)
+        steps[(batch, size)] = _stepper(module, net, opt, x)
+        steps[(batch, size)]()
+    print(f"{args.config}: channels-last, torch threads {torch.get_num_threads()}")
+    times: dict[tuple[int, int], list[float]] = {key: [] for key in steps}
+    for _ in range(args.rounds):
+        for key, step in steps.items():
+            each = []
+            for _ in range(args.steps):
+                t = time.perf_counter()
+                step()
+                each.append(time.perf_counter() - t)
+            times[key].append(statistics.median(each))
+    for (batch, size), ts in times.items():
+        t = statistics.median(ts)
+        rounds = " ".join(f"{batch / v:5.1f}" for v in ts)
+        print(f"batch {batch:>3} at {size} px: {batch / t:6.1f} images/s, {60 / t:6.1f} steps/min "
+              f"(images/s by round: {rounds})")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/mobile.yaml")
@@ -50,7 +90,11 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--compile", action="store_true", help="add a torch.compile variant")
+    ap.add_argument("--shapes", help="channels-last steps at BATCHxSIZE, e.g. 32x128,64x160")
     args = ap.parse_args()
+    if args.shapes:
+        _compare_shapes(args)
+        return
     torch.manual_seed(0)
     cl = torch.channels_last
     variants = {  # memory format, folded norms, frozen encoder stages
