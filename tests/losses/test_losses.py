@@ -69,13 +69,18 @@ def test_rotation_loss_is_the_benchmark_pose_error_and_trains_a_rotation():
         float(rotation_frobenius_error(a, b).mean()), abs=1e-6
     )
     assert float(rotation_loss(a, a)) < 1e-3
-    # gradient descent on a 6D parameter reaches the target rotation
+    # gradient descent on a 6D parameter reaches the target rotation. The loss is
+    # an unsquared norm, so at a fixed learning rate Adam keeps bouncing about
+    # the minimum (0.006 to 0.027 between steps 200 and 1,000, by CPU rounding):
+    # the rate decays to zero, as a training schedule's does
     p6 = torch.tensor([[1.0, 0, 0, 0, 1, 0]], requires_grad=True)
     opt = torch.optim.Adam([p6], lr=0.05)
+    decay = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 1 - i / 300)
     target = b[:1].float()
     for _ in range(300):
         opt.zero_grad()
         loss = rotation_loss(rotation_6d_to_matrix(p6), target)
         loss.backward()
         opt.step()
-    assert float(rotation_frobenius_error(rotation_6d_to_matrix(p6.detach()), target)) < 0.02
+        decay.step()
+    assert float(rotation_frobenius_error(rotation_6d_to_matrix(p6.detach()), target)) < 0.005

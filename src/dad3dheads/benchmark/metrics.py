@@ -75,13 +75,18 @@ def pose_angle_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> float:
 def _zn_partners_official(gt: np.ndarray, n: int) -> np.ndarray:
     """``(N, n)``: partner of ``i`` in slot ``j`` = the i-th nearest point to point ``j``.
 
-    Computed as the released code does, in float32 with ``torch.cdist`` and
-    ``torch.argsort`` along the first axis, but only for the columns used.
+    Computed as the released code does, in float32 with ``torch.cdist`` of all
+    points against all and ``torch.argsort`` along the first axis (only the
+    columns used are sorted). The full distance matrix is needed: ``cdist``
+    against the ``n`` points alone takes another matrix-product path whose
+    float32 rounding differs by ~1e-6, and on some CPUs that reorders
+    near-equidistant mesh points (Z5 0.92555 against the release's 0.92573
+    on the equivalence test).
     """
     import torch
 
     g = torch.from_numpy(np.ascontiguousarray(gt, dtype=np.float32))
-    d = torch.cdist(g, g[1 : n + 1])  # (N, n): distances to points 1..n
+    d = torch.cdist(g, g)[:, 1 : n + 1]  # (N, n): distances to points 1..n
     return torch.argsort(d, dim=0).numpy()  # column j-1: points sorted by distance to j
 
 
