@@ -72,21 +72,29 @@ def pose_angle_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(np.linalg.norm(skew) / 2.0, cos)))
 
 
+#: columns of the distance matrix computed for the official Z_n pairing
+#: (:func:`_zn_partners_official`)
+_ZN_CDIST_COLUMNS = 64
+
+
 def _zn_partners_official(gt: np.ndarray, n: int) -> np.ndarray:
     """``(N, n)``: partner of ``i`` in slot ``j`` = the i-th nearest point to point ``j``.
 
-    Computed as the released code does, in float32 with ``torch.cdist`` of all
-    points against all and ``torch.argsort`` along the first axis (only the
-    columns used are sorted). The full distance matrix is needed: ``cdist``
-    against the ``n`` points alone takes another matrix-product path whose
-    float32 rounding differs by ~1e-6, and on some CPUs that reorders
-    near-equidistant mesh points (Z5 0.92555 against the release's 0.92573
-    on the equivalence test).
+    Computed as the released code does, in float32 with ``torch.cdist`` and
+    ``torch.argsort`` along the first axis, but only for the columns used. The
+    release takes ``cdist`` of all points against all; its matrix-product path
+    rounds differently for very narrow products (against only the ``n``
+    points: ~1e-6, which on an AVX2 CPU reordered near-equidistant mesh points,
+    Z5 0.92555 against the release's 0.92573 on the equivalence test). From 16
+    columns on, the columns used came out bitwise equal to the full matrix's
+    (1,000 to 5,023 points), so the first 64 points are taken: as the full
+    matrix, at a small fraction of its cost.
     """
     import torch
 
     g = torch.from_numpy(np.ascontiguousarray(gt, dtype=np.float32))
-    d = torch.cdist(g, g)[:, 1 : n + 1]  # (N, n): distances to points 1..n
+    width = min(len(g), max(_ZN_CDIST_COLUMNS, n + 1))
+    d = torch.cdist(g, g[:width])[:, 1 : n + 1]  # (N, n): distances to points 1..n
     return torch.argsort(d, dim=0).numpy()  # column j-1: points sorted by distance to j
 
 
