@@ -266,6 +266,20 @@ def published_port(gt_list, sub, topo):
     return overall, attrs
 
 
+def test_official_zn_partners_equal_the_full_distance_matrix(topo):
+    # the release sorts columns of cdist(all, all); a narrower cdist rounds
+    # differently and reorders near-equidistant mesh points on some CPUs
+    from dad3dheads.benchmark.metrics import _zn_partners_official
+
+    for g in make_gt(4, seed=9):
+        h = np.concatenate([g.vertices, np.ones((len(g.vertices), 1))], 1)
+        head = -(h @ g.model_view.T)[topo.head_indices, :3]
+        full = torch.cdist(*(2 * [torch.tensor(head, dtype=torch.float32)]))
+        expected = torch.argsort(full[:, 1:11], dim=0).numpy()
+        ours = _zn_partners_official(head, 10)
+        assert (ours == expected).all(), f"{g.id}: {(ours != expected).sum()} partners differ"
+
+
 def test_equivalence_with_a_port_of_the_published_evaluator(topo):
     gt = make_gt(8, seed=9)
     rng = np.random.default_rng(2)
