@@ -45,6 +45,36 @@ def _stepper(module, net, opt, x):
     return step
 
 
+def _build(config: str, overrides: list[str], batch: int, fmt, compiled: bool = False):
+    """One variant's training step (warmed up once) and its resolved config."""
+    cfg = load_config(config, ["model.pretrained=none", *overrides])
+    S = cfg.model.image_size
+    module = DAD3DLightning(cfg.to_dict())
+    net = module.net.to(memory_format=fmt).train()
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], 1e-4)
+    x = torch.randn(batch, 3, S, S).contiguous(memory_format=fmt)
+    step = _stepper(module, torch.compile(net) if compiled else net, opt, x)
+    t = time.perf_counter()
+    step()
+    if compiled:
+        print(f"torch.compile: first step (compiling) {time.perf_counter() - t:.0f} s")
+    return step, cfg
+
+
+def _round_times(steps: dict, rounds: int, n: int) -> dict:
+    """Per variant, the median step time (s) of each round; the variants take turns."""
+    times: dict = {key: [] for key in steps}
+    for _ in range(rounds):
+        for key, step in steps.items():
+            each = []
+            for _ in range(n):
+                t = time.perf_counter()
+                step()
+                each.append(time.perf_counter() - t)
+            times[key].append(statistics.median(each))
+    return times
+
+
 def _parse_shapes(text: str) -> list[tuple[int, int]]:
     shapes = []
     for item in text.split(","):
@@ -57,26 +87,12 @@ def _parse_shapes(text: str) -> list[tuple[int, int]]:
 
 def _compare_shapes(args: argparse.Namespace) -> None:
     cl = torch.channels_last
-    steps = {}
-    for batch, size in _parse_shapes(args.shapes):
-        cfg = load_config(args.config, ["model.pretrained=none", f"model.image_size={size}"])
-        module = DAD3DLightning(cfg.to_dict())
-        net = module.net.to(memory_format=cl).train()
-        opt = torch.optim.Adam(net.parameters(), 1e-4)
-        x = torch.randn(batch, 3, size, size).contiguous(memory_format=cl)
-        steps[(batch, size)] = _stepper(module, net, opt, x)
-        steps[(batch, size)]()
+    steps = {
+        (batch, size): _build(args.config, [f"model.image_size={size}"], batch, cl)[0]
+        for batch, size in _parse_shapes(args.shapes)
+    }
     print(f"{args.config}: channels-last, torch threads {torch.get_num_threads()}")
-    times: dict[tuple[int, int], list[float]] = {key: [] for key in steps}
-    for _ in range(args.rounds):
-        for key, step in steps.items():
-            each = []
-            for _ in range(args.steps):
-                t = time.perf_counter()
-                step()
-                each.append(time.perf_counter() - t)
-            times[key].append(statistics.median(each))
-    for (batch, size), ts in times.items():
+    for (batch, size), ts in _round_times(steps, args.rounds, args.steps).items():
         t = statistics.median(ts)
         rounds = " ".join(f"{batch / v:5.1f}" for v in ts)
         print(f"batch {batch:>3} at {size} px: {batch / t:6.1f} images/s, {60 / t:6.1f} steps/min "
@@ -92,10 +108,10 @@ def main() -> None:
     ap.add_argument("--compile", action="store_true", help="add a torch.compile variant")
     ap.add_argument("--shapes", help="channels-last steps at BATCHxSIZE, e.g. 32x128,64x160")
     args = ap.parse_args()
+    torch.manual_seed(0)
     if args.shapes:
         _compare_shapes(args)
         return
-    torch.manual_seed(0)
     cl = torch.channels_last
     variants = {  # memory format, folded norms, frozen encoder stages
         "contiguous": (torch.contiguous_format, False, 0),
@@ -106,34 +122,16 @@ def main() -> None:
     }
     if args.compile:
         variants["channels-last, torch.compile"] = (cl, False, 0)
-    steps, S = {}, 0
+    steps = {}
     for name, (fmt, fold, frozen) in variants.items():
         overrides = [f"model.fold_encoder_bn={str(fold).lower()}"]
-        overrides += ["model.pretrained=none", f"model.freeze_encoder_stages={frozen}"]
-        cfg = load_config(args.config, overrides)
-        S = cfg.model.image_size
-        module = DAD3DLightning(cfg.to_dict())
-        net = module.net.to(memory_format=fmt).train()
-        opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], 1e-4)
-        x = torch.randn(args.batch, 3, S, S).contiguous(memory_format=fmt)
+        overrides += [f"model.freeze_encoder_stages={frozen}"]
         compiled = name.endswith("torch.compile")
-        steps[name] = _stepper(module, torch.compile(net) if compiled else net, opt, x)
-        t = time.perf_counter()
-        steps[name]()
-        if compiled:
-            print(f"torch.compile: first step (compiling) {time.perf_counter() - t:.0f} s")
-    print(f"{args.config}: {cfg.model.encoder} at {S} px, batch {args.batch}, "
+        steps[name], cfg = _build(args.config, overrides, args.batch, fmt, compiled)
+    print(f"{args.config}: {cfg.model.encoder} at {cfg.model.image_size} px, batch {args.batch}, "
           f"torch threads {torch.get_num_threads()}")  # fmt: skip
-    rates: dict[str, list[float]] = {name: [] for name in variants}
-    for _ in range(args.rounds):
-        for name, step in steps.items():
-            times = []
-            for _ in range(args.steps):
-                t = time.perf_counter()
-                step()
-                times.append(time.perf_counter() - t)
-            rates[name].append(args.batch / statistics.median(times))
-    for name, r in rates.items():
+    for name, ts in _round_times(steps, args.rounds, args.steps).items():
+        r = [args.batch / t for t in ts]
         each = " ".join(f"{v:5.1f}" for v in r)
         print(f"{name:>36}: {statistics.median(r):6.1f} images/s (rounds: {each})")
 
