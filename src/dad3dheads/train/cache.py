@@ -31,7 +31,14 @@ from ..data.torch_dataset import DAD3DHeadsDataset, normalize_images
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CachedSplit", "augment_batch", "flip_batch", "normalize_batch", "zoom_crops"]
+__all__ = [
+    "CachedSplit",
+    "augment_batch",
+    "flip_batch",
+    "normalize_batch",
+    "resize_batch",
+    "zoom_crops",
+]
 
 _KEYS = (
     "vertices",
@@ -270,5 +277,29 @@ def augment_batch(
     s64, t64 = s.to(crop.dtype), t.to(crop.dtype)
     crop[:, 2] = crop[:, 2] * s64
     crop[:, 3:5] = crop[:, 3:5] * s64[:, None] + (1 - s64[:, None]) * half + t64
+    batch["crop"] = crop
+    return batch
+
+
+def resize_batch(batch: dict[str, Any], size: int, new_size: int) -> dict[str, Any]:
+    """Resample ``size`` px crops to ``new_size`` px (antialiased bilinear), in place.
+
+    The same field of view at another resolution (progressive resizing,
+    ``data.low_res_size``): crop-pixel targets (x, y and the z of
+    ``vertices_crop``) scale by ``r = new_size / size`` about the crop's
+    corner, and the crop transform's scale and pad by ``r``, so mapping
+    predictions back to the image stays exact.
+    """
+    if new_size == size:
+        return batch
+    r = new_size / size
+    img = batch["image"]
+    batch["image"] = torch.nn.functional.interpolate(
+        img.float(), size=(new_size, new_size), mode="bilinear", align_corners=False, antialias=True
+    ).clamp(0, 255)
+    for key in ("vertices_crop", "landmarks_crop"):
+        batch[key] = batch[key] * r
+    crop = batch["crop"].clone()
+    crop[:, 2:5] = crop[:, 2:5] * r
     batch["crop"] = crop
     return batch

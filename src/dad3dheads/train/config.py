@@ -90,6 +90,12 @@ class DataConfig:
     # the share of training samples mirrored left/right, with all their targets
     # (train/cache.py flip_batch); 0: off
     aug_flip: float = 0.0
+    # progressive resizing (cache: true only): training batches are resampled to
+    # low_res_size px (a multiple of 32 below model.image_size; 0: off) until
+    # this share of the training has passed (of trainer.max_time_minutes when
+    # set, else of trainer.max_epochs); validation stays at model.image_size
+    low_res_size: int = 0
+    low_res_until: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -201,6 +207,18 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         raise ValueError(f"{where}: model.head_dropout must be in [0, 1)")
     if cfg.model.pool_grid < 1:
         raise ValueError(f"{where}: model.pool_grid must be an integer >= 1 (1: the mean)")
+    d = cfg.data
+    if d.low_res_size and not (
+        d.low_res_size % 32 == 0 and 0 < d.low_res_size < cfg.model.image_size
+    ):
+        raise ValueError(
+            f"{where}: data.low_res_size must be 0 (off) or a multiple of 32 below "
+            f"model.image_size ({cfg.model.image_size}), got {d.low_res_size}"
+        )
+    if d.low_res_size and not d.cache:
+        raise ValueError(f"{where}: data.low_res_size needs data.cache: true")
+    if not 0.0 <= d.low_res_until <= 1.0:
+        raise ValueError(f"{where}: data.low_res_until must be in [0, 1] (a share of training)")
     if not 0.0 <= cfg.data.aug_flip <= 1.0:
         raise ValueError(f"{where}: data.aug_flip must be in [0, 1] (a share of the samples)")
     if cfg.optim.schedule not in ("plateau", "cosine", "cosine_time"):

@@ -42,7 +42,14 @@ from ..losses import (
 )
 from ..model import DAD3DNet, ParameterSpec, decode
 from ..model.pretrained import load_pretrained_encoder
-from .cache import CachedSplit, augment_batch, flip_batch, normalize_batch, zoom_crops
+from .cache import (
+    CachedSplit,
+    augment_batch,
+    flip_batch,
+    normalize_batch,
+    resize_batch,
+    zoom_crops,
+)
 from .config import ExperimentConfig
 
 log = logging.getLogger(__name__)
@@ -187,6 +194,16 @@ def cosine_over_time(
         return warm * _cosine(elapsed() / max(budget_s, 1e-9), floor)
 
     return factor
+
+
+def training_progress(trainer: L.Trainer, cfg: ExperimentConfig) -> float:
+    """The share of training done: of ``trainer.max_time_minutes`` of wall clock when
+    set (Lightning's :class:`Timer`, restored on resume), else of the epochs."""
+    minutes = cfg.trainer.max_time_minutes
+    timer = next((c for c in trainer.callbacks if isinstance(c, Timer)), None)  # type: ignore[attr-defined]
+    if minutes and timer is not None:
+        return float(timer.time_elapsed("train")) / (60.0 * float(minutes))
+    return trainer.current_epoch / max(int(trainer.max_epochs or 1), 1)
 
 
 class DAD3DLightning(L.LightningModule):
@@ -418,22 +435,25 @@ class DAD3DLightning(L.LightningModule):
         t = p.translation[:, :2].detach()
         return t if out.anchor is None else t + out.anchor
 
-    def _anchor_target(self, batch: dict[str, Any]) -> Tensor:
-        """The projected rotation centre ``(B, 2)`` in the translation's units: the
-        inverse of :meth:`anchor_to_image`."""
+    def _anchor_target(self, batch: dict[str, Any], size: int) -> Tensor:
+        """The projected rotation centre ``(B, 2)`` in the translation's units (``size``
+        px crops): the inverse of :meth:`anchor_to_image`."""
         crop = batch["crop"].to(torch.float64)
         pixel = (batch["anchor"].to(crop.dtype) - crop[:, 0:2]) * crop[:, 2:3] + crop[:, 3:5]
-        return pixel * 2.0 / self.cfg.model.image_size - 1.0
+        return pixel * 2.0 / size - 1.0
 
     def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
         out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
-        S = self.cfg.model.image_size
+        S = batch["image"].shape[-1]  # model.image_size, or data.low_res_size early on
+        # the crop-pixel losses in pixels of model.image_size at every resolution
+        px = self.cfg.model.image_size / S
         v_model, crop, p = decode(out.params, self.spec, self.layer, S)
         c = self.cfg.loss
         heat = awing_loss if c.heatmap_loss == "awing" else soft_iou_loss
         terms = {
             "vertices_3d": vertices_3d_loss(v_model, batch["vertices"], self.head_idx),
-            "reprojection": reprojection_loss(
+            "reprojection": px
+            * reprojection_loss(
                 crop[..., :2], batch["vertices_crop"], self.head_idx, smooth=c.smooth_reprojection
             ),
             "landmarks": landmark_loss(
@@ -442,7 +462,7 @@ class DAD3DLightning(L.LightningModule):
             "heatmap": heat(out.heatmaps, batch["heatmaps"]),
         }
         if c.mesh_landmarks > 0:  # the benchmark's 68 points of the decoded mesh, crop pixels
-            terms["mesh_landmarks"] = torch.nn.functional.l1_loss(
+            terms["mesh_landmarks"] = px * torch.nn.functional.l1_loss(
                 self.landmarks68(crop[..., :2]), batch["landmarks_crop"].to(crop.dtype)
             )
         if c.rotation > 0:
@@ -454,7 +474,8 @@ class DAD3DLightning(L.LightningModule):
             terms["focal"] = (out.log_focal[:, 0] - target).abs().mean()
         if out.anchor is not None:  # the translation is detached: the fit of the mesh stays
             pred = self._net_anchor(p, out)
-            terms["anchor"] = (pred - self._anchor_target(batch).to(pred.dtype)).abs().mean()
+            target = self._anchor_target(batch, S).to(pred.dtype)
+            terms["anchor"] = (pred - target).abs().mean()
         terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
         return terms, p, crop, out
 
@@ -597,6 +618,9 @@ class DAD3DDataModule(L.LightningDataModule):
                 batch = augment_batch(
                     batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color
                 )
+                if a.low_res_size and training_progress(self.trainer, self.cfg) < a.low_res_until:
+                    batch = resize_batch(batch, S, a.low_res_size)
+                    S = a.low_res_size
             batch["image"] = normalize_batch(batch["image"])
         elif not flipped:  # the per-sample pipeline's visibility and heatmaps stand
             return batch
