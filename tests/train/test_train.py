@@ -434,3 +434,45 @@ def test_low_res_batches_train_the_same_objective_in_model_pixels(tmp_path):
         load_config(None, [*SMALL, "data.low_res_size=32"])
     with pytest.raises(ValueError, match=r"low_res_until must be in \[0, 1\]"):
         load_config(None, [*SMALL, "data.cache=true", "data.low_res_until=2"])
+
+
+def test_oversample_draws_listed_attribute_values_more_often(tmp_path):
+    """``data.oversample`` weights the training draws by an attribute of the split
+    file (with replacement, an epoch's worth); a record without the attribute or a
+    listed value no sample has is an error naming the split file."""
+    import collections
+
+    from dad3dheads.synth import SynthConfig, synthesize
+    from dad3dheads.train.module import DAD3DDataModule
+
+    root = tmp_path / "d"
+    synthesize(root, {"train": 12}, SynthConfig(width=96, height=96, antialias=1), progress=False)
+    base = [*SMALL, f"data.root={root}", f"trainer.out_dir={tmp_path / 'run'}", "data.cache=true"]
+    dm = DAD3DDataModule(load_config(None, base))
+    records = dm._dataset("train", True).records
+    poses = [r.attributes["pose"] for r in records]
+    rare = min(set(poses), key=poses.count)
+    dm = DAD3DDataModule(load_config(None, [*base, f"data.oversample={{{rare}: 40}}"]))
+    loader = dm.train_dataloader()
+    w = loader.sampler.weights
+    assert [float(v) for v in w] == [40.0 if p == rare else 1.0 for p in poses]
+    torch.manual_seed(0)
+    drawn = collections.Counter(poses[i] for _ in range(20) for i in loader.sampler)
+    k = poses.count(rare)
+    share = 40 * k / (40 * k + len(poses) - k)
+    assert abs(drawn[rare] / sum(drawn.values()) - share) < 0.08
+    assert len(list(loader.sampler)) == len(poses)
+    batch = next(iter(loader))
+    assert batch["image"].shape[0] == 4
+    with pytest.raises(
+        ValueError, match=r"train\.json: data\.oversample lists pose values \['atypcal'\]"
+    ):
+        DAD3DDataModule(
+            load_config(None, [*base, "data.oversample={atypcal: 2}"])
+        ).train_dataloader()
+    with pytest.raises(ValueError, match=r"train\.json: .* has no attribute 'hat'"):
+        DAD3DDataModule(
+            load_config(None, [*base, "data.oversample_attribute=hat", "data.oversample={a: 2}"])
+        ).train_dataloader()
+    with pytest.raises(ValueError, match=r"data\.oversample must map attribute values to positive"):
+        load_config(None, [*base, "data.oversample={atypical: -1}"])

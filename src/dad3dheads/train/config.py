@@ -96,6 +96,12 @@ class DataConfig:
     # set, else of trainer.max_epochs); validation stays at model.image_size
     low_res_size: int = 0
     low_res_until: float = 0.5
+    # attribute-weighted sampling of the training split: a training sample whose
+    # attribute oversample_attribute (in <split>.json) has a listed value is drawn
+    # that many times as often (with replacement; unlisted values 1), e.g.
+    # oversample: {atypical: 2.0}; empty: plain shuffling
+    oversample_attribute: str = "pose"
+    oversample: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -217,6 +223,14 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         )
     if d.low_res_size and not d.cache:
         raise ValueError(f"{where}: data.low_res_size needs data.cache: true")
+    if not isinstance(d.oversample, dict) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) and v > 0
+        for v in d.oversample.values()
+    ):
+        raise ValueError(
+            f"{where}: data.oversample must map attribute values to positive weights "
+            f"(e.g. {{atypical: 2}}), got {d.oversample!r}"
+        )
     if not 0.0 <= d.low_res_until <= 1.0:
         raise ValueError(f"{where}: data.low_res_until must be in [0, 1] (a share of training)")
     if not 0.0 <= cfg.data.aug_flip <= 1.0:

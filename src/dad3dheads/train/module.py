@@ -21,6 +21,7 @@ from lightning.pytorch.callbacks import Timer
 from torch import Tensor
 
 from ..benchmark.metrics import zn_accuracy
+from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
 from ..geometry.crop import CropTransform
 from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
@@ -630,23 +631,53 @@ class DAD3DDataModule(L.LightningDataModule):
         batch["heatmaps"] = batch_heatmaps(lc, visible, S, 4, a.heatmap_sigma)
         return batch
 
-    def train_dataloader(self) -> Any:
-        if self.cfg.data.cache:
-            return torch.utils.data.DataLoader(
-                self._cached(self.cfg.data.train_split),
-                batch_size=self.cfg.data.batch_size,
-                shuffle=True,
-                num_workers=0,
-                drop_last=True,
+    def sample_weights(self, dataset: DAD3DHeadsDataset) -> Tensor:
+        """Per training sample, its ``data.oversample`` weight (1 for unlisted values).
+
+        A ``ValueError`` names the split file when a record lacks the attribute or a
+        listed value never occurs (a typo would otherwise oversample nothing)."""
+        d = self.cfg.data
+        name = d.oversample_attribute
+        where = split_file(dataset.dataset_dir, dataset.split)
+        values = []
+        for rec in dataset.records:
+            attrs = rec.attributes or {}
+            if name not in attrs:
+                raise ValueError(
+                    f"{where}: {rec.item_id} has no attribute {name!r} "
+                    f"(data.oversample_attribute), needed by data.oversample"
+                )
+            values.append(str(attrs[name]).lower())
+        weights = {str(k).lower(): float(v) for k, v in d.oversample.items()}
+        unseen = sorted(set(weights) - set(values))
+        if unseen:
+            raise ValueError(
+                f"{where}: data.oversample lists {name} values {unseen} that no training "
+                f"sample has; its values: {sorted(set(values))}"
             )
-        ds = self._dataset(self.cfg.data.train_split, True)
+        return torch.tensor([weights.get(v, 1.0) for v in values], dtype=torch.float64)
+
+    def train_dataloader(self) -> Any:
+        d = self.cfg.data
+        records = self._dataset(d.train_split, True)
+        ds: Any = self._cached(d.train_split) if d.cache else records
+        sampler = None
+        if d.oversample:  # with replacement, an epoch's worth of draws
+            if d.cache and ds.item_ids != [r.item_id for r in records.records]:
+                raise ValueError(  # the weights index the split's records
+                    f"{split_file(records.dataset_dir, d.train_split)}: the preprocessing "
+                    "cache does not hold the split's samples in its order"
+                )
+            w = self.sample_weights(records)
+            sampler = torch.utils.data.WeightedRandomSampler(w, len(w), replacement=True)
         return torch.utils.data.DataLoader(
             ds,
-            batch_size=self.cfg.data.batch_size,
-            shuffle=True,
-            num_workers=self.cfg.data.num_workers,
+            batch_size=d.batch_size,
+            shuffle=sampler is None,
+            sampler=sampler,
+            num_workers=0 if d.cache else d.num_workers,
             drop_last=True,
-            persistent_workers=self.cfg.data.num_workers > 0,
+            persistent_workers=not d.cache and d.num_workers > 0,
         )
 
     def val_dataloader(self) -> Any:
