@@ -1,7 +1,7 @@
 """Training-step speed of a preset on the CPU: images/s by memory format and encoder variant.
 
 Usage: python benchmarks/train_speed.py [--config configs/mobile.yaml] [--batch 32] [--steps 5]
-       [--compile] [--shapes 32x128,64x128,32x160]
+       [--compile] [--shapes 32x128,64x128,32x160 [--dataset ROOT [--split val]]]
 
 One step = the network forward, the head-model decode, a loss over every
 output and Adam's update, on random inputs of the preset's size (so data
@@ -14,7 +14,12 @@ the encoder's first one or two feature stages frozen
 through ``torch.compile`` (its compile time is printed; the warm-up step
 compiles). ``--shapes BxS,...`` instead compares channels-last steps at
 other batch sizes B and image sizes S, reporting images/s and steps/s (what
-a fixed time budget buys). The variants take turns ``--rounds``
+a fixed time budget buys). With ``--dataset ROOT [--split val]`` the
+``--shapes`` steps are whole training steps on that split's images,
+preprocessed into memory as ``data.cache`` does: the batch augmentation,
+normalisation and heatmaps, every loss of the config, the backward pass,
+Adam and the moving average of the weights (what ``dad3d train`` runs per
+step, without Lightning's own overhead). The variants take turns ``--rounds``
 times, so that a machine whose speed drifts affects them alike; each round's
 figure is printed.
 """
@@ -22,8 +27,10 @@ figure is printed.
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import time
+from types import SimpleNamespace
 
 import torch
 
@@ -61,6 +68,40 @@ def _build(config: str, overrides: list[str], batch: int, fmt, compiled: bool = 
     return step, cfg
 
 
+def _build_full(config: str, overrides: list[str], batch: int, root: str, split: str):
+    """One whole training step on ``split`` of ``root`` (module docstring), warmed up once."""
+    from dad3dheads.train.cache import CachedSplit
+    from dad3dheads.train.module import DAD3DDataModule
+
+    over = ["model.pretrained=none", f"data.root={root}", "data.cache=true", *overrides]
+    cfg = load_config(config, over)
+    module = DAD3DLightning(cfg.to_dict()).train()
+    data = DAD3DDataModule(cfg)
+    data.trainer = SimpleNamespace(training=True, callbacks=[], current_epoch=0, max_epochs=1)
+    cached = CachedSplit.build(data._dataset(split, False, normalize=False))  # in memory
+    if len(cached) < batch:
+        raise SystemExit(f"--dataset {root}: split {split!r} has {len(cached)} samples, "
+                         f"fewer than a batch of {batch}")  # fmt: skip
+    loader = torch.utils.data.DataLoader(cached, batch_size=batch, shuffle=True, drop_last=True)
+    batches = itertools.cycle(loader)  # cycle keeps the first pass's batches: no reload cost
+    opt = torch.optim.Adam([p for p in module.parameters() if p.requires_grad], cfg.optim.lr)
+    state = module.net.state_dict()
+    keys = [k for k, v in state.items() if v.dtype.is_floating_point]
+    ema = [state[k].detach().clone() for k in keys]
+
+    def step() -> None:
+        b = data.on_after_batch_transfer(dict(next(batches)), 0)
+        terms, *_ = module._losses(b)
+        opt.zero_grad()
+        terms["loss"].backward()
+        opt.step()
+        current = module.net.state_dict()
+        torch._foreach_lerp_(ema, [current[k].detach() for k in keys], 1.0 - cfg.optim.ema_decay)
+
+    step()
+    return step
+
+
 def _round_times(steps: dict, rounds: int, n: int) -> dict:
     """Per variant, the median step time (s) of each round; the variants take turns."""
     times: dict = {key: [] for key in steps}
@@ -87,11 +128,17 @@ def _parse_shapes(text: str) -> list[tuple[int, int]]:
 
 def _compare_shapes(args: argparse.Namespace) -> None:
     cl = torch.channels_last
-    steps = {
-        (batch, size): _build(args.config, [f"model.image_size={size}"], batch, cl)[0]
-        for batch, size in _parse_shapes(args.shapes)
-    }
-    print(f"{args.config}: channels-last, torch threads {torch.get_num_threads()}")
+    steps = {}
+    for batch, size in _parse_shapes(args.shapes):
+        over = [f"model.image_size={size}"]
+        if args.dataset:
+            steps[batch, size] = _build_full(args.config, over, batch, args.dataset, args.split)
+        else:
+            steps[batch, size] = _build(args.config, over, batch, cl)[0]
+    what = (
+        f"whole training steps on {args.dataset} ({args.split})" if args.dataset else "bare steps"
+    )
+    print(f"{args.config}: channels-last, {what}, torch threads {torch.get_num_threads()}")
     for (batch, size), ts in _round_times(steps, args.rounds, args.steps).items():
         t = statistics.median(ts)
         rounds = " ".join(f"{batch / v:5.1f}" for v in ts)
@@ -107,7 +154,11 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--compile", action="store_true", help="add a torch.compile variant")
     ap.add_argument("--shapes", help="channels-last steps at BATCHxSIZE, e.g. 32x128,64x160")
+    ap.add_argument("--dataset", help="with --shapes: whole training steps on this dataset ROOT")
+    ap.add_argument("--split", default="val", help="the --dataset split (default val)")
     args = ap.parse_args()
+    if args.dataset and not args.shapes:
+        ap.error("--dataset needs --shapes")
     torch.manual_seed(0)
     if args.shapes:
         _compare_shapes(args)
