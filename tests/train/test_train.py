@@ -476,3 +476,36 @@ def test_oversample_draws_listed_attribute_values_more_often(tmp_path):
         ).train_dataloader()
     with pytest.raises(ValueError, match=r"data\.oversample must map attribute values to positive"):
         load_config(None, [*base, "data.oversample={atypical: -1}"])
+
+
+def test_init_from_starts_the_network_from_a_checkpoint(tmp_path, monkeypatch):
+    """``model.init_from``: ``dad3d train`` starts from a checkpoint's network weights
+    (fine-tuning); a checkpoint of another network is an error naming the file."""
+    import lightning as L
+
+    from dad3dheads.train import fit as fit_fn
+    from dad3dheads.train.fit import init_weights
+
+    cfg = load_config(None, SMALL)
+    torch.manual_seed(1)
+    source = DAD3DLightning(cfg.to_dict())
+    ckpt = {"state_dict": source.state_dict()}
+    source.on_save_checkpoint(ckpt)
+    path = tmp_path / "source.ckpt"
+    torch.save(ckpt, path)
+    torch.manual_seed(2)
+    target = DAD3DLightning(cfg.to_dict())
+    w = "params_head.0.weight"
+    assert not torch.equal(target.net.state_dict()[w], source.net.state_dict()[w])
+    init_weights(target, path)
+    for k, v in source.net.state_dict().items():
+        assert torch.equal(target.net.state_dict()[k], v), k
+
+    seen = {}
+    monkeypatch.setattr(L.Trainer, "fit", lambda self, module, **kw: seen.setdefault("m", module))
+    over = [*SMALL, f"model.init_from={path}", f"trainer.out_dir={tmp_path / 'run'}"]
+    fit_fn(load_config(None, over), progress=False)
+    assert torch.equal(seen["m"].net.state_dict()[w], source.net.state_dict()[w])
+    other = DAD3DLightning(load_config(None, [*SMALL, "model.num_shape=12"]).to_dict())
+    with pytest.raises(ValueError, match=r"source\.ckpt: model\.init_from was trained with"):
+        init_weights(other, path)

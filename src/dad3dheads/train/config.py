@@ -73,6 +73,11 @@ class ModelConfig:
     # weak-perspective translation, trained by loss.anchor; the viewing ray runs
     # through that anchor instead of the translation (model/dad3dnet.py)
     anchor_head: bool = False
+    # a dad3d checkpoint (a dad3d train checkpoint or a slim export such as the
+    # shipped model) whose network weights, its moving average when it kept one,
+    # start this run instead of model.pretrained; the optimiser, schedule and
+    # clock start fresh, and the network must be the same (fine-tuning)
+    init_from: str | None = None
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,29 @@ from .module import DAD3DDataModule, DAD3DLightning
 
 log = logging.getLogger(__name__)
 
-__all__ = ["fit"]
+__all__ = ["fit", "init_weights"]
+
+
+def init_weights(module: DAD3DLightning, path: str | Path) -> None:
+    """Start ``module``'s network from the weights of the dad3d checkpoint ``path`` (its
+    moving average when it kept one): ``model.init_from``. A ``ValueError`` names the
+    file when its head model or network differs from the config's."""
+    from .predict import load_checkpoint
+
+    source = load_checkpoint(path)
+    if source.head_model_hash != module.head_model_hash or source.spec != module.spec:
+        raise ValueError(
+            f"{path}: model.init_from was trained with head model "
+            f"{source.head_model_name!r} and parameters {source.spec.fields}, "
+            f"this config has {module.head_model_name!r} and {module.spec.fields}"
+        )
+    try:
+        module.net.load_state_dict(source.net.state_dict())
+    except RuntimeError as exc:
+        raise ValueError(
+            f"{path}: model.init_from's network differs from the config's ({exc})"
+        ) from exc
+    log.info("network weights from %s", path)
 
 
 def fit(cfg: ExperimentConfig, resume: str | None = None, progress: bool = True) -> Path:
@@ -25,7 +47,10 @@ def fit(cfg: ExperimentConfig, resume: str | None = None, progress: bool = True)
     out = Path(cfg.trainer.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
-    module = DAD3DLightning(cfg.to_dict())
+    init = cfg.model.init_from
+    module = DAD3DLightning(cfg.to_dict(), init_pretrained=not init)
+    if init:
+        init_weights(module, init)
     data = DAD3DDataModule(cfg)
     ckpt = L.pytorch.callbacks.ModelCheckpoint(
         dirpath=out / "checkpoints",
