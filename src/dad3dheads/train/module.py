@@ -619,7 +619,9 @@ class DAD3DDataModule(L.LightningDataModule):
                 batch = augment_batch(
                     batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color
                 )
-                if a.low_res_size and training_progress(self.trainer, self.cfg) < a.low_res_until:
+                trainer = self.trainer
+                assert trainer is not None  # training is only true with one
+                if a.low_res_size and training_progress(trainer, self.cfg) < a.low_res_until:
                     batch = resize_batch(batch, S, a.low_res_size)
                     S = a.low_res_size
             batch["image"] = normalize_batch(batch["image"])
@@ -669,7 +671,7 @@ class DAD3DDataModule(L.LightningDataModule):
                     "cache does not hold the split's samples in its order"
                 )
             w = self.sample_weights(records)
-            sampler = torch.utils.data.WeightedRandomSampler(w, len(w), replacement=True)
+            sampler = torch.utils.data.WeightedRandomSampler(w.tolist(), len(w), replacement=True)
         return torch.utils.data.DataLoader(
             ds,
             batch_size=d.batch_size,
