@@ -71,6 +71,7 @@ def _build(config: str, overrides: list[str], batch: int, fmt, compiled: bool = 
 def _build_full(config: str, overrides: list[str], batch: int, root: str, split: str):
     """One whole training step on ``split`` of ``root`` (module docstring), warmed up once."""
     from dad3dheads.train.cache import CachedSplit
+    from dad3dheads.train.ema import NetEMA
     from dad3dheads.train.module import DAD3DDataModule
 
     over = ["model.pretrained=none", f"data.root={root}", "data.cache=true", *overrides]
@@ -85,9 +86,9 @@ def _build_full(config: str, overrides: list[str], batch: int, root: str, split:
     loader = torch.utils.data.DataLoader(cached, batch_size=batch, shuffle=True, drop_last=True)
     batches = itertools.cycle(loader)  # cycle keeps the first pass's batches: no reload cost
     opt = torch.optim.Adam([p for p in module.parameters() if p.requires_grad], cfg.optim.lr)
-    state = module.net.state_dict()
-    keys = [k for k, v in state.items() if v.dtype.is_floating_point]
-    ema = [state[k].detach().clone() for k in keys]
+    ema = NetEMA(cfg.optim.ema_decay) if cfg.optim.ema_decay > 0 else None
+    if ema is not None:  # its hooks use only the module
+        ema.on_fit_start(None, module)  # type: ignore[arg-type]
 
     def step() -> None:
         b = data.on_after_batch_transfer(dict(next(batches)), 0)
@@ -95,8 +96,8 @@ def _build_full(config: str, overrides: list[str], batch: int, root: str, split:
         opt.zero_grad()
         terms["loss"].backward()
         opt.step()
-        current = module.net.state_dict()
-        torch._foreach_lerp_(ema, [current[k].detach() for k in keys], 1.0 - cfg.optim.ema_decay)
+        if ema is not None:
+            ema.on_train_batch_end(None, module, None, b, 0)  # type: ignore[arg-type]
 
     step()
     return step

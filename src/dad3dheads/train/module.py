@@ -197,11 +197,16 @@ def cosine_over_time(
     return factor
 
 
+def train_timer(trainer: Any) -> Timer | None:
+    """Lightning's :class:`Timer` (present with ``max_time``; restored on resume), or None."""
+    return next((c for c in trainer.callbacks if isinstance(c, Timer)), None)
+
+
 def training_progress(trainer: L.Trainer, cfg: ExperimentConfig) -> float:
     """The share of training done: of ``trainer.max_time_minutes`` of wall clock when
-    set (Lightning's :class:`Timer`, restored on resume), else of the epochs."""
+    set (:func:`train_timer`), else of the epochs."""
     minutes = cfg.trainer.max_time_minutes
-    timer = next((c for c in trainer.callbacks if isinstance(c, Timer)), None)  # type: ignore[attr-defined]
+    timer = train_timer(trainer)
     if minutes and timer is not None:
         return float(timer.time_elapsed("train")) / (60.0 * float(minutes))
     return trainer.current_epoch / max(int(trainer.max_epochs or 1), 1)
@@ -548,7 +553,8 @@ class DAD3DLightning(L.LightningModule):
             if o.schedule == "cosine":
                 lam = cosine_with_warmup(total, warm, o.min_lr_ratio)
             else:
-                timer = next(c for c in self.trainer.callbacks if isinstance(c, Timer))
+                timer = train_timer(self.trainer)
+                assert timer is not None  # Lightning adds one for max_time (set: _build checks)
                 budget = 60.0 * float(self.cfg.trainer.max_time_minutes or 0)
                 lam = cosine_over_time(
                     lambda: float(timer.time_elapsed("train")), budget, warm, o.min_lr_ratio
@@ -578,6 +584,7 @@ class DAD3DDataModule(L.LightningDataModule):
         self.cfg = cfg
         head, self.assets = load_assets(cfg)
         self._cache: dict[str, CachedSplit] = {}
+        self._cache_source: dict[str, DAD3DHeadsDataset] = {}  # the records each was built from
         self.mirror: tuple[Tensor, Tensor] | None = None
         if cfg.data.aug_flip > 0:  # the head model must be left/right symmetric
             try:
@@ -603,6 +610,7 @@ class DAD3DDataModule(L.LightningDataModule):
             ds = self._dataset(split, False, normalize=False)
             cache_dir = Path(self.cfg.trainer.out_dir) / "cache"
             self._cache[split] = CachedSplit.build(ds, cache_dir, self.cfg.data.num_workers)
+            self._cache_source[split] = ds
         return self._cache[split]
 
     def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
@@ -661,8 +669,11 @@ class DAD3DDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> Any:
         d = self.cfg.data
-        records = self._dataset(d.train_split, True)
-        ds: Any = self._cached(d.train_split) if d.cache else records
+        if d.cache:
+            ds: Any = self._cached(d.train_split)
+            records = self._cache_source[d.train_split]
+        else:
+            ds = records = self._dataset(d.train_split, True)
         sampler = None
         if d.oversample:  # with replacement, an epoch's worth of draws
             if d.cache and ds.item_ids != [r.item_id for r in records.records]:
