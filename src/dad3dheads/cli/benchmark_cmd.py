@@ -54,6 +54,9 @@ def register(sub: Any) -> None:
     c.add_argument("dst", type=Path)
     c.add_argument("--kind", choices=["submission", "gt"], default="submission")
     c.set_defaults(func=run_convert)
+    from . import landmarks_cmd
+
+    landmarks_cmd.register(verbs)
 
 
 def run_make_gt(args: argparse.Namespace) -> int:

@@ -43,6 +43,24 @@ def register(sub: Any) -> None:
     sh.add_argument("--head-model", default="open", help="its 68-landmark embedding is used")
     sh.add_argument("--assets", help="the authors' index files (for FLAME annotations)")
     sh.set_defaults(func=run_sheet)
+    im = verbs.add_parser(
+        "import-landmarks",
+        help="a real-photo 68-landmark set (JSON, iBUG .pts, AFLW2000-3D) as one JSON with "
+        "the face detector's box of every face, for training and benchmarks",
+        description="Runs the face detector (RetinaFace, as dad3d predict) on every image and "
+        "keeps the box of the annotated face (the detection that overlaps its landmarks' face "
+        "box most, IoU >= 0.3). A face the detector misses gets the box its landmarks give "
+        "(box_source: landmarks) and is counted. Images are referenced by absolute path.",
+    )
+    im.add_argument("--protocol", choices=["generic", "ibug", "aflw2000-3d"], default="generic")
+    im.add_argument(
+        "--gt", type=Path, required=True, help="a JSON file, or a folder of .pts / .mat"
+    )
+    im.add_argument("--images", type=Path, help="the images' folder when not beside the files")
+    im.add_argument("--out", type=Path, required=True, help="the JSON file to write")
+    im.add_argument("--score-threshold", type=float, default=0.8)
+    im.add_argument("--no-progress", action="store_true")
+    im.set_defaults(func=run_import_landmarks)
 
 
 def run_check(args: argparse.Namespace) -> int:
@@ -75,4 +93,38 @@ def run_sheet(args: argparse.Namespace) -> int:
         assets = assets_from_model(load_head_model(args.head_model))
     out = dataset_sheet(args.root, args.split, assets, args.out, count=args.count)
     print(f"wrote {out}")
+    return 0
+
+
+def run_import_landmarks(args: argparse.Namespace) -> int:
+    import numpy as np
+    from PIL import Image
+    from tqdm import tqdm
+
+    from ..data.boxes import landmarks_to_face_box
+    from ..data.format import atomic_write_json
+    from ..data.landmarks2d import load_landmark_dataset, sample_to_json
+    from ..inference.detector import RetinaFaceDetector, match_face
+
+    if not 0.0 < args.score_threshold <= 1.0:
+        raise ValueError(f"--score-threshold must be in (0, 1], got {args.score_threshold}")
+    if args.out.exists() and args.out.resolve() == args.gt.resolve():
+        raise ValueError(f"{args.out}: would overwrite the ground truth it reads")
+    samples = load_landmark_dataset(args.protocol, args.gt, args.images)
+    detector = RetinaFaceDetector(score_threshold=args.score_threshold)
+    missed = 0
+    for s in tqdm(samples, desc="detect", unit="img", disable=args.no_progress):
+        with Image.open(s.image) as im:
+            image = np.asarray(im.convert("RGB"))
+        det = match_face(detector(image), s.landmarks)
+        if det is None:
+            missed += 1
+            s.face_box, s.box_source = landmarks_to_face_box(s.landmarks), "landmarks"
+        else:
+            s.face_box, s.box_source = det.bbox, "detector"
+    atomic_write_json(args.out, [sample_to_json(s) for s in samples])
+    print(
+        f"wrote {args.out}: {len(samples)} faces, {len(samples) - missed} detected, "
+        f"{missed} missed (boxes from their landmarks)"
+    )
     return 0

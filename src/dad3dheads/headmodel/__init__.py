@@ -8,6 +8,7 @@ from .assets import (
     assets_from_model,
     assets_to_extras,
 )
+from .bounds import SHAPE_SD_LIMIT, CoefficientBounds, coefficient_bounds
 from .errors import HeadModelFileError
 from .export import save_mesh, save_obj, save_ply
 from .layer import HeadModelLayer, HeadModelOutput
@@ -27,6 +28,8 @@ __all__ = [
     "ASSETS_ENV",
     "FLAME_ENV",
     "FLAME_JOINT_NAMES",
+    "SHAPE_SD_LIMIT",
+    "CoefficientBounds",
     "HeadAssets",
     "HeadModelData",
     "HeadModelFileError",
@@ -36,6 +39,7 @@ __all__ = [
     "UnsafePickleError",
     "assets_from_model",
     "assets_to_extras",
+    "coefficient_bounds",
     "load_flame_pickle",
     "load_head_model",
     "load_npy_pickle",

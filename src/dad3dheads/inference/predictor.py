@@ -59,6 +59,10 @@ class HeadPrediction:
             the camera (the benchmark submission's ``rotation_matrix``); for a
             view-frame model corrected for the viewing ray
             (:mod:`dad3dheads.geometry.view`).
+        rotation_view: ``(3, 3)`` the head rotation relative to the ray from the
+            camera through the head (what the crop shows, and what a
+            weak-perspective fit to the image such as AFLW2000-3D's gives); the
+            same as ``rotation_matrix`` for a camera-frame model.
         focal_length: the focal length in image pixels used for that
             correction (the given one, or the network's estimate; ``None``
             for a camera-frame model).
@@ -77,6 +81,7 @@ class HeadPrediction:
     vertices: np.ndarray
     mesh_vertices: np.ndarray
     rotation_matrix: np.ndarray
+    rotation_view: np.ndarray
     focal_length: float | None
     euler_deg: dict[str, float]
     translation: list[float]
@@ -99,6 +104,7 @@ class HeadPrediction:
             out["landmarks_445"] = pts(self.landmarks_445)
         out.update(
             rotation_matrix=np.round(self.rotation_matrix, 7).tolist(),
+            rotation_matrix_view=np.round(self.rotation_view, 7).tolist(),
             euler_deg={k: round(v, 3) for k, v in self.euler_deg.items()},
             euler_convention=EULER_CONVENTION,
             focal_length=None if self.focal_length is None else round(self.focal_length, 2),
@@ -295,6 +301,7 @@ class Predictor:
         )
         v_model, crop_pts, p = res.vertices, res.crop_points, res.params
         R = res.rotation.double()
+        R_view = res.rotation_net.double()
         focal: list[float | None] = (
             [None] * len(jobs) if res.focal is None else [float(f) for f in res.focal]
         )
@@ -321,6 +328,7 @@ class Predictor:
                     vertices=pts.numpy(),
                     mesh_vertices=mesh.numpy(),
                     rotation_matrix=R[b].numpy(),
+                    rotation_view=R_view[b].numpy(),
                     focal_length=focal[b],
                     euler_deg=dict(
                         zip(("yaw", "pitch", "roll"), (float(a) for a in euler[b]), strict=True)

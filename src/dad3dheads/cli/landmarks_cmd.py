@@ -1,0 +1,242 @@
+"""``dad3d benchmark landmarks``: predict on real photos with 68-point ground truth, then score.
+
+Prediction is ``dad3d predict``'s, with its defaults (detection, flip and
+shift averaging, fused landmarks) unless told otherwise; the detected face
+that overlaps the annotated one is scored (``inference.detector.match_face``),
+a face the detector misses is counted. ``--gt-box`` gives the network the
+face box that the ground-truth landmarks imply instead
+(``data.boxes.landmarks_to_face_box``), so nothing is missed. Scoring and
+reports: :mod:`dad3dheads.benchmark.landmarks`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_ANGLES = ("yaw", "pitch", "roll")
+
+
+def register(verbs: Any) -> None:
+    lm = verbs.add_parser(
+        "landmarks",
+        help="real photos with 68 ground-truth landmarks (and pose): predict, then NME by "
+        "yaw band, pose MAE, misses",
+        description="Runs dad3d predict's pipeline on every image and scores the annotated "
+        "face: 68-point and inner-51 NME over the ground truth's 68-point box sqrt(w h) (and "
+        "over the inter-ocular distance), per yaw band, pose MAE in the AFLW2000-3D convention "
+        "(faces beyond +-99 deg left out), misses counted. Without pose labels the reference "
+        "pose is that of the head model fitted to the ground-truth landmarks.",
+    )
+    lm.add_argument("--gt", type=Path, required=True, help="JSON file, or folder of .pts / .mat")
+    lm.add_argument("--images", type=Path, help="the images' folder when not beside the GT")
+    lm.add_argument("--out", type=Path, required=True)
+    lm.add_argument("--protocol", choices=["generic", "ibug", "aflw2000-3d"], default="generic")
+    lm.add_argument("--checkpoint", help="a dad3d checkpoint (default: the shipped model)")
+    lm.add_argument("--gt-box", action="store_true", help="boxes from the GT landmarks")
+    lm.add_argument("--no-flip", action="store_true")
+    lm.add_argument("--shift", type=float, help="test-time shift, crop px (default: predict's)")
+    lm.add_argument("--landmarks", choices=["fused", "mesh", "head"], default="fused")
+    lm.add_argument(
+        "--pose-frame",
+        choices=["camera", "view"],
+        default="camera",
+        help="score rotation_matrix (camera, predict's euler_deg) or rotation_matrix_view",
+    )
+    lm.add_argument(
+        "--stability",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also run each face mirrored and with K jittered boxes: pose consistency",
+    )
+    lm.add_argument("--limit", type=int, help="only the first N faces")
+    lm.add_argument("--batch-size", type=int, default=16, help="images per network call")
+    lm.add_argument("--no-progress", action="store_true")
+    lm.set_defaults(func=run_landmarks)
+
+
+def _euler(R: np.ndarray) -> dict[str, float]:
+    import torch
+
+    from ..geometry.euler import matrix_to_euler
+
+    pitch, yaw, roll = (
+        math.degrees(float(a)) for a in matrix_to_euler(torch.as_tensor(R), "aflw2000")
+    )
+    return {"pitch": pitch, "yaw": yaw, "roll": roll}
+
+
+def _mirror_rotation(R: np.ndarray) -> np.ndarray:
+    M = np.diag([-1.0, 1.0, 1.0])
+    return M @ R @ M
+
+
+def _fitted_poses(samples: list[Any]) -> list[dict[str, float]]:
+    """The pose of the open head model fitted to each face's GT landmarks (jaw line at
+    weight 0.25: a 2D dataset's jaw follows the silhouette, the model's does not)."""
+    import torch
+
+    from ..fitting import LandmarkModel, fit_landmarks
+    from ..headmodel import assets_from_model, load_head_model
+
+    data = load_head_model("open")
+    model = LandmarkModel(data, assets_from_model(data), num_shape=40)
+    pts = torch.as_tensor(np.stack([s.landmarks for s in samples]))
+    w = torch.ones(len(samples), 68, dtype=torch.float64)
+    w[:, :17] = 0.25
+    for i, s in enumerate(samples):
+        if s.visible is not None:
+            w[i] *= torch.as_tensor(s.visible, dtype=torch.float64)
+    fit = fit_landmarks(model, pts, w)
+    return [_euler(R.numpy()) for R in fit.rotation]
+
+
+def _jitter_boxes(box: tuple[float, ...], k: int, rng: np.random.Generator) -> list[tuple]:
+    """``k`` face boxes shifted by up to +-7 % and scaled by up to +-7 % of the box."""
+    x, y, w, h = box
+    out = []
+    for _ in range(k):
+        dx, dy, ds = rng.uniform(-0.07, 0.07, 3)
+        nw, nh = w * (1 + ds), h * (1 + ds)
+        cx, cy = x + w / 2 + dx * w, y + h / 2 + dy * h
+        out.append((cx - nw / 2, cy - nh / 2, nw, nh))
+    return out
+
+
+def run_landmarks(args: argparse.Namespace) -> int:
+    from PIL import Image
+    from tqdm import tqdm
+
+    from ..benchmark.landmarks import LandmarkPrediction, score_landmarks, write_landmark_report
+    from ..data.boxes import landmarks_to_face_box
+    from ..data.landmarks2d import load_landmark_dataset
+    from ..inference import Predictor
+    from ..inference.detector import Detection, match_face
+
+    if args.stability < 0 or (args.limit is not None and args.limit < 1) or args.batch_size < 1:
+        raise ValueError("--stability must be >= 0, --limit and --batch-size >= 1")
+    samples = load_landmark_dataset(args.protocol, args.gt, args.images)
+    if args.limit:
+        samples = samples[: args.limit]
+    predictor = Predictor.load(
+        args.checkpoint,
+        flip=not args.no_flip,
+        shift=args.shift,
+        landmarks=args.landmarks,
+        batch_size=max(16, args.batch_size),
+    )
+    use_view = args.pose_frame == "view"
+
+    def rotation_of(head: Any) -> np.ndarray:
+        return head.rotation_view if use_view else head.rotation_matrix
+
+    predictions: list[LandmarkPrediction | None] = []
+    stab_rows: list[dict[str, float]] = []
+    rng = np.random.default_rng(0)
+    chunks = range(0, len(samples), args.batch_size)
+    for start in tqdm(chunks, desc="predict", unit="batch", disable=args.no_progress):
+        batch = samples[start : start + args.batch_size]
+        images = []
+        for s in batch:
+            with Image.open(s.image) as im:
+                images.append(np.asarray(im.convert("RGB")))
+        gt_boxes = [landmarks_to_face_box(s.landmarks) for s in batch]
+        results = predictor.predict_many(
+            images, [[b] for b in gt_boxes] if args.gt_box else None, [str(s.image) for s in batch]
+        )
+        heads = []
+        for s, res in zip(batch, results, strict=True):
+            dets = [Detection(h.bbox, h.score) for h in res.heads]
+            det = match_face(dets, s.landmarks)
+            head = None if det is None else res.heads[dets.index(det)]
+            heads.append(head)
+            predictions.append(
+                None
+                if head is None
+                else LandmarkPrediction(head.landmarks_68, _euler(rotation_of(head)))
+            )
+        if args.stability:
+            stab_rows += _stability(predictor, images, heads, args.stability, rng, rotation_of)
+    if args.protocol == "aflw2000-3d" or all(s.pose_deg is not None for s in samples):
+        refs, source = [s.pose_deg for s in samples], "dataset"
+    else:
+        refs, source = _fitted_poses(samples), "fit (open head model to the GT landmarks)"
+    settings = {
+        "protocol": args.protocol,
+        "gt": str(args.gt),
+        "checkpoint": args.checkpoint or "shipped default",
+        "boxes": "from the GT landmarks" if args.gt_box else "face detector",
+        "flip": not args.no_flip,
+        "shift": predictor.shift,
+        "landmarks": args.landmarks,
+        "pose_frame": args.pose_frame,
+    }
+    res = score_landmarks(samples, predictions, refs, reference_source=source, settings=settings)
+    if stab_rows:
+        res.extra["pose stability"] = _stability_summary(stab_rows, args.stability)
+    paths = write_landmark_report(res, args.out)
+    o = res.overall
+    print(
+        f"{res.counts['samples']} faces, {res.counts['missed']} missed: NME 68 {o['nme68']:.2f} %, "
+        f"inner 51 {o['nme51']:.2f} % (box); pose MAE "
+        + (f"{o['pose_mae']:.2f} deg" if o["pose_mae"] is not None else "n/a")
+        + f" against the {source} pose"
+    )
+    for name, band in res.bands.items():
+        if band["samples"]:
+            print(
+                f"  |yaw| {name}: {int(band['samples'])} faces, NME 51 "
+                + (f"{band['nme51']:.2f} %" if band["nme51"] is not None else "n/a")
+            )
+    for block in res.extra.values():
+        print("  " + ", ".join(f"{k} {v:.2f}" for k, v in block.items()))
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
+def _stability(
+    predictor: Any,
+    images: list[np.ndarray],
+    heads: list[Any],
+    k: int,
+    rng: np.random.Generator,
+    rotation_of: Any,
+) -> list[dict[str, float]]:
+    """Per found face: the pose of its mirror image (mirrored back) against its own, and
+    the spread of its pose over itself and ``k`` jittered face boxes."""
+    jobs = [(i, h) for i, h in enumerate(heads) if h is not None]
+    if not jobs:
+        return []
+    mirrored, boxes = [], []
+    for i, h in jobs:
+        W = images[i].shape[1]
+        x, y, w, hh = h.bbox
+        mirrored.append(np.ascontiguousarray(images[i][:, ::-1]))
+        boxes.append([(W - x - w, y, w, hh)])
+    mres = predictor.predict_many(mirrored, boxes)
+    jres = predictor.predict_many(
+        [images[i] for i, _ in jobs], [_jitter_boxes(h.bbox, k, rng) for _, h in jobs]
+    )
+    rows = []
+    for (_, h), m, j in zip(jobs, mres, jres, strict=True):
+        own = _euler(rotation_of(h))
+        back = _euler(_mirror_rotation(rotation_of(m.heads[0])))
+        row = {f"mirror_{a}": abs(own[a] - back[a]) for a in _ANGLES}
+        poses = [own] + [_euler(rotation_of(x)) for x in j.heads]
+        for a in _ANGLES:
+            row[f"jitter_{a}_sd"] = float(np.std([p[a] for p in poses]))
+        rows.append(row)
+    return rows
+
+
+def _stability_summary(rows: list[dict[str, float]], k: int) -> dict[str, float]:
+    out = {"faces": float(len(rows)), "jittered boxes per face": float(k)}
+    for key in rows[0]:
+        out[f"mean {key}"] = float(np.mean([r[key] for r in rows]))
+    return out

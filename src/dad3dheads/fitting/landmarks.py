@@ -1,0 +1,406 @@
+"""Fitting the head model to 2D landmarks: shape, expression, jaw and a weak-perspective pose.
+
+The camera is weak perspective in image pixels (``docs/conventions.md`` §4):
+a model-space point ``v`` goes to ``p = s * (R (v + c))[:2] + t``, with ``R``
+the vision-frame head rotation (``R = F`` for a frontal head,
+``F = diag(1, -1, -1)``), ``c`` the rotation centre offset
+(:data:`~dad3dheads.geometry.projection.MESH_OFFSET`, as DAD-3DNet decodes),
+``s`` pixels per model unit and ``t`` the image pixel of the rotation centre.
+Weak perspective is what a head crop shows: ``R`` is the head's rotation
+relative to the ray through it (:mod:`dad3dheads.geometry.view`), which for a
+photo of unknown focal length is the pose one can read from landmarks.
+
+Unknowns per sample: ``R`` (axis-angle of ``F^T R``), ``log s``, ``t``, the first
+``num_shape`` identity and ``num_expression`` expression coefficients and the
+jaw's opening angle. Residuals: the weighted landmark errors in percent of
+the landmark box size ``sqrt(w h)`` (so the weights of the priors do not
+depend on the image's scale), plus Gaussian priors ``sqrt(w) * coefficient``
+on shape and expression. Solved by Levenberg-Marquardt on all samples of a
+batch at once, Jacobians by forward-mode autograd; coefficients are kept in
+the model's valid ranges (:func:`~dad3dheads.headmodel.coefficient_bounds`)
+by projection after every step. Initialisation: the affine camera that best
+maps the mean head's landmarks to the targets, made orthonormal.
+
+Only the vertices that carry the 68 landmarks are evaluated
+(:class:`LandmarkModel`), exactly as the full layer would pose them with only
+the jaw rotated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ..geometry.projection import MESH_OFFSET
+from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from ..headmodel.assets import HeadAssets
+from ..headmodel.bounds import coefficient_bounds
+from ..headmodel.layer import HeadModelLayer
+from ..headmodel.model import HeadModelData
+
+__all__ = [
+    "INNER_51",
+    "JAW_17",
+    "LandmarkFit",
+    "LandmarkModel",
+    "fit_landmarks",
+    "landmark_box_size",
+]
+
+#: iBUG indices of the jaw line (0-16) and the 51 inner points (brows, nose, eyes, mouth)
+JAW_17 = tuple(range(17))
+INNER_51 = tuple(range(17, 68))
+_F = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
+_JAW_JOINT = 2  # FLAME joint order: global, neck, jaw, left eye, right eye
+
+
+def landmark_box_size(points: Tensor, weights: Tensor | None = None) -> Tensor:
+    """``sqrt(w h)`` of the box of ``(N, L, 2)`` points (those with weight > 0): ``(N,)``."""
+    if weights is None:
+        lo, hi = points.min(dim=1).values, points.max(dim=1).values
+    else:
+        big = torch.finfo(points.dtype).max
+        m = (weights > 0)[..., None]
+        lo = torch.where(m, points, big).min(dim=1).values
+        hi = torch.where(m, points, -big).max(dim=1).values
+    wh = (hi - lo).clamp_min(1e-6)
+    return torch.sqrt(wh[:, 0] * wh[:, 1])
+
+
+class LandmarkModel(nn.Module):
+    """The head model's 68 landmarks as a function of shape, expression and jaw.
+
+    Evaluates only the vertices of the landmarks' triangles: their blendshapes
+    (and the jaw's pose correctives) and linear blend skinning with the jaw
+    the only rotated joint, which is what :class:`HeadModelLayer` gives with
+    zero global, neck and eye poses.
+
+    Args:
+        data: the head model; ``assets`` its topology (68 landmarks).
+        num_shape, num_expression: the coefficients used (default: all).
+    """
+
+    def __init__(
+        self,
+        data: HeadModelData,
+        assets: HeadAssets,
+        num_shape: int | None = None,
+        num_expression: int | None = None,
+    ) -> None:
+        super().__init__()
+        layer = HeadModelLayer(
+            data, num_shape=num_shape, num_expression=num_expression, dtype=torch.float64
+        )
+        if data.num_joints != 5:
+            raise ValueError(f"{data.name}: fitting needs FLAME's 5 joints, got {data.num_joints}")
+        assets.check_model(data.num_vertices, data.name)
+        idx, w = assets.landmarks_68.vertex_weights(np.asarray(assets.faces))
+        V, S, E = layer.num_vertices, layer.num_shape, layer.num_expression
+        # skinning with only the jaw rotated, per vertex: v' = (1 - a) v + a (Rj (v - j) + j)
+        # with a the jaw weight; a landmark is a barycentric sum of its corners' v', so
+        # l = P + Rj Q + omega (I - Rj) j with P = sum b (1 - a) v, Q = sum b a v,
+        # omega = sum b a, all affine in the coefficients (and the jaw's correctives)
+        flat = torch.as_tensor(idx.ravel())
+        bary = torch.as_tensor(w, dtype=torch.float64)  # (68, 3)
+        a = layer.lbs_weights_t[_JAW_JOINT][flat].reshape(68, 3)
+        cols = torch.cat([flat, flat + V, flat + 2 * V])
+
+        def corners(rows: Tensor) -> Tensor:  # (K, 3V) planar -> (K, 68, 3 corners, 3 xyz)
+            return rows[:, cols].reshape(-1, 3, 68, 3).permute(0, 2, 3, 1)
+
+        def split(rows: Tensor) -> tuple[Tensor, Tensor]:
+            c = corners(rows)
+            return (
+                ((1 - a) * bary)[None, :, :, None].mul(c).sum(2),
+                (a * bary)[None, :, :, None].mul(c).sum(2),
+            )
+
+        template = layer.v_template.reshape(1, -1)
+        P0, Q0 = split(template)
+        Pd, Qd = split(layer.blend_dirs[: S + E])
+        start = S + E + 9 * (_JAW_JOINT - 1)  # the jaw's 9 pose-corrective features (Rj - I)
+        Pj, Qj = split(layer.blend_dirs[start : start + 9])
+        self.num_shape, self.num_expression = S, E
+        for name, value in (("P0", P0[0]), ("Q0", Q0[0]), ("Pd", Pd), ("Qd", Qd)):
+            self.register_buffer(name, value.clone())
+        self.register_buffer("Pj", Pj.clone())
+        self.register_buffer("Qj", Qj.clone())
+        self.register_buffer("omega", (a * bary).sum(1))
+        self.register_buffer(
+            "jaw_joint_template", layer.joint_template.reshape(-1, 3)[_JAW_JOINT].clone()
+        )
+        self.register_buffer(
+            "jaw_joint_dirs", layer.joint_dirs.reshape(S + E, -1, 3)[:, _JAW_JOINT].clone()
+        )
+        self.bounds = coefficient_bounds(data, S, E)
+        self.name = data.name
+
+    def forward(self, shape: Tensor, expression: Tensor, jaw: Tensor) -> Tensor:
+        """``shape (B, S)``, ``expression (B, E)``, ``jaw (B, 3)`` axis-angle ->
+        ``(B, 68, 3)`` model-space landmarks."""
+        c = torch.cat([shape, expression], dim=-1)
+        Rj = axis_angle_to_matrix(jaw)  # (B, 3, 3)
+        eye = torch.eye(3, dtype=c.dtype, device=c.device)
+        feat = (Rj - eye).reshape(-1, 9)
+        P = (
+            self.P0
+            + torch.einsum("bk,klc->blc", c, self.Pd)
+            + torch.einsum("bk,klc->blc", feat, self.Pj)
+        )
+        Q = (
+            self.Q0
+            + torch.einsum("bk,klc->blc", c, self.Qd)
+            + torch.einsum("bk,klc->blc", feat, self.Qj)
+        )
+        j = self.jaw_joint_template + c @ self.jaw_joint_dirs  # (B, 3)
+        moved = ((eye - Rj) @ j[..., None])[..., 0]  # (B, 3)
+        return P + Q @ Rj.transpose(1, 2) + self.omega[None, :, None] * moved[:, None]
+
+
+@dataclass
+class LandmarkFit:
+    """Result of :func:`fit_landmarks` for ``N`` samples (float64).
+
+    Attributes:
+        rotation: ``(N, 3, 3)`` vision-frame head rotation (relative to the
+            viewing ray under weak perspective).
+        scale: ``(N,)`` pixels per model unit; ``translation``: ``(N, 2)`` pixels.
+        shape, expression: ``(N, S)``, ``(N, E)``; ``jaw``: ``(N, 3)`` axis-angle.
+        landmarks: ``(N, 68, 2)`` the fitted model's landmarks, pixels.
+        rms_px: ``(N,)`` weighted RMS landmark error, pixels.
+        nme: ``(N,)`` weighted mean landmark error over the box size ``sqrt(w h)``.
+    """
+
+    rotation: Tensor
+    scale: Tensor
+    translation: Tensor
+    shape: Tensor
+    expression: Tensor
+    jaw: Tensor
+    landmarks: Tensor
+    rms_px: Tensor
+    nme: Tensor
+
+
+def _affine_init(model_pts: Tensor, target: Tensor, w: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Weak-perspective ``(rvec, log s, t)`` from the weighted least-squares affine camera."""
+    N = target.shape[0]
+    X = torch.cat([model_pts, torch.ones_like(model_pts[..., :1])], dim=-1)  # (N, L, 4)
+    Xw = X * w[..., None]
+    A = torch.linalg.solve(
+        Xw.transpose(1, 2) @ X + 1e-9 * torch.eye(4, dtype=X.dtype), Xw.transpose(1, 2) @ target
+    ).transpose(1, 2)  # (N, 2, 4): p = A [X, 1]
+    a1, a2 = A[:, 0, :3], A[:, 1, :3]
+    n1, n2 = a1.norm(dim=-1), a2.norm(dim=-1)
+    r1 = a1 / n1[:, None]
+    r2 = a2 - (a2 * r1).sum(-1, keepdim=True) * r1
+    r2 = r2 / r2.norm(dim=-1, keepdim=True)
+    R = torch.stack([r1, r2, torch.linalg.cross(r1, r2)], dim=1)
+    rvec = matrix_to_axis_angle(_F.to(R) @ R)  # R = F R_g
+    return rvec, torch.log((n1 + n2) / 2), A[:, :, 3].reshape(N, 2)
+
+
+def fit_landmarks(
+    model: LandmarkModel,
+    points: Tensor,
+    weights: Tensor | None = None,
+    *,
+    shape_prior: float = 1.0,
+    expression_prior: float = 4.0,
+    iterations: int = 30,
+    fit_shape: bool = True,
+    fit_expression: bool = True,
+    batch_size: int = 256,
+) -> LandmarkFit:
+    """Fit ``model`` to 2D landmarks (module docstring).
+
+    Args:
+        points: ``(N, 68, 2)`` target pixels (iBUG order).
+        weights: ``(N, 68)`` per-point weights (0: absent), default 1.
+        shape_prior, expression_prior: the priors' weights, in squared percent
+            of the box size per squared coefficient (1: one standard deviation
+            of identity costs as much as 1 % error on one point).
+        iterations: Levenberg-Marquardt steps.
+        fit_shape, fit_expression: also solve for identity / expression
+            (otherwise they stay at zero: the mean head, neutral).
+        batch_size: samples solved together.
+    """
+    points = torch.as_tensor(points, dtype=torch.float64)
+    if points.dim() != 3 or points.shape[1:] != (68, 2):
+        raise ValueError(f"points must be (N, 68, 2), got {tuple(points.shape)}")
+    N = points.shape[0]
+    w = torch.ones(N, 68, dtype=torch.float64) if weights is None else torch.as_tensor(weights)
+    w = w.to(torch.float64)
+    if w.shape != (N, 68) or bool((w < 0).any()) or bool(((w > 0).sum(1) < 6).any()):
+        raise ValueError("weights must be (N, 68), non-negative, with at least 6 points each")
+    if not bool(torch.isfinite(points[w > 0]).all()):
+        raise ValueError("points with a positive weight must be finite")
+    parts = [
+        _fit_chunk(
+            model,
+            points[i : i + batch_size],
+            w[i : i + batch_size],
+            shape_prior,
+            expression_prior,
+            iterations,
+            fit_shape,
+            fit_expression,
+        )
+        for i in range(0, N, batch_size)
+    ]
+    return LandmarkFit(
+        **{k: torch.cat([getattr(p, k) for p in parts]) for k in LandmarkFit.__dataclass_fields__}
+    )
+
+
+def _skew(v: Tensor) -> Tensor:
+    """``(*, 3)`` -> ``(*, 3, 3)`` cross-product matrices."""
+    z = torch.zeros_like(v[..., 0])
+    x, y, w = v.unbind(-1)
+    return torch.stack([z, -w, y, w, z, -x, -y, x, z], dim=-1).reshape(*v.shape, 3)
+
+
+def _project_with_jacobian(
+    model: LandmarkModel, R: Tensor, log_s: Tensor, t: Tensor, c: Tensor, jaw: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Pixels ``(N, 68, 2)`` and their Jacobian ``(N, 68, 2, 6 + K + 1)`` with respect to
+    ``(delta (body-frame rotation, R <- R exp([delta])), log s, t, c, jaw angle)``."""
+    N, K = c.shape
+    dt = c.dtype
+    eye = torch.eye(3, dtype=dt)
+    ex = torch.tensor([1.0, 0.0, 0.0], dtype=dt)
+    Rj = axis_angle_to_matrix(jaw[:, None] * ex)  # (N, 3, 3) about x
+    dRj = Rj @ _skew(ex)  # d Rj / d angle
+    Pd, Qd = model.Pd[:K], model.Qd[:K]
+    feat = (Rj - eye).reshape(N, 9)
+    P = model.P0 + torch.einsum("nk,klc->nlc", c, Pd) + torch.einsum("nk,klc->nlc", feat, model.Pj)
+    Q = model.Q0 + torch.einsum("nk,klc->nlc", c, Qd) + torch.einsum("nk,klc->nlc", feat, model.Qj)
+    jd = model.jaw_joint_dirs[:K]
+    j = model.jaw_joint_template + c @ jd  # (N, 3)
+    omega = model.omega[None, :, None]
+    l = P + Q @ Rj.transpose(1, 2) + omega * ((eye - Rj) @ j[..., None])[:, None, :, 0]
+    # d l / d c_k  (N, K, 68, 3)
+    dl_dc = (
+        Pd[None]
+        + torch.einsum("klc,ndc->nkld", Qd, Rj)
+        + omega[None] * torch.einsum("nab,kb->nka", eye - Rj, jd)[:, :, None, :]
+    )
+    dfeat = dRj.reshape(N, 9)
+    dl_dj = (
+        torch.einsum("nk,klc->nlc", dfeat, model.Pj)
+        + torch.einsum("nk,klc->nlc", dfeat, model.Qj) @ Rj.transpose(1, 2)
+        + Q @ dRj.transpose(1, 2)
+        - omega * (dRj @ j[..., None])[:, None, :, 0]
+    )  # (N, 68, 3)
+    offset = torch.tensor(MESH_OFFSET, dtype=dt)
+    u = l + offset  # about the rotation centre
+    X = u @ R.transpose(1, 2)  # (N, 68, 3)
+    s = torch.exp(log_s)[:, None, None]
+    pix = s * X[..., :2] + t[:, None]
+    # rotation: d X / d delta_i = R (e_i x u) = -R [u]x e_i
+    dX_dd = -torch.einsum("nab,nlbc->nlac", R, _skew(u))  # (N, 68, 3, 3)
+    Jr = s[..., None] * dX_dd[:, :, :2]  # (N, 68, 2, 3)
+    Js = (s * X[..., :2])[..., None]  # (N, 68, 2, 1)
+    Jt = eye[:2, :2].expand(N, 68, 2, 2)
+    Jc = s[..., None] * torch.einsum("nab,nklb->nlak", R[:, :2], dl_dc)  # (N, 68, 2, K)
+    Jj = s * torch.einsum("nab,nlb->nla", R[:, :2], dl_dj)  # (N, 68, 2)
+    return pix, torch.cat([Jr, Js, Jt, Jc, Jj[..., None]], dim=-1)
+
+
+def _fit_chunk(
+    model: LandmarkModel,
+    target: Tensor,
+    w: Tensor,
+    shape_prior: float,
+    expression_prior: float,
+    iterations: int,
+    fit_shape: bool,
+    fit_expression: bool,
+) -> LandmarkFit:
+    N = target.shape[0]
+    S = model.num_shape if fit_shape else 0
+    E = model.num_expression if fit_expression else 0
+    dt = torch.float64
+    b = model.bounds
+    # coefficients solved for: the first S shape then the first E expression ones
+    sel = torch.cat([torch.arange(S), model.num_shape + torch.arange(E)])
+    K_all = model.num_shape + model.num_expression
+    lo = torch.cat([torch.as_tensor(b.shape_low), torch.as_tensor(b.expression_low)])[sel]
+    hi = torch.cat([torch.as_tensor(b.shape_high), torch.as_tensor(b.expression_high)])[sel]
+    jaw_lo, jaw_hi = float(b.jaw_low[0]), float(b.jaw_high[0])
+    prior = torch.cat([torch.full((S,), shape_prior**0.5), torch.full((E,), expression_prior**0.5)])
+    prior = prior.to(dt)
+    scale = (100.0 / landmark_box_size(target, w))[:, None, None] * torch.sqrt(w)[..., None]
+
+    def full(coeffs: Tensor) -> Tensor:
+        out = torch.zeros(coeffs.shape[0], K_all, dtype=dt)
+        out[:, sel] = coeffs
+        return out
+
+    def evaluate(R: Tensor, log_s: Tensor, t: Tensor, c: Tensor, jaw: Tensor) -> tuple:
+        pix, J = _project_with_jacobian(model, R, log_s, t, full(c), jaw)
+        J = torch.cat([J[..., :6], J[..., 6:-1][..., sel], J[..., -1:]], dim=-1)
+        r = ((pix - target) * scale).reshape(N, -1)
+        Jr = (J * scale[..., None]).reshape(N, r.shape[1], -1)
+        r = torch.cat([r, prior * c], dim=1)
+        Jp = torch.zeros(N, len(sel), Jr.shape[-1], dtype=dt)
+        Jp[:, :, 6 : 6 + len(sel)] = torch.diag(prior)
+        return r, torch.cat([Jr, Jp], dim=1), pix
+
+    with torch.no_grad():
+        mean = model(
+            torch.zeros(1, model.num_shape, dtype=dt),
+            torch.zeros(1, model.num_expression, dtype=dt),
+            torch.zeros(1, 3, dtype=dt),
+        )[0]
+    offset = torch.tensor(MESH_OFFSET, dtype=dt)
+    rvec, log_s, t = _affine_init((mean + offset).expand(N, 68, 3), target, w)
+    R = _F.to(dt) @ axis_angle_to_matrix(rvec)
+    c = torch.zeros(N, len(sel), dtype=dt)
+    jaw = torch.zeros(N, dtype=dt)
+    r, J, _ = evaluate(R, log_s, t, c, jaw)
+    cost = (r**2).sum(-1)
+    lam = torch.full((N,), 1e-3, dtype=dt)
+    eye = torch.eye(J.shape[-1], dtype=dt)
+    for _ in range(iterations):
+        JtJ = J.transpose(1, 2) @ J
+        g = (J.transpose(1, 2) @ r[..., None])[..., 0]
+        diag = torch.diagonal(JtJ, dim1=1, dim2=2)
+        A = JtJ + lam[:, None, None] * torch.diag_embed(diag + 1e-6)
+        step = torch.linalg.solve(A + 1e-12 * eye, -g[..., None])[..., 0]
+        R_new = R @ axis_angle_to_matrix(step[:, :3])
+        s_new = log_s + step[:, 3]
+        t_new = t + step[:, 4:6]
+        c_new = torch.maximum(torch.minimum(c + step[:, 6:-1], hi), lo)
+        jaw_new = (jaw + step[:, -1]).clamp(jaw_lo, jaw_hi)
+        r_new, J_new, _ = evaluate(R_new, s_new, t_new, c_new, jaw_new)
+        cost_new = (r_new**2).sum(-1)
+        ok = cost_new < cost
+
+        def pick(new: Tensor, old: Tensor, ok: Tensor = ok) -> Tensor:
+            return torch.where(ok.view(-1, *([1] * (new.dim() - 1))), new, old)
+
+        R, log_s, t, c, jaw = (
+            pick(a, b)
+            for a, b in ((R_new, R), (s_new, log_s), (t_new, t), (c_new, c), (jaw_new, jaw))
+        )
+        r, J, cost = pick(r_new, r), pick(J_new, J), pick(cost_new, cost)
+        lam = torch.where(ok, lam * 0.3, lam * 4.0).clamp(1e-7, 1e7)
+    _, _, fitted = evaluate(R, log_s, t, c, jaw)
+    err = (fitted - target).norm(dim=-1)
+    wsum = w.sum(1)
+    coeffs = full(c)
+    return LandmarkFit(
+        rotation=R,
+        scale=torch.exp(log_s),
+        translation=t.clone(),
+        shape=coeffs[:, : model.num_shape],
+        expression=coeffs[:, model.num_shape :],
+        jaw=torch.stack([jaw, torch.zeros_like(jaw), torch.zeros_like(jaw)], dim=1),
+        landmarks=fitted,
+        rms_px=torch.sqrt((w * err**2).sum(1) / wsum),
+        nme=(w * err).sum(1) / wsum / landmark_box_size(target, w),
+    )
