@@ -326,3 +326,74 @@ def load_landmark_dataset(
 
 def samples_by_id(samples: Iterable[LandmarkSample]) -> dict[str, LandmarkSample]:
     return {s.item_id: s for s in samples}
+
+
+class Landmark2DDataset:
+    """2D-only training / validation samples: head crops with their 68 landmarks.
+
+    The crop is the dataset's evaluation preprocessing
+    (:class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset`, ``train=False``)
+    of the head box that the face box gives
+    (:func:`~dad3dheads.data.boxes.face_to_head_box`): the detector's box where
+    the sample has one (``face_box``, from ``dad3d dataset import-landmarks``),
+    else the one its landmarks give (:func:`~dad3dheads.data.boxes.landmarks_to_face_box`).
+    So the network sees real faces framed as ``dad3d predict`` frames them.
+
+    Per sample: ``image`` ``(3, S, S)`` in [0, 1] (not normalised), ``crop``
+    ``(5,)``, ``bbox`` (the head box), ``image_size`` ``(W, H)``,
+    ``landmarks_crop`` ``(68, 2)`` crop pixels, ``landmarks_image`` ``(68, 2)``,
+    ``point_weight`` ``(68,)``: the annotation's visibility times
+    ``jaw_weight`` on the jaw line (points 0-16, which a 2D dataset draws on the
+    silhouette, not on fixed points of the skin as a head model's are).
+    """
+
+    def __init__(
+        self, samples: list[LandmarkSample], image_size: int, jaw_weight: float = 1.0
+    ) -> None:
+        if not 0.0 <= jaw_weight <= 1.0:
+            raise ValueError(f"jaw_weight must be in [0, 1], got {jaw_weight}")
+        self.samples = samples
+        self.image_size = image_size
+        self.jaw_weight = jaw_weight
+        self.item_ids = [s.item_id for s in samples]
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def head_box(self, sample: LandmarkSample) -> tuple[float, float, float, float]:
+        from .boxes import face_to_head_box, landmarks_to_face_box
+
+        face = sample.face_box or landmarks_to_face_box(sample.landmarks)
+        return face_to_head_box(face)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        import torch
+        from PIL import Image
+
+        from ..geometry.crop import extend_bbox, head_crop_transform
+        from .torch_dataset import EVAL_EXTENSION, crop_image, crop_transform_to_tensor
+
+        s = self.samples[index]
+        try:
+            with Image.open(s.image) as im:
+                image = np.asarray(im.convert("RGB"))
+        except OSError as exc:
+            raise LandmarkDataError(f"{s.image}: cannot read the image ({exc})") from None
+        H, W = image.shape[:2]
+        head = self.head_box(s)
+        box = extend_bbox(head, (EVAL_EXTENSION,) * 4, (W, H))
+        T = head_crop_transform(box, self.image_size)
+        crop = crop_image(image, T, self.image_size).transpose(2, 0, 1)
+        pts = torch.as_tensor(s.landmarks, dtype=torch.float64)
+        weight = np.ones(68) if s.visible is None else np.asarray(s.visible, np.float64)
+        weight[:17] *= self.jaw_weight
+        return {
+            "item_id": s.item_id,
+            "image": torch.from_numpy(np.ascontiguousarray(crop)),
+            "crop": crop_transform_to_tensor(T),
+            "bbox": torch.tensor(head, dtype=torch.float64),
+            "image_size": torch.tensor([W, H], dtype=torch.float64),
+            "landmarks_crop": T.apply(pts).float(),
+            "landmarks_image": pts.float(),
+            "point_weight": torch.as_tensor(weight, dtype=torch.float32),
+        }

@@ -8,13 +8,10 @@ pixels, landmarks in [0, 1] of the crop), as in the authors' release.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import Tensor
 
 __all__ = [
-    "LossWeights",
     "awing_loss",
     "landmark_loss",
     "normalize_to_cube",
@@ -22,15 +19,8 @@ __all__ = [
     "rotation_loss",
     "soft_iou_loss",
     "vertices_3d_loss",
+    "weighted_mean",
 ]
-
-
-@dataclass(frozen=True)
-class LossWeights:
-    vertices_3d: float = 50.0
-    landmarks: float = 1.0
-    reprojection: float = 0.05
-    heatmap: float = 1.0
 
 
 def normalize_to_cube(v: Tensor) -> Tensor:
@@ -40,22 +30,39 @@ def normalize_to_cube(v: Tensor) -> Tensor:
     return v / v.amax(dim=(1, 2), keepdim=True).clamp_min(1e-12)
 
 
-def vertices_3d_loss(pred: Tensor, target: Tensor, indices: Tensor) -> Tensor:
-    """MSE of unit-cube-normalised, zero-rotation vertices over ``indices`` (the head set)."""
-    return torch.mean(
-        (normalize_to_cube(pred[:, indices]) - normalize_to_cube(target[:, indices])) ** 2
-    )
+def weighted_mean(per_sample: Tensor, weights: Tensor | None) -> Tensor:
+    """The mean of ``(B,)`` values, each weighted by ``weights`` ``(B,)`` (``None``: all 1);
+    0 when every weight is 0 (a batch with no sample of that kind)."""
+    if weights is None:
+        return per_sample.mean()
+    w = weights.to(per_sample.dtype)
+    return (per_sample * w).sum() / w.sum().clamp_min(1e-6)
+
+
+def vertices_3d_loss(
+    pred: Tensor, target: Tensor, indices: Tensor, weights: Tensor | None = None
+) -> Tensor:
+    """MSE of unit-cube-normalised, zero-rotation vertices over ``indices`` (the head set);
+    ``weights`` ``(B,)`` weight each sample (0: a sample without 3D ground truth)."""
+    err = (normalize_to_cube(pred[:, indices]) - normalize_to_cube(target[:, indices])) ** 2
+    return weighted_mean(err.mean(dim=(1, 2)), weights)
 
 
 def reprojection_loss(
-    pred_2d: Tensor, target_2d: Tensor, indices: Tensor, smooth: bool = False
+    pred_2d: Tensor,
+    target_2d: Tensor,
+    indices: Tensor,
+    smooth: bool = False,
+    weights: Tensor | None = None,
 ) -> Tensor:
-    """L1 (or smooth L1) of projected vertices in crop pixels over ``indices``."""
+    """L1 (or smooth L1) of projected vertices in crop pixels over ``indices``, per-sample
+    ``weights`` ``(B,)`` as in :func:`vertices_3d_loss`."""
     fn = torch.nn.functional.smooth_l1_loss if smooth else torch.nn.functional.l1_loss
-    return fn(pred_2d[:, indices], target_2d[:, indices])
+    err = fn(pred_2d[:, indices], target_2d[:, indices], reduction="none")
+    return weighted_mean(err.mean(dim=(1, 2)), weights)
 
 
-def rotation_loss(pred: Tensor, target: Tensor) -> Tensor:
+def rotation_loss(pred: Tensor, target: Tensor, weights: Tensor | None = None) -> Tensor:
     """Mean Frobenius distance ``||R_pred - R_gt||_F`` of ``(B, 3, 3)`` rotations.
 
     This equals the benchmark's pose error ``||I - R_pred R_gt^T||_F`` for
@@ -65,22 +72,33 @@ def rotation_loss(pred: Tensor, target: Tensor) -> Tensor:
     perspective images has on the pose. A small epsilon keeps the gradient
     finite at zero error.
     """
-    return torch.sqrt(((pred - target) ** 2).sum(dim=(-1, -2)) + 1e-8).mean()
+    per_sample = torch.sqrt(((pred - target) ** 2).sum(dim=(-1, -2)) + 1e-8)
+    return weighted_mean(per_sample, weights)
 
 
 def landmark_loss(pred: Tensor, target: Tensor, visible: Tensor) -> Tensor:
-    """L1 over the visible landmarks: ``pred``, ``target`` ``(B, L, 2)``, ``visible`` ``(B, L)``."""
+    """L1 over the visible landmarks: ``pred``, ``target`` ``(B, L, 2)``, ``visible`` ``(B, L)``
+    (bool, or float weights per point)."""
     w = visible.to(pred.dtype)[..., None]
     return ((pred - target).abs() * w).sum() / (2.0 * w.sum()).clamp_min(1.0)
 
 
-def soft_iou_loss(logits: Tensor, target: Tensor) -> Tensor:
-    """``1 - soft IoU`` of ``sigmoid(logits)`` and heatmaps ``(B, L, H, W)`` (the release)."""
+def _point_mean(values: Tensor, weights: Tensor | None) -> Tensor:
+    """Mean of ``(B, L)`` values, weighted per point by ``weights`` ``(B, L)`` when given."""
+    if weights is None:
+        return values.mean()
+    w = weights.to(values.dtype)
+    return (values * w).sum() / w.sum().clamp_min(1e-6)
+
+
+def soft_iou_loss(logits: Tensor, target: Tensor, weights: Tensor | None = None) -> Tensor:
+    """``1 - soft IoU`` of ``sigmoid(logits)`` and heatmaps ``(B, L, H, W)`` (the release);
+    ``weights`` ``(B, L)`` weight each heatmap."""
     p = torch.sigmoid(logits).flatten(2)
     t = target.flatten(2)
     inter = (p * t).sum(-1)
     iou = (inter + 1e-6) / ((t * t).sum(-1) + (p * p).sum(-1) - inter + 1e-6)
-    return 1.0 - iou.mean()
+    return _point_mean(1.0 - iou, weights)
 
 
 def awing_loss(
@@ -90,8 +108,10 @@ def awing_loss(
     omega: float = 14.0,
     epsilon: float = 1.0,
     theta: float = 0.5,
+    weights: Tensor | None = None,
 ) -> Tensor:
-    """Adaptive Wing loss (Wang et al., ICCV 2019) on ``sigmoid(logits)`` (the paper)."""
+    """Adaptive Wing loss (Wang et al., ICCV 2019) on ``sigmoid(logits)`` (the paper);
+    ``weights`` ``(B, L)`` weight each heatmap."""
     y = target
     y_hat = torch.sigmoid(logits)
     delta = (y - y_hat).abs()
@@ -100,4 +120,4 @@ def awing_loss(
     C = theta * A - omega * torch.log1p((theta / epsilon) ** a)
     small = omega * torch.log1p((delta / epsilon) ** a)
     large = A * delta - C
-    return torch.where(delta < theta, small, large).mean()
+    return _point_mean(torch.where(delta < theta, small, large).flatten(2).mean(-1), weights)

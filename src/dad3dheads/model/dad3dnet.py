@@ -57,13 +57,18 @@ class DAD3DNetOutput:
     """Network outputs. Shapes: ``params (B, P)``, ``landmarks (B, 68, 2)`` in [0, 1],
     ``heatmaps (B, 68, S/4, S/4)`` (logits), ``log_focal (B, 1)`` or ``None``,
     ``anchor (B, 2)`` or ``None``: the head's anchor (the image of the rotation
-    centre) minus the weak-perspective translation, in the translation's units."""
+    centre) minus the weak-perspective translation, in the translation's units.
+    With coefficient bounds (:meth:`DAD3DNet.set_coefficient_bounds`) ``params``
+    has its shape / expression / jaw entries clamped into them and
+    ``params_raw`` is the heads' output before the clamp (for the penalty that
+    keeps it near the range); otherwise ``params_raw`` is ``None``."""
 
     params: Tensor
     landmarks: Tensor
     heatmaps: Tensor
     log_focal: Tensor | None = None
     anchor: Tensor | None = None
+    params_raw: Tensor | None = None
 
 
 class _ConvBNAct(nn.Sequential):
@@ -225,6 +230,8 @@ class DAD3DNet(nn.Module):
 
         self.spec = spec
         self.num_landmarks = num_landmarks
+        self.register_buffer("coef_low", None, persistent=False)
+        self.register_buffer("coef_high", None, persistent=False)
         # ResNets: no zero-initialised last BN per block, so that every weight
         # trains from the first step (and gets a gradient in the model tests)
         extra = {"zero_init_last": False} if encoder.startswith(("resnet", "resnext")) else {}
@@ -324,6 +331,31 @@ class DAD3DNet(nn.Module):
             assert isinstance(last, nn.Conv2d) and last.bias is not None
             nn.init.constant_(last.bias, math.log(heatmap_prior / (1.0 - heatmap_prior)))
 
+    coef_low: Tensor | None
+    coef_high: Tensor | None
+
+    def set_coefficient_bounds(self, low: Tensor | None, high: Tensor | None) -> None:
+        """Clamp the packed ``shape | expression | jaw`` entries of ``params`` into
+        ``[low, high]`` (``(S + E + 3,)`` each, e.g. from
+        :func:`~dad3dheads.headmodel.coefficient_bounds`), so that no input can make the
+        head model leave its valid range; ``None`` removes the bounds. The bounds are
+        buffers outside the state dict (they follow from the head model)."""
+        if low is None or high is None:
+            self.coef_low = self.coef_high = None
+            return
+        sl = self.spec.slices()
+        width = sl["jaw"].stop
+        if (
+            sl["shape"].start != 0
+            or sl["expression"].start != sl["shape"].stop
+            or (sl["jaw"].start != sl["expression"].stop)
+        ):
+            raise ValueError("coefficient bounds need shape | expression | jaw first in the spec")
+        if low.shape != (width,) or high.shape != (width,) or bool((low > high).any()):
+            raise ValueError(f"bounds must be ({width},) each with low <= high")
+        self.register_buffer("coef_low", low.float().clone(), persistent=False)
+        self.register_buffer("coef_high", high.float().clone(), persistent=False)
+
     def pool(self, y: Tensor, reduce: nn.Module | None = None) -> Tensor:
         """The last stage ``(B, C, h, w)`` -> the heads' input: its mean over the crop
         (``pool_grid`` 1), or the flattened grid of its reduced features (by
@@ -366,12 +398,18 @@ class DAD3DNet(nn.Module):
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)
         anchor = None if self.anchor_head is None else self.anchor_head(pooled)
+        raw = None
+        if self.coef_low is not None and self.coef_high is not None:
+            raw, k = params, self.coef_low.shape[0]
+            bounded = torch.maximum(torch.minimum(raw[:, :k], self.coef_high), self.coef_low)
+            params = torch.cat([bounded, raw[:, k:]], dim=1)
         return DAD3DNetOutput(
             params=params,
             landmarks=landmarks,
             heatmaps=heatmaps,
             log_focal=log_focal,
             anchor=anchor,
+            params_raw=raw,
         )
 
 

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, normalize_images
@@ -33,6 +34,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CachedSplit",
+    "MixedBatchSampler",
     "augment_batch",
     "flip_batch",
     "normalize_batch",
@@ -51,7 +53,12 @@ _KEYS = (
     "anchor",
     "intrinsics",
     "image_size",
+    "sample_3d",
+    "point_weight",
+    "rotation_weight",
 )
+#: per-sample supervision masks a 3D sample gets (a 2D-only one: see :meth:`CachedSplit.build_2d`)
+_FULL_SUPERVISION = {"sample_3d": 1.0, "rotation_weight": 1.0}
 
 
 class CachedSplit(Dataset):
@@ -73,7 +80,7 @@ class CachedSplit(Dataset):
     def _key(dataset: DAD3DHeadsDataset) -> str:
         path = split_file(dataset.dataset_dir, dataset.split)
         st = path.stat()
-        text = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{dataset.image_size}|v2"
+        text = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{dataset.image_size}|v3"
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @classmethod
@@ -102,16 +109,151 @@ class CachedSplit(Dataset):
                     f"{dataset.dataset_dir}: split {dataset.split!r} has no annotations"
                 )
             parts["image"].append((batch["image"] * 255).round().clamp(0, 255).to(torch.uint8))
+            n = batch["image"].shape[0]
+            for k, v in _FULL_SUPERVISION.items():
+                batch[k] = torch.full((n,), v)
+            batch["point_weight"] = torch.ones(n, batch["landmarks_crop"].shape[1])
             for k in _KEYS:
                 parts[k].append(batch[k])
             ids.extend(batch["item_id"])
         tensors = {k: torch.cat(v) for k, v in parts.items()}
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            torch.save({"tensors": tensors, "item_ids": ids}, tmp)
-            tmp.replace(path)
+        _save(path, tensors, ids)
         return cls(tensors, ids)
+
+    @classmethod
+    def build_2d(
+        cls,
+        dataset: Any,
+        num_vertices: int,
+        cache_dir: str | Path | None = None,
+        workers: int = 0,
+        pose: Callable[[Tensor, Tensor], Tensor] | None = None,
+        pose_weight: float = 0.0,
+        key: str = "",
+    ) -> CachedSplit:
+        """Preprocess a 2D-only :class:`~dad3dheads.data.landmarks2d.Landmark2DDataset`
+        into the tensors of a 3D split, so both mix in one batch.
+
+        The 3D targets are placeholders that ``sample_3d = 0`` masks out of every
+        3D loss (vertices zero, model-view identity, a camera whose principal
+        point and anchor are the image centre, so that the viewing ray is the
+        optical axis). ``pose``, given, maps the images' landmarks ``(N, 68, 2)``
+        and ``point_weight`` ``(N, 68)`` to rotations ``(N, 3, 3)`` (a head-model
+        fit): they become the rotation targets, with ``rotation_weight =
+        pose_weight``; otherwise the rotation is the identity with weight 0.
+        ``key`` names what the cache depends on besides the samples (e.g. the
+        jaw weight and the fitter).
+        """
+        path = None
+        if cache_dir is not None:
+            text = "|".join(
+                [*dataset.item_ids, str(dataset.image_size), key, str(pose_weight), "v3"]
+            )
+            digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+            path = Path(cache_dir) / f"landmarks2d-{digest}.pt"
+            if path.is_file():
+                data = torch.load(path, map_location="cpu", weights_only=True)
+                log.info("loaded cached 2D split %s (%d samples)", path, len(data["item_ids"]))
+                return cls(data["tensors"], data["item_ids"])
+        parts: dict[str, list[Tensor]] = {}
+        ids: list[str] = []
+        images: list[Tensor] = []
+        for batch in DataLoader(dataset, batch_size=64, num_workers=workers):
+            images.append((batch["image"] * 255).round().clamp(0, 255).to(torch.uint8))
+            for k in ("crop", "bbox", "image_size", "landmarks_crop", "landmarks_image"):
+                parts.setdefault(k, []).append(batch[k])
+            parts.setdefault("point_weight", []).append(batch["point_weight"])
+            ids.extend(batch["item_id"])
+        t = {k: torch.cat(v) for k, v in parts.items()}
+        N = len(ids)
+        size = t["image_size"]  # (N, 2) W, H
+        centre = size / 2
+        if pose is not None:
+            rotation = pose(t["landmarks_image"].double(), t["point_weight"].double()).float()
+            rotation_weight = torch.full((N,), float(pose_weight))
+        else:
+            rotation = torch.eye(3).expand(N, 3, 3).clone()
+            rotation_weight = torch.zeros(N)
+        focal = size.max(dim=1).values
+        tensors = {
+            "image": torch.cat(images),
+            "vertices": torch.zeros(N, num_vertices, 3),
+            "vertices_crop": torch.zeros(N, num_vertices, 2),
+            "landmarks_crop": t["landmarks_crop"],
+            "rotation": rotation,
+            "model_view": torch.eye(4).expand(N, 4, 4).clone(),
+            "crop": t["crop"],
+            "bbox": t["bbox"],
+            "anchor": centre.double(),
+            "intrinsics": torch.stack([focal, focal, centre[:, 0], centre[:, 1]], 1).double(),
+            "image_size": size,
+            "sample_3d": torch.zeros(N),
+            "point_weight": t["point_weight"],
+            "rotation_weight": rotation_weight,
+        }
+        _save(path, tensors, ids)
+        return cls(tensors, ids)
+
+    @classmethod
+    def concat(cls, parts: list[CachedSplit]) -> CachedSplit:
+        """One split of several (same keys, shapes past the first dimension and dtypes)."""
+        keys = set(parts[0].tensors)
+        for p in parts[1:]:
+            if set(p.tensors) != keys:
+                raise ValueError(
+                    f"cannot join splits with keys {sorted(keys)} and {sorted(p.tensors)}"
+                )
+        tensors = {k: torch.cat([p.tensors[k] for p in parts]) for k in parts[0].tensors}
+        return cls(tensors, [i for p in parts for i in p.item_ids])
+
+
+def _save(path: Path | None, tensors: dict[str, Tensor], ids: list[str]) -> None:
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"tensors": tensors, "item_ids": ids}, tmp)
+    tmp.replace(path)
+
+
+class MixedBatchSampler(Sampler[list[int]]):
+    """Batches of ``batch_size`` indices with ``second`` of them from the second part.
+
+    The dataset is ``first`` samples followed by ``second_count`` samples (a
+    :meth:`CachedSplit.concat` of two splits). An epoch goes once through the
+    first part in random order (``first // (batch_size - second)`` batches,
+    the rest dropped); the second part's indices are drawn from successive
+    random permutations of it, so every 2D sample is seen as evenly as its
+    share allows.
+    """
+
+    def __init__(
+        self, first: int, second_count: int, batch_size: int, second: int, seed: int = 0
+    ) -> None:
+        if not 0 < second < batch_size:
+            raise ValueError(f"the second part's share must leave room for both, got {second}")
+        if first < batch_size - second or second_count < 1:
+            raise ValueError("both parts need samples for at least one batch")
+        self.first, self.second_count = first, second_count
+        self.batch_size, self.second = batch_size, second
+        self.seed, self.epoch = seed, 0
+        self._stream: list[int] = []
+
+    def __len__(self) -> int:
+        return self.first // (self.batch_size - self.second)
+
+    def __iter__(self) -> Iterator[list[int]]:
+        g = torch.Generator().manual_seed(self.seed + self.epoch)
+        self.epoch += 1
+        order = torch.randperm(self.first, generator=g).tolist()
+        k = self.batch_size - self.second
+        for b in range(len(self)):
+            while len(self._stream) < self.second:
+                self._stream += (
+                    self.first + torch.randperm(self.second_count, generator=g)
+                ).tolist()
+            picks, self._stream = self._stream[: self.second], self._stream[self.second :]
+            yield order[b * k : (b + 1) * k] + picks
 
 
 def normalize_batch(image_u8: Tensor) -> Tensor:
@@ -148,8 +290,10 @@ def flip_batch(
     maps: tuple[Tensor, Tensor],
     p: float = 0.5,
     generator: torch.Generator | None = None,
+    eligible: Tensor | None = None,
 ) -> dict[str, Any]:
-    """Mirror a random share ``p`` of the samples left/right, with all their targets.
+    """Mirror a random share ``p`` of the samples (of those ``eligible`` ``(B,)`` marks,
+    when given) left/right, with all their targets.
 
     A mirrored sample is the mirror image of its whole scene about the image's
     vertical centre line (``X' = W - X`` in image pixels, ``x' = S - x`` in
@@ -169,7 +313,10 @@ def flip_batch(
         raise ValueError(f"the flip probability must be in [0, 1], got {p}")
     img = batch["image"]
     B, dev = img.shape[0], img.device
-    pick = (torch.rand(B, generator=generator) < p).nonzero()[:, 0].to(dev)
+    chosen = torch.rand(B, generator=generator) < p
+    if eligible is not None:
+        chosen &= eligible.detach().cpu().bool()
+    pick = chosen.nonzero()[:, 0].to(dev)
     out = dict(batch)
     if len(pick) == 0:
         return out
@@ -198,6 +345,8 @@ def flip_batch(
             pts = batch[key][pick][:, m].clone()
             pts[..., 0] = size - pts[..., 0]
             put(key, pts)
+    if "point_weight" in batch:
+        put("point_weight", batch["point_weight"][pick][:, lmap])
     if "rotation" in batch:
         put("rotation", conjugate("rotation", _MIRROR4[:3]))
     needs_width = [k for k in ("crop", "bbox", "anchor", "intrinsics", "projection") if k in batch]

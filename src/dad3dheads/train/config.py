@@ -78,6 +78,10 @@ class ModelConfig:
     # start this run instead of model.pretrained; the optimiser, schedule and
     # clock start fresh, and the network must be the same (fine-tuning)
     init_from: str | None = None
+    # true: the network's shape / expression / jaw outputs are clamped into the head
+    # model's valid ranges (headmodel/bounds.py), so no image makes a head the model
+    # was not meant to make; loss.bounds keeps the raw outputs near the range
+    bound_coefficients: bool = True
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,22 @@ class DataConfig:
     # oversample: {atypical: 2.0}; empty: plain shuffling
     oversample_attribute: str = "pose"
     oversample: dict[str, float] = field(default_factory=dict)
+    # mixed supervision (cache: true): real photos with 2D landmarks only, a JSON of
+    # data/landmarks2d.py's form (dad3d dataset import-landmarks writes it, with the
+    # face detector's boxes); real_share of every training batch comes from it, and
+    # only the 2D losses (landmark head, heatmaps, the mesh's 68 landmarks) and a
+    # pose term (real_pose_weight, against the pose of the head model fitted to the
+    # landmarks) see those samples. real_val is validated beside data.val_split.
+    real_train: str | None = None
+    real_val: str | None = None
+    real_share: float = 0.25
+    # the weight of the jaw line (points 0-16) of 2D samples: a 2D dataset draws it
+    # on the silhouette, a head model's jaw points are fixed on the skin
+    real_jaw_weight: float = 0.25
+    real_flip: float = 0.5  # the share of 2D samples mirrored (with all targets)
+    # the weight of the rotation loss on 2D samples, relative to a 3D sample's, against
+    # the fitted pose (0: no pose term for them)
+    real_pose_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -123,6 +143,9 @@ class LossConfig:
     # not in the paper: L1 (crop pixels) of the decoded mesh's 68 landmarks, the
     # points the NME scores (reprojection covers all head vertices evenly)
     mesh_landmarks: float = 0.0
+    # squared excess of the raw shape / expression / jaw outputs beyond the head
+    # model's valid ranges (model.bound_coefficients)
+    bounds: float = 1.0
     heatmap_loss: str = "soft_iou"  # or "awing"
     smooth_reprojection: bool = False
 
@@ -159,6 +182,9 @@ class TrainerConfig:
     out_dir: str = "runs/mobile"
     seed: int = 0
     log_every_n_steps: int = 10
+    # the validation figure best.ckpt is chosen by (lower is better): val_loss (the
+    # synthetic split's), or e.g. val_real/nme51 with data.real_val
+    monitor: str = "val_loss"
 
 
 @dataclass(frozen=True)
@@ -238,6 +264,22 @@ def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
         )
     if not 0.0 <= d.low_res_until <= 1.0:
         raise ValueError(f"{where}: data.low_res_until must be in [0, 1] (a share of training)")
+    if (d.real_train or d.real_val) and not d.cache:
+        raise ValueError(f"{where}: data.real_train / real_val need data.cache: true")
+    if not 0.0 < d.real_share < 1.0:
+        raise ValueError(f"{where}: data.real_share must be in (0, 1) (a share of each batch)")
+    if d.real_train and not 1 <= round(d.real_share * d.batch_size) < d.batch_size:
+        raise ValueError(
+            f"{where}: data.real_share {d.real_share} of batch {d.batch_size} leaves no room "
+            "for both kinds of sample"
+        )
+    for name in ("real_jaw_weight", "real_flip"):
+        if not 0.0 <= getattr(d, name) <= 1.0:
+            raise ValueError(f"{where}: data.{name} must be in [0, 1]")
+    if d.real_pose_weight < 0:
+        raise ValueError(f"{where}: data.real_pose_weight must be >= 0")
+    if cfg.trainer.monitor.startswith("val_real/") and not d.real_val:
+        raise ValueError(f"{where}: trainer.monitor={cfg.trainer.monitor} needs data.real_val")
     if not 0.0 <= cfg.data.aug_flip <= 1.0:
         raise ValueError(f"{where}: data.aug_flip must be in [0, 1] (a share of the samples)")
     if cfg.optim.schedule not in ("plateau", "cosine", "cosine_time"):

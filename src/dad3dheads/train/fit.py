@@ -55,7 +55,7 @@ def fit(cfg: ExperimentConfig, resume: str | None = None, progress: bool = True)
     ckpt = L.pytorch.callbacks.ModelCheckpoint(
         dirpath=out / "checkpoints",
         filename="best",
-        monitor="val_loss",
+        monitor=cfg.trainer.monitor,
         mode="min",
         save_last=True,
     )

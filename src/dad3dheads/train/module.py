@@ -31,7 +31,13 @@ from ..geometry.rotations import (
     rotation_frobenius_error,
 )
 from ..geometry.view import to_camera_frame, to_view_frame
-from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
+from ..headmodel import (
+    HeadAssets,
+    HeadModelLayer,
+    assets_from_model,
+    coefficient_bounds,
+    load_head_model,
+)
 from ..headmodel.symmetry import mirror_maps
 from ..losses import (
     awing_loss,
@@ -40,11 +46,13 @@ from ..losses import (
     rotation_loss,
     soft_iou_loss,
     vertices_3d_loss,
+    weighted_mean,
 )
 from ..model import DAD3DNet, ParameterSpec, decode
 from ..model.pretrained import load_pretrained_encoder
 from .cache import (
     CachedSplit,
+    MixedBatchSampler,
     augment_batch,
     flip_batch,
     normalize_batch,
@@ -247,6 +255,9 @@ class DAD3DLightning(L.LightningModule):
             rotation_channels=m.rotation_channels,
             anchor_head=m.anchor_head,
         ).to(memory_format=torch.channels_last)
+        if m.bound_coefficients:
+            bounds = coefficient_bounds(data, self.layer.num_shape, self.layer.num_expression)
+            self.net.set_coefficient_bounds(*(torch.as_tensor(b) for b in bounds.as_vectors()))
         self.register_buffer(
             "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
         )
@@ -449,39 +460,56 @@ class DAD3DLightning(L.LightningModule):
         return pixel * 2.0 / size - 1.0
 
     def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
+        """Every loss term of a batch. Batches may mix 3D samples with 2D-only ones
+        (``sample_3d`` 0, :meth:`~dad3dheads.train.cache.CachedSplit.build_2d`): the 3D
+        terms (vertices, reprojection, focal, anchor) weigh samples by ``sample_3d``,
+        the rotation by ``rotation_weight``, and the 2D terms (landmark head,
+        heatmaps, the mesh's 68 landmarks) weigh points by ``point_weight``."""
         out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
         S = batch["image"].shape[-1]  # model.image_size, or data.low_res_size early on
         # the crop-pixel losses in pixels of model.image_size at every resolution
         px = self.cfg.model.image_size / S
         v_model, crop, p = decode(out.params, self.spec, self.layer, S)
         c = self.cfg.loss
+        B = batch["image"].shape[0]
+        ones = torch.ones(B, device=crop.device)
+        w3 = batch.get("sample_3d", ones).to(crop.dtype)
+        pw = batch.get("point_weight")
+        pw = torch.ones(B, 68, device=crop.device) if pw is None else pw.to(crop.dtype)
         heat = awing_loss if c.heatmap_loss == "awing" else soft_iou_loss
         terms = {
-            "vertices_3d": vertices_3d_loss(v_model, batch["vertices"], self.head_idx),
+            "vertices_3d": vertices_3d_loss(v_model, batch["vertices"], self.head_idx, w3),
             "reprojection": px
             * reprojection_loss(
-                crop[..., :2], batch["vertices_crop"], self.head_idx, smooth=c.smooth_reprojection
+                crop[..., :2],
+                batch["vertices_crop"],
+                self.head_idx,
+                smooth=c.smooth_reprojection,
+                weights=w3,
             ),
             "landmarks": landmark_loss(
-                out.landmarks, batch["landmarks_crop"] / S, batch["landmarks_visible"]
+                out.landmarks, batch["landmarks_crop"] / S, batch["landmarks_visible"] * pw
             ),
-            "heatmap": heat(out.heatmaps, batch["heatmaps"]),
+            "heatmap": heat(out.heatmaps, batch["heatmaps"], weights=pw),
         }
         if c.mesh_landmarks > 0:  # the benchmark's 68 points of the decoded mesh, crop pixels
-            terms["mesh_landmarks"] = px * torch.nn.functional.l1_loss(
-                self.landmarks68(crop[..., :2]), batch["landmarks_crop"].to(crop.dtype)
-            )
+            err = (self.landmarks68(crop[..., :2]) - batch["landmarks_crop"].to(crop.dtype)).abs()
+            terms["mesh_landmarks"] = px * (err * pw[..., None]).sum() / (2 * pw.sum()).clamp_min(1)
         if c.rotation > 0:
             R = rotation_6d_to_matrix(p.rotation)
-            terms["rotation"] = rotation_loss(R, self._rotation_target(batch).to(R.dtype))
+            rw = batch.get("rotation_weight", ones).to(R.dtype)
+            terms["rotation"] = rotation_loss(R, self._rotation_target(batch).to(R.dtype), rw)
         if out.log_focal is not None:
             fx, fy = batch["intrinsics"][:, 0], batch["intrinsics"][:, 1]
             target = torch.log(0.5 * (fx + fy) * batch["crop"][:, 2] / S).to(out.log_focal.dtype)
-            terms["focal"] = (out.log_focal[:, 0] - target).abs().mean()
+            terms["focal"] = weighted_mean((out.log_focal[:, 0] - target).abs(), w3)
         if out.anchor is not None:  # the translation is detached: the fit of the mesh stays
             pred = self._net_anchor(p, out)
             target = self._anchor_target(batch, S).to(pred.dtype)
-            terms["anchor"] = (pred - target).abs().mean()
+            terms["anchor"] = weighted_mean((pred - target).abs().mean(-1), w3)
+        if out.params_raw is not None and c.bounds > 0:  # raw outputs beyond the valid range
+            k = self.net.coef_low.shape[0]  # type: ignore[union-attr]
+            terms["bounds"] = ((out.params_raw[:, :k] - out.params[:, :k]) ** 2).sum(-1).mean()
         terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
         return terms, p, crop, out
 
@@ -495,11 +523,17 @@ class DAD3DLightning(L.LightningModule):
         self.log("train_loss", terms["loss"], prog_bar=True, batch_size=batch["image"].shape[0])
         return terms["loss"]
 
-    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+    def validation_step(
+        self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0
+    ) -> None:
+        if dataloader_idx == 1:  # data.real_val: real photos, 2D landmarks only
+            self._validate_2d(batch)
+            return
         terms, p, crop, out = self._losses(batch)
         B = batch["image"].shape[0]
-        self.log_dict({f"val/{k}": v for k, v in terms.items()}, batch_size=B, sync_dist=True)
-        self.log("val_loss", terms["loss"], prog_bar=True, batch_size=B, sync_dist=True)
+        once = {"batch_size": B, "sync_dist": True, "add_dataloader_idx": False}
+        self.log_dict({f"val/{k}": v for k, v in terms.items()}, **once)
+        self.log("val_loss", terms["loss"], prog_bar=True, **once)
         # benchmark metrics (crop pixels share the image's scale factor per sample)
         scale = batch["crop"][:, 2].to(crop.dtype)
         pred_l = self.landmarks68(crop[..., :2])
@@ -538,10 +572,33 @@ class DAD3DLightning(L.LightningModule):
                 "val/z5_accuracy": float(np.mean(z5)),
                 **extra,
             },
-            batch_size=B,
-            sync_dist=True,
             prog_bar=True,
+            **once,
         )
+
+    def _validate_2d(self, batch: dict[str, Any]) -> None:
+        """Validation on 2D-only samples: their losses and the NME of all 68 and of the 51
+        inner points over the ground truth's 68-point box (one pass, the landmarks fused
+        from the mesh and the landmark head as ``dad3d predict`` does), in percent."""
+        from ..benchmark.landmarks import landmark_nme
+
+        terms, _, crop, out = self._losses(batch)
+        B = batch["image"].shape[0]
+        log = {
+            f"val_real/{k}": v
+            for k, v in terms.items()
+            if k in ("loss", "landmarks", "mesh_landmarks", "heatmap", "bounds")
+        }
+        S = batch["image"].shape[-1]
+        fused = (self.landmarks68(crop[..., :2]) + out.landmarks * S) / 2
+        gt = batch["landmarks_crop"]
+        rows = [
+            landmark_nme(fused[b].detach().double().cpu().numpy(), gt[b].double().cpu().numpy())
+            for b in range(B)
+        ]
+        for key in ("nme68", "nme51"):
+            log[f"val_real/{key}"] = torch.tensor(float(np.mean([r[key] for r in rows])))
+        self.log_dict(log, batch_size=B, sync_dist=True, add_dataloader_idx=False)
 
     def configure_optimizers(self) -> Any:
         o = self.cfg.optim
@@ -585,12 +642,16 @@ class DAD3DDataModule(L.LightningDataModule):
         head, self.assets = load_assets(cfg)
         self._cache: dict[str, CachedSplit] = {}
         self._cache_source: dict[str, DAD3DHeadsDataset] = {}  # the records each was built from
+        self.head = head
         self.mirror: tuple[Tensor, Tensor] | None = None
-        if cfg.data.aug_flip > 0:  # the head model must be left/right symmetric
+        d = cfg.data
+        if d.aug_flip > 0 or (d.real_train and d.real_flip > 0):  # needs a symmetric model
             try:
                 self.mirror = mirror_maps(head.v_template, self.assets)
             except ValueError as exc:
-                raise ValueError(f"data.aug_flip needs a symmetric head model: {exc}") from exc
+                raise ValueError(
+                    f"data.aug_flip / real_flip need a symmetric head model: {exc}"
+                ) from exc
 
     def _dataset(self, split: str, train: bool, normalize: bool = True) -> DAD3DHeadsDataset:
         d = self.cfg.data
@@ -613,6 +674,34 @@ class DAD3DDataModule(L.LightningDataModule):
             self._cache_source[split] = ds
         return self._cache[split]
 
+    def _fitted_rotations(self, points: Tensor, weights: Tensor) -> Tensor:
+        """Rotations ``(N, 3, 3)`` of the head model fitted to 2D landmarks (pseudo pose)."""
+        from ..fitting import LandmarkModel, fit_landmarks
+
+        model = LandmarkModel(self.head, self.assets, num_shape=min(40, self.head.num_shape))
+        return fit_landmarks(model, points, weights).rotation
+
+    def _real(self, path: str) -> CachedSplit:
+        """The cached 2D-only split of a landmark JSON (data.real_train / real_val)."""
+        if path not in self._cache:
+            from ..data.landmarks2d import Landmark2DDataset, read_landmark_json
+
+            d = self.cfg.data
+            ds = Landmark2DDataset(
+                read_landmark_json(path), self.cfg.model.image_size, d.real_jaw_weight
+            )
+            pose = self._fitted_rotations if d.real_pose_weight > 0 else None
+            self._cache[path] = CachedSplit.build_2d(
+                ds,
+                self.head.num_vertices,
+                Path(self.cfg.trainer.out_dir) / "cache",
+                d.num_workers,
+                pose=pose,
+                pose_weight=d.real_pose_weight,
+                key=f"{Path(path).resolve()}|jaw {d.real_jaw_weight}|fit 40 v1",
+            )
+        return self._cache[path]
+
     def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
         """Training batches: the flip (``data.aug_flip``); cached batches also: zoom, shift
         and colour (training only), normalisation, visibility, heatmaps."""
@@ -621,7 +710,12 @@ class DAD3DDataModule(L.LightningDataModule):
         training = self.trainer is not None and self.trainer.training
         flipped = training and self.mirror is not None
         if flipped:
-            batch = flip_batch(batch, S, self.mirror, a.aug_flip)  # type: ignore[arg-type]
+            if "sample_3d" in batch and a.real_train:  # each kind of sample its own share
+                is_3d = batch["sample_3d"] > 0
+                batch = flip_batch(batch, S, self.mirror, a.aug_flip, eligible=is_3d)  # type: ignore[arg-type]
+                batch = flip_batch(batch, S, self.mirror, a.real_flip, eligible=~is_3d)  # type: ignore[arg-type]
+            else:
+                batch = flip_batch(batch, S, self.mirror, a.aug_flip)  # type: ignore[arg-type]
         if a.cache:
             if training:
                 batch = augment_batch(
@@ -674,6 +768,15 @@ class DAD3DDataModule(L.LightningDataModule):
             records = self._cache_source[d.train_split]
         else:
             ds = records = self._dataset(d.train_split, True)
+        if d.real_train:  # mixed batches: a fixed share of 2D-only real photos in each
+            if d.oversample:
+                raise ValueError("data.oversample and data.real_train cannot be combined")
+            real = self._real(d.real_train)
+            k = round(d.real_share * d.batch_size)
+            sampler = MixedBatchSampler(len(ds), len(real), d.batch_size, k, self.cfg.trainer.seed)
+            return torch.utils.data.DataLoader(
+                CachedSplit.concat([ds, real]), batch_sampler=sampler, num_workers=0
+            )
         sampler = None
         if d.oversample:  # with replacement, an epoch's worth of draws
             if d.cache and ds.item_ids != [r.item_id for r in records.records]:
@@ -694,10 +797,15 @@ class DAD3DDataModule(L.LightningDataModule):
         )
 
     def val_dataloader(self) -> Any:
-        if self.cfg.data.cache:
-            return torch.utils.data.DataLoader(
-                self._cached(self.cfg.data.val_split), batch_size=self.cfg.data.batch_size
+        d = self.cfg.data
+        if d.cache:
+            synthetic = torch.utils.data.DataLoader(
+                self._cached(d.val_split), batch_size=d.batch_size
             )
+            if not d.real_val:
+                return synthetic
+            real = torch.utils.data.DataLoader(self._real(d.real_val), batch_size=d.batch_size)
+            return [synthetic, real]
         ds = self._dataset(self.cfg.data.val_split, False)
         return torch.utils.data.DataLoader(
             ds, batch_size=self.cfg.data.batch_size, num_workers=self.cfg.data.num_workers
