@@ -28,6 +28,14 @@ def register(sub: Any) -> None:
     p.add_argument("--size", type=int, nargs=2, default=(384, 384), metavar=("W", "H"))
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--antialias", type=int, default=2, help="supersampling factor")
+    p.add_argument(
+        "--style",
+        choices=["portrait", "classic"],
+        default="portrait",
+        help="portrait (default): hair, beards, neck and shoulders, glasses, hats, masks, "
+        "photo-like backgrounds, camera effects; classic: the bald heads of the "
+        "synthetic-only model's data (same heads and poses for a seed)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing split files")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
@@ -46,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         height=args.size[1],
         seed=args.seed,
         antialias=args.antialias,
+        style=args.style,
     )
     files = synthesize(
         args.out,

@@ -16,7 +16,7 @@ import numpy as np
 from ..headmodel.assets import assets_from_model
 from ..headmodel.model import HeadModelData
 
-__all__ = ["SKIN_TONES", "vertex_colors"]
+__all__ = ["SKIN_TONES", "brow_distance", "vertex_colors"]
 
 #: linear-ish sRGB skin tones from light to dark (Fitzpatrick-like I..VI)
 SKIN_TONES = np.array(
@@ -31,7 +31,8 @@ SKIN_TONES = np.array(
 )
 
 
-def _brow_band(data: HeadModelData) -> np.ndarray:
+def brow_distance(data: HeadModelData) -> np.ndarray:
+    """``(V,)`` distance (metres) of each template vertex from the brow landmarks' polylines."""
     assets = assets_from_model(data)
     import torch
 
@@ -44,11 +45,23 @@ def _brow_band(data: HeadModelData) -> np.ndarray:
             ab = b - a
             t = np.clip(((v - a) @ ab) / (ab @ ab), 0, 1)
             d = np.minimum(d, np.linalg.norm(v - (a + t[:, None] * ab), axis=1))
-    return np.clip(1.0 - d / 0.006, 0.0, 1.0)
+    return d
 
 
 def vertex_colors(
-    data: HeadModelData, tone: int | np.ndarray = 2, seed: int = 0, noise: float = 0.04
+    data: HeadModelData,
+    tone: int | np.ndarray = 2,
+    seed: int = 0,
+    noise: float = 0.04,
+    *,
+    brow_width: float = 0.006,
+    brow_darkness: float = 0.8,
+    brow_color: np.ndarray | None = None,
+    freckles: float = 0.0,
+    lip_color: np.ndarray | None = None,
+    eye_shadow: float = 0.0,
+    darken: np.ndarray | None = None,
+    brow_dist: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(V, 3)`` RGB in [0, 1] for the model's vertices.
 
@@ -57,6 +70,15 @@ def vertex_colors(
         tone: an index into :data:`SKIN_TONES` or an RGB triple.
         seed: noise seed.
         noise: amplitude of the smooth multiplicative noise.
+        brow_width, brow_darkness, brow_color: the brows: a band of this half-width
+            (metres) around the brow landmarks, blended toward ``brow_color``
+            (default: the skin tone darkened) by ``brow_darkness``.
+        freckles: 0..1, the share of face vertices darkened into small spots, plus
+            fine per-vertex albedo noise (blotches) that grows with it.
+        lip_color: make-up: the lips' colour (default: the tone reddened).
+        eye_shadow: 0..1 darkening of the eyelids (make-up).
+        darken: ``(V,)`` 0..1 extra darkening toward a bluish grey (stubble).
+        brow_dist: :func:`brow_distance` of the model, if already computed.
     """
     if "appearance:lips" not in data.extras:
         raise ValueError(f"{data.name} carries no appearance masks (appearance:lips)")
@@ -69,7 +91,8 @@ def vertex_colors(
         return np.clip((m - 0.4) / 0.4, 0.0, 1.0)[:, None]
 
     lips, lids = core("lips"), core("eyelids")
-    brow = _brow_band(data)[:, None]
+    d = brow_distance(data) if brow_dist is None else brow_dist
+    brow = np.clip(1.0 - d / brow_width, 0.0, 1.0)[:, None]
     rng = np.random.default_rng(seed)
     # smooth noise: a few random sinusoids over space
     v = data.v_template
@@ -77,9 +100,20 @@ def vertex_colors(
     phase = rng.uniform(0, 2 * np.pi, size=6)
     n = np.sin(v @ k.T + phase).mean(1, keepdims=True)
     col = base * (1.0 + noise * n)
-    col = col * (1 - lips) + lips * (base * np.array([0.95, 0.62, 0.62]))
-    col = col * (1 - 0.3 * lids) + 0.3 * lids * (base * 0.85)
-    col = col * (1 - 0.8 * brow) + 0.8 * brow * (base * 0.35)
+    if freckles > 0:  # fine blotches and small dark spots
+        col = col * (1.0 + 0.06 * freckles * rng.normal(size=(V, 1)))
+        spots = rng.uniform(size=V) < 0.08 * freckles
+        col[spots] *= rng.uniform(0.7, 0.9, (int(spots.sum()), 1))
+    lip = base * np.array([0.95, 0.62, 0.62]) if lip_color is None else np.asarray(lip_color)
+    col = col * (1 - lips) + lips * lip
+    col = col * (1 - (0.3 + 0.5 * eye_shadow) * lids) + (0.3 + 0.5 * eye_shadow) * lids * (
+        base * (0.85 - 0.4 * eye_shadow)
+    )
+    brow_rgb = base * 0.35 if brow_color is None else np.asarray(brow_color)
+    col = col * (1 - brow_darkness * brow) + brow_darkness * brow * brow_rgb
+    if darken is not None:
+        k = np.asarray(darken, np.float64)[:, None]
+        col = col * (1 - k) + k * (base * np.array([0.42, 0.42, 0.46]))
     iris_rgb = np.array([[0.33, 0.22, 0.12], [0.25, 0.38, 0.52], [0.30, 0.36, 0.20]])
     iris_col = iris_rgb[rng.integers(len(iris_rgb))]
     for key in ("vertex_set:left_eyeball", "vertex_set:right_eyeball"):

@@ -43,6 +43,10 @@ class HeadModelBundle:
     colors: Any  # callable (tone rgb, seed) -> (V, 3)
     head_height_m: float
     centre: np.ndarray  # model-space point placed at the image position
+    # portraits (synth/dressing.py): the builders' view of the head model, and the
+    # head's colours with appearance options (openhead.appearance.vertex_colors)
+    dressing: Any = None
+    appearance: Any = None
 
 
 @dataclass
@@ -221,6 +225,14 @@ def compose(
         )
     verts = out.vertices[0].numpy()
     H, W = height, width
+    parts: list[Any] = []
+    darken = None
+    dress = scene.dressing if bundle.dressing is not None else None
+    if dress is not None:
+        from .dressing import body_rotation, build_dressing
+
+        rel = body_rotation(scene.rotation_graphics, scene.euler_deg, dress["body"])
+        parts, darken = build_dressing(bundle.dressing, verts, dress, rel, scene.skin_tone)
     f = (H / 2) / math.tan(math.radians(scene.fov_deg) / 2)
     d = f * bundle.head_height_m / (scene.head_fraction * H)
     cx = W / 2 + scene.principal_jitter[0] * W
@@ -237,12 +249,45 @@ def compose(
         Light(tuple(lt["direction"]), tuple(lt["color"]), float(lt["intensity"]))
         for lt in scene.lights
     ]
-    bg = background_image(scene.background, H, W)
+    if scene.style == "portrait" and scene.background["kind"] in (
+        "photo",
+        "mix",
+        "indoor",
+        "outdoor",
+    ):
+        from .photo import photo_background
+
+        bg = photo_background(scene.background, H, W)
+    else:
+        bg = background_image(scene.background, H, W)
+    if dress is not None and bundle.appearance is not None:
+        hair = np.asarray(dress["hair"]["color"])
+        colors = bundle.appearance(
+            scene.skin_tone,
+            scene.index,
+            brow_width=dress["brow"]["width"],
+            brow_darkness=dress["brow"]["darkness"],
+            brow_color=hair * 0.8 if dress["hair"]["style"] != "none" else None,
+            freckles=dress["freckles"],
+            lip_color=dress["lip_color"] if dress["makeup"] else None,
+            eye_shadow=0.5 if dress["makeup"] else 0.0,
+            darken=darken,
+        )
+    else:
+        colors = bundle.colors(scene.skin_tone, scene.index)
+    all_pts, all_faces, all_colors = cam_pts, bundle.faces, colors
+    if parts:
+        offsets = np.cumsum([len(verts)] + [len(p.vertices) for p in parts])
+        all_pts = np.concatenate([cam_pts] + [(p.vertices @ R.T + t) @ F.T for p in parts])
+        all_faces = np.concatenate(
+            [bundle.faces] + [p.faces + o for p, o in zip(parts, offsets[:-1], strict=True)]
+        )
+        all_colors = np.concatenate([colors] + [p.colors for p in parts])
     res = render_mesh(
-        cam_pts,
-        bundle.faces,
+        all_pts,
+        all_faces,
         camera,
-        vertex_colors=bundle.colors(scene.skin_tone, scene.index),
+        vertex_colors=all_colors,
         lights=lights,
         ambient=scene.ambient,
         background=bg,
@@ -256,11 +301,26 @@ def compose(
     box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
     # occluders, and the fraction of visible face pixels they hide
     fi = res.face_index
-    face_pix = (fi >= 0) & bundle.face_triangles[np.maximum(fi, 0)]
-    occ_frac = 0.0
+    F_head = len(bundle.faces)
+    is_face = bundle.face_triangles
+    shown = (fi >= 0) & (fi < F_head) & is_face[np.clip(fi, 0, F_head - 1)]
+    head_mask = res.mask
+    if parts:  # the face pixels the bare head shows, and those the parts hide
+        bare = render_mesh(cam_pts, bundle.faces, camera, lights=(), antialias=1)
+        fb = bare.face_index
+        face_pix = (fb >= 0) & is_face[np.maximum(fb, 0)]
+        hidden = face_pix & ~shown
+        head_mask = bare.mask
+    else:
+        face_pix, hidden = shown, np.zeros_like(shown)
+    occ_frac = float(hidden.sum() / max(face_pix.sum(), 1))
     if scene.occluders:
         image, occ_mask = _draw_occluders(image, scene, box)
-        occ_frac = float((occ_mask & face_pix).sum() / max(face_pix.sum(), 1))
+        occ_frac = float(((occ_mask | hidden) & face_pix).sum() / max(face_pix.sum(), 1))
+    if scene.photo is not None:
+        from .photo import photographic
+
+        image = photographic(image, scene.photo)
     rng = np.random.default_rng((scene.index, 7))
     if scene.degradation:
         final = _degrade(image, scene.degradation, rng)
@@ -278,6 +338,6 @@ def compose(
         annotation=Annotation(vertices=verts, model_view=MV, projection=P),
         bbox=box,
         attributes=ordered,
-        mask=res.mask,
+        mask=head_mask,
         occlusion_fraction=occ_frac,
     )

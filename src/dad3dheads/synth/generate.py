@@ -30,6 +30,7 @@ class SynthConfig:
     height: int = 384
     seed: int = 0
     antialias: int = 2
+    style: str = "classic"  # synth.scene.STYLES
 
 
 def _assets(data: Any, assets_dir: str | None) -> HeadAssets:
@@ -65,6 +66,17 @@ def make_bundle(cfg: SynthConfig) -> tuple[HeadModelBundle, dict[str, Any], Head
             return np.broadcast_to(tone, (data.num_vertices, 3)).copy()
 
     lo, hi = v[head].min(0), v[head].max(0)
+    dressing = appearance = None
+    if cfg.style == "portrait" and has_appearance:
+        from functools import partial
+
+        from ..openhead.appearance import brow_distance
+        from .dressing import DressingModel
+
+        dressing = DressingModel.from_head_model(data, assets)
+        appearance = partial(_appearance, data, brow_distance(data))
+    elif cfg.style == "portrait":
+        log.warning("%s has no appearance masks: portraits without hair or clothing", data.name)
     bundle = HeadModelBundle(
         layer=layer,
         faces=data.faces,
@@ -73,8 +85,18 @@ def make_bundle(cfg: SynthConfig) -> tuple[HeadModelBundle, dict[str, Any], Head
         colors=colors,
         head_height_m=float(hi[1] - lo[1]),
         centre=(lo + hi) / 2,
+        dressing=dressing,
+        appearance=appearance,
     )
     return bundle, model_info(data), assets
+
+
+def _appearance(
+    data: Any, brow_dist: np.ndarray, tone: np.ndarray, seed: int, **kw: Any
+) -> np.ndarray:
+    from ..openhead.appearance import vertex_colors
+
+    return vertex_colors(data, tone=tone, seed=seed, brow_dist=brow_dist, **kw)
 
 
 def model_info(data: Any) -> dict[str, Any]:
@@ -120,7 +142,7 @@ def _init_worker(cfg: SynthConfig, dataset_dir: Path) -> None:
 def _make_one(job: tuple[str, int]) -> Record:
     split, index = job
     cfg: SynthConfig = _WORKER["cfg"]
-    scene = sample_scene(cfg.seed, split, index, model_info=_WORKER["info"])
+    scene = sample_scene(cfg.seed, split, index, model_info=_WORKER["info"], style=cfg.style)
     res = compose(scene, _WORKER["bundle"], cfg.width, cfg.height, antialias=cfg.antialias)
     item_id = f"{split}_{cfg.seed:04d}_{index:06d}"
     return write_sample(

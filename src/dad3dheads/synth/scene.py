@@ -37,6 +37,7 @@ __all__ = [
     "LQ_MIN",
     "OCCLUSION_THRESHOLD",
     "POSE_LIMITS_DEG",
+    "STYLES",
     "Scene",
     "pose_category",
     "sample_scene",
@@ -107,6 +108,9 @@ class Scene:
     degradation: dict[str, float]
     expression_strength: float
     attributes: dict[str, Any] = field(default_factory=dict)
+    style: str = "classic"
+    dressing: dict[str, Any] | None = None  # portrait: synth.dressing.sample_dressing
+    photo: dict[str, Any] | None = None  # portrait: synth.photo.sample_photo_effects
 
 
 def _sample_pose(rng: np.random.Generator) -> tuple[str, tuple[float, float, float]]:
@@ -229,19 +233,60 @@ def _sample_degradation(rng: np.random.Generator) -> dict[str, float]:
     return out
 
 
+#: ``dad3d synth --style``: bald heads on procedural backgrounds (the shipped synthetic
+#: model's data), or portraits (hair, neck and shoulders, glasses, hats, masks, photo-like
+#: backgrounds, camera effects; synth/dressing.py, synth/photo.py)
+STYLES = ("classic", "portrait")
+_PORTRAIT_BACKGROUNDS = (
+    ("photo", 0.3),
+    ("mix", 0.1),
+    ("indoor", 0.22),
+    ("outdoor", 0.18),
+    ("noise", 0.1),
+    ("gradient", 0.1),
+)
+
+
+def _portrait_occluders(rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Hands (mostly) and objects in front of the face, for a quarter of the portraits."""
+    if rng.uniform() >= 0.25:
+        return []
+    out = []
+    for _ in range(rng.integers(1, 3)):
+        kind = rng.choice(["hand", "bar", "disc"], p=[0.6, 0.25, 0.15])
+        out.append(
+            {
+                "kind": str(kind),
+                "centre": rng.uniform(-0.5, 0.5, 2),
+                "size": rng.uniform(0.25, 0.6),
+                "angle": rng.uniform(0, math.pi),
+                "color": rng.uniform(0.05, 0.95, 3),
+                "texture_seed": int(rng.integers(1 << 31)),
+            }
+        )
+    return out
+
+
 def sample_scene(
     seed: int,
     split: str,
     index: int,
     *,
     model_info: dict[str, Any],
+    style: str = "classic",
 ) -> Scene:
     """Sample one scene.
 
     ``model_info`` carries what the head model offers: ``num_shape``,
     ``expression_names``, ``jaw_open_angle``, and an ``identity`` callable
-    ``(rng) -> (shape, age or None, gender)``.
+    ``(rng) -> (shape, age or None, gender)``. ``style`` (:data:`STYLES`):
+    a portrait draws everything a classic scene draws, identically, then its
+    dressing, background, occluders and camera effects from a generator of
+    its own, so the two styles of one seed show the same heads in the same
+    poses.
     """
+    if style not in STYLES:
+        raise ValueError(f"style must be one of {STYLES}, got {style!r}")
     rng = np.random.default_rng((seed, SPLIT_CODES[split], index))
     shape, age, gender = model_info["identity"](rng)
     names = list(model_info["expression_names"])
@@ -304,4 +349,19 @@ def sample_scene(
     }
     if age is not None:
         scene.attributes["age"] = age
+    if style == "portrait":
+        from .dressing import sample_dressing
+        from .photo import sample_photo_effects
+
+        prng = np.random.default_rng((seed, SPLIT_CODES[split], index, 1))
+        scene.style = style
+        scene.dressing = sample_dressing(prng, gender, age)
+        kinds, weights = zip(*_PORTRAIT_BACKGROUNDS, strict=True)
+        scene.background = {
+            "kind": str(prng.choice(kinds, p=weights)),
+            "seed": int(prng.integers(1 << 31)),
+            "blur": float(prng.uniform(0.0, 3.0)),
+        }
+        scene.occluders = _portrait_occluders(prng)
+        scene.photo = sample_photo_effects(prng)
     return scene
