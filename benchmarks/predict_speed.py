@@ -14,8 +14,10 @@ the median of 5 runs after a warm-up:
   through the network);
 * the network and head layer alone on a batch of crops: one pass, with the
   flip averaging, and with the flip and the test-time shifts (the pipeline
-  lines use the defaults, flip on and shift 2 px, unless ``--no-flip`` or
-  ``--shift``).
+  lines use the defaults unless ``--no-flip`` or ``--shift``);
+* milliseconds per one-face photo for the whole pipeline, one image per call,
+  for each inference mode side by side: one pass (``--no-flip --shift 0``),
+  flip averaging only (``--shift 0``), flip and shifts (``--flip --shift 2``).
 Writing files (JSON / OBJ / overlay) is not included.
 """
 
@@ -27,6 +29,8 @@ import time
 
 import numpy as np
 import torch
+
+TTA_SHIFT = 2.0  # crop pixels: the shifted views of the flip + shifts mode
 
 
 def _median_rate(fn, n_items: int, repeats: int = 5) -> float:
@@ -70,17 +74,26 @@ def main() -> None:
     h = predictor.predict(image).heads[0]
     jobs = [_Job(0, Detection(h.bbox, h.score), h.head_box, h.crop)] * args.images
     sizes = [(image.shape[1], image.shape[0])] * args.images
-    from dad3dheads.train.module import DEFAULT_SHIFT, diagonal_shifts
+    from dad3dheads.train.module import diagonal_shifts
 
     flip, shifts = predictor.flip, predictor.shifts
     nets = {}
     for name, f, s in [
         ("one", False, 0.0),
         ("flip", True, 0.0),
-        ("flip+shift", True, predictor.shift or DEFAULT_SHIFT),
+        ("flip+shift", True, predictor.shift or TTA_SHIFT),
     ]:
         predictor.flip, predictor.shifts = f, diagonal_shifts(s)
         nets[name] = _median_rate(lambda: predictor._run(crops, jobs, sizes), args.images)
+    per_mode = {}
+    for name, f, s in [
+        ("one pass", False, 0.0),
+        ("flip", True, 0.0),
+        ("flip + shifts", True, TTA_SHIFT),
+    ]:
+        p = Predictor(predictor.module, detector=predictor.detector, flip=f, shift=s)
+        p.predict(image)
+        per_mode[name] = 1000.0 / _median_rate(lambda p=p: [p.predict(im) for im in images[:8]], 8)
     predictor.flip, predictor.shifts = flip, shifts
     print(
         f"torch threads: {torch.get_num_threads()}; input {S} px; image 512 x 600, one face; "
@@ -92,6 +105,8 @@ def main() -> None:
     print(f"network + head layer    : {nets['one']:7.1f} crops/s (batch {args.images}, one pass)")
     print(f"  with flip averaging   : {nets['flip']:7.1f} crops/s")
     print(f"  with flip and shifts  : {nets['flip+shift']:7.1f} crops/s (5 shifted views)")
+    for name, ms in per_mode.items():
+        print(f"whole predict, {name:13s}: {ms:7.1f} ms per one-face photo")
 
 
 if __name__ == "__main__":

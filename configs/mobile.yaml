@@ -18,16 +18,16 @@ model:
   pool_grid: 4
   head_dropout: 0.0
   # the 6D rotation from a regression head of its own, not the shared parameter
-  # head (v18: fresh-split pose error 0.1037 against v11's 0.1100, docs/results.md)
+  # head (v18: fresh-split pose error 0.1037 against v11's 0.1100, docs/experiments.md)
   rotation_head: true
 data:
-  root: data/synth      # v18: dad3d synth --train 24000 (docs/results.md)
+  root: data/synth      # v18: dad3d synth --train 24000 (docs/experiments.md)
   batch_size: 32
   num_workers: 2        # used to build the cache
   cache: true           # preprocess once, augment whole batches (train/cache.py)
 loss:
   vertices_3d: 50.0
-  landmarks: 10.0       # the L1 is in [0, 1] crop units: 1 px = 0.0078 (docs/results.md, run v5)
+  landmarks: 10.0       # the L1 is in [0, 1] crop units: 1 px = 0.0078 (docs/experiments.md, run v5)
   reprojection: 0.1     # the paper's 0.05 at 256 px; pixel errors halve at 128 px
   heatmap: 1.0
   rotation: 3.0          # not in the paper: direct pose supervision (losses.rotation_loss)

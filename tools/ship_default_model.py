@@ -1,10 +1,12 @@
-"""Copy a trained checkpoint into the package as the default model (slim: weights + config).
+"""Copy a trained checkpoint into the package as a shipped model (slim: weights + config).
 
-    python tools/ship_default_model.py runs/mobile_synth_v3/checkpoints/best.ckpt
+    python tools/ship_default_model.py runs/mobile_real_v1/checkpoints/best.ckpt
+    python tools/ship_default_model.py runs/mobile_synth_v18/checkpoints/best.ckpt --name synthetic
 
-Writes ``src/dad3dheads/inference/data/mobile_synth.pt`` with the label of
-``dad3dheads.inference.default_model`` (trained on synthetic data only) and
-prints its size and the epoch it came from.
+Writes ``src/dad3dheads/inference/data/<file>`` of the shipped model ``--name``
+(``dad3dheads.inference.default_model.MODELS``: ``default`` is trained on
+300-W's research-only photos and says so in its label, ``synthetic`` on
+synthetic data only) and prints its size and label.
 """
 
 from __future__ import annotations
@@ -12,19 +14,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dad3dheads.inference.default_model import DEFAULT_MODEL_FILE, DEFAULT_MODEL_LABEL
+from dad3dheads.inference.default_model import MODELS
 from dad3dheads.train.predict import export_model, load_checkpoint
 
-TARGET = Path(__file__).resolve().parents[1] / "src/dad3dheads/inference/data" / DEFAULT_MODEL_FILE
+DATA = Path(__file__).resolve().parents[1] / "src/dad3dheads/inference/data"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint")
-    ap.add_argument("--out", type=Path, default=TARGET)
+    ap.add_argument("--name", choices=sorted(MODELS), default="default")
+    ap.add_argument("--out", type=Path, help="default: the package's file for --name")
     args = ap.parse_args()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    path = export_model(args.checkpoint, args.out, DEFAULT_MODEL_LABEL)
+    file, label = MODELS[args.name]
+    out = args.out or DATA / file
+    out.parent.mkdir(parents=True, exist_ok=True)
+    path = export_model(args.checkpoint, out, label)
     module = load_checkpoint(path)  # loads back, head-model hash checked
     print(f"wrote {path}: {path.stat().st_size / 2**20:.2f} MiB; label {module.checkpoint_label!r}")
 

@@ -8,7 +8,7 @@ import torch
 
 from dad3dheads.fitting import LandmarkModel, fit_landmarks, landmark_box_size
 from dad3dheads.fitting.landmarks import _project_with_jacobian
-from dad3dheads.geometry import euler_to_matrix, matrix_to_euler, rotation_angle_between
+from dad3dheads.geometry import euler_to_matrix, rotation_angle_between
 from dad3dheads.geometry.projection import MESH_OFFSET
 from dad3dheads.headmodel import HeadModelLayer, assets_from_model, load_head_model
 

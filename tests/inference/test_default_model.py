@@ -7,7 +7,13 @@ import torch
 from dad3dheads.data.format import read_annotation, read_split
 from dad3dheads.geometry.projection import model_view_to_vision_rotation, project_to_image
 from dad3dheads.geometry.rotations import rotation_frobenius_error
-from dad3dheads.inference import Predictor, default_checkpoint
+from dad3dheads.inference import (
+    MODELS,
+    Predictor,
+    default_checkpoint,
+    model_checkpoint,
+    resolve_checkpoint,
+)
 from dad3dheads.train.predict import predict_dataset
 
 
@@ -25,10 +31,21 @@ def synth_test(tmp_path_factory):
     return root
 
 
-def test_default_model_is_shipped_and_labelled():
-    ckpt = torch.load(default_checkpoint(), map_location="cpu", weights_only=False)
-    assert "synthetic data only" in ckpt["dad3d"]["label"]
-    assert default_checkpoint().stat().st_size <= 25 * 2**20
+def test_both_models_are_shipped_and_labelled_with_their_terms():
+    """The default model saw the 300-W photos and says so; the synthetic one stays
+    available by name for users who need a model free of those terms."""
+    assert resolve_checkpoint(None) == default_checkpoint() == model_checkpoint("default")
+    assert resolve_checkpoint("synthetic") == model_checkpoint("synthetic")
+    assert resolve_checkpoint("runs/x/best.ckpt").name == "best.ckpt"
+    labels = {}
+    for name in MODELS:
+        path = model_checkpoint(name)
+        assert path.stat().st_size <= 25 * 2**20
+        labels[name] = torch.load(path, map_location="cpu", weights_only=False)["dad3d"]["label"]
+    assert "300-W" in labels["default"] and "research" in labels["default"]
+    assert "synthetic data only" in labels["synthetic"] and "300-W" not in labels["synthetic"]
+    with pytest.raises(ValueError, match="no shipped model"):
+        model_checkpoint("nope")
 
 
 def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, synth_test):

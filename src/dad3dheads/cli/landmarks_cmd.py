@@ -36,7 +36,7 @@ def register(verbs: Any) -> None:
     lm.add_argument("--images", type=Path, help="the images' folder when not beside the GT")
     lm.add_argument("--out", type=Path, required=True)
     lm.add_argument("--protocol", choices=["generic", "ibug", "aflw2000-3d"], default="generic")
-    lm.add_argument("--checkpoint", help="a dad3d checkpoint (default: the shipped model)")
+    lm.add_argument("--checkpoint", help="a dad3d checkpoint or a shipped model's name (synthetic)")
     lm.add_argument("--gt-box", action="store_true", help="boxes from the GT landmarks")
     lm.add_argument("--no-flip", action="store_true")
     lm.add_argument("--shift", type=float, help="test-time shift, crop px (default: predict's)")

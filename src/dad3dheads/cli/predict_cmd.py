@@ -13,7 +13,10 @@ from ..data import SPLITS
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
-_CKPT_HELP = "a dad3d train checkpoint (default: the shipped model, trained on synthetic data)"
+_CKPT_HELP = (
+    "a dad3d train checkpoint, or a shipped model by name: synthetic (trained on synthetic "
+    "data only, free of 300-W's research-only terms); default: the shipped default model"
+)
 _FOCAL_HELP = (
     "the camera's focal length in pixels, when known: used to turn the head's rotation "
     "relative to its viewing ray into the camera frame (default: the model's estimate; "
@@ -240,10 +243,10 @@ def run_predict(args: argparse.Namespace) -> int:
 
 
 def run_predict_dataset(args: argparse.Namespace) -> int:
-    from ..inference import default_checkpoint
+    from ..inference.default_model import resolve_checkpoint
     from ..train.predict import load_checkpoint, predict_dataset, write_submission
 
-    module = load_checkpoint(args.checkpoint or default_checkpoint())
+    module = load_checkpoint(resolve_checkpoint(args.checkpoint))
     sub = predict_dataset(
         module,
         args.dataset,

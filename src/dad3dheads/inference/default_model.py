@@ -1,11 +1,17 @@
-"""The default model shipped inside the package.
+"""The models shipped inside the package, by name.
 
-``data/mobile_synth.pt`` is the ``mobile`` preset (MobileNetV2 at 128 px, the
-open head model) trained ON SYNTHETIC DATA ONLY (``dad3d synth``) on a 2-core
-CPU; ``docs/results.md`` gives the exact commands and its scores. It is a
-working baseline for the toolkit's commands, not a model for real-world use.
-The file holds the network weights and the resolved config; the head-model
-layer is rebuilt from the shipped head model, whose content hash must match.
+* ``default`` (``data/mobile_real.pt``): the ``mobile`` preset (MobileNetV2 at
+  128 px, the open head model) trained on synthetic portraits (``dad3d
+  synth``) AND the 300-W real photos with their 68 human landmarks (2D-only
+  supervision). The 300-W annotations and photos are for research and
+  non-commercial use only, and a model trained on them carries those terms.
+* ``synthetic`` (``data/mobile_synth.pt``): the same preset trained on
+  synthetic data only, free of those terms (and far less accurate on real
+  photos).
+
+``docs/results.md`` gives the exact commands and the scores of both. A file
+holds the network weights and the resolved config; the head-model layer is
+rebuilt from the shipped head model, whose content hash must match.
 """
 
 from __future__ import annotations
@@ -13,18 +19,50 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["DEFAULT_MODEL_LABEL", "default_checkpoint"]
+__all__ = [
+    "DEFAULT_MODEL_LABEL",
+    "MODELS",
+    "SYNTHETIC_MODEL_LABEL",
+    "default_checkpoint",
+    "model_checkpoint",
+    "resolve_checkpoint",
+]
 
-DEFAULT_MODEL_FILE = "mobile_synth.pt"
-DEFAULT_MODEL_LABEL = "mobile preset, trained on synthetic data only (dad3d synth)"
+DEFAULT_MODEL_LABEL = (
+    "mobile preset, trained on synthetic portraits (dad3d synth) and the 300-W real photos "
+    "(68 landmarks, 2D supervision); carries 300-W's terms: research and non-commercial use only"
+)
+SYNTHETIC_MODEL_LABEL = "mobile preset, trained on synthetic data only (dad3d synth)"
+#: name -> (file in inference/data, label)
+MODELS = {
+    "default": ("mobile_real.pt", DEFAULT_MODEL_LABEL),
+    "synthetic": ("mobile_synth.pt", SYNTHETIC_MODEL_LABEL),
+}
 
 
-def default_checkpoint() -> Path:
-    """Path of the shipped default model, or a clear error if the install lacks it."""
-    path = Path(str(resources.files("dad3dheads.inference") / "data" / DEFAULT_MODEL_FILE))
+def model_checkpoint(name: str) -> Path:
+    """Path of the shipped model ``name`` (:data:`MODELS`), or a clear error."""
+    if name not in MODELS:
+        raise ValueError(f"no shipped model {name!r}; shipped: {', '.join(MODELS)}")
+    path = Path(str(resources.files("dad3dheads.inference") / "data" / MODELS[name][0]))
     if not path.is_file():
         raise FileNotFoundError(
-            f"{path}: the shipped default model is missing from this install; "
+            f"{path}: the shipped model {name!r} is missing from this install; "
             "give --checkpoint CKPT (a dad3d train checkpoint)"
         )
     return path
+
+
+def default_checkpoint() -> Path:
+    """Path of the shipped default model."""
+    return model_checkpoint("default")
+
+
+def resolve_checkpoint(spec: str | Path | None) -> Path:
+    """``None`` -> the default model; a shipped model's name (``synthetic``) -> its file;
+    anything else is a path."""
+    if spec is None:
+        return default_checkpoint()
+    if isinstance(spec, str) and spec in MODELS:
+        return model_checkpoint(spec)
+    return Path(spec)

@@ -206,11 +206,12 @@ class Predictor:
 
     @classmethod
     def load(cls, checkpoint: str | Path | None = None, **kwargs: Any) -> Predictor:
-        """From a checkpoint, or the shipped default model when ``checkpoint`` is ``None``."""
+        """From a checkpoint, a shipped model's name (``"synthetic"``), or the shipped
+        default model when ``checkpoint`` is ``None``."""
         from ..train.predict import load_checkpoint
-        from .default_model import default_checkpoint
+        from .default_model import resolve_checkpoint
 
-        return cls(load_checkpoint(checkpoint or default_checkpoint()), **kwargs)
+        return cls(load_checkpoint(resolve_checkpoint(checkpoint)), **kwargs)
 
     @property
     def detector(self) -> Any:

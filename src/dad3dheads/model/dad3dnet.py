@@ -28,7 +28,7 @@ Options that are not in the release (all off by default):
   of the rotation centre, through which the viewing ray runs) from the
   weak-perspective translation. The translation fits the projected mesh, not
   the anchor: for v18 it missed the anchor by 2.8 crop pixels on average,
-  which cost 4 % of its pose error (docs/results.md);
+  which cost 4 % of its pose error (docs/experiments.md);
 * ``heatmap_prior``: the heatmap logits' bias starts at ``logit(prior)``
   (RetinaNet's prior initialisation). From the default 0 every heatmap is 0.5
   everywhere, the soft IoU is about 0.05 and barely moves, and on 2 CPU cores

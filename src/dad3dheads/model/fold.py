@@ -14,7 +14,7 @@ It is a norm in eval mode with a trainable affine part, the frozen-statistics
 fine-tuning of detection backbones. Off by default (``model.fold_encoder_bn``):
 on the synthetic heads the ``mobile`` preset learned far more slowly per step
 with its ImageNet statistics frozen than with them trained, more than the
-faster step made up for (``docs/results.md``, run 15).
+faster step made up for (``docs/experiments.md``, run 15).
 """
 
 from __future__ import annotations

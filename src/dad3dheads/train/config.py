@@ -55,19 +55,19 @@ class ModelConfig:
     # c > 0 (with rotation_head and pool_grid > 1): the rotation head sees its own
     # c-channel reduction of the last stage, not the 64 channels the heads share;
     # 128 trailed the mobile preset by 13 % in pose error after 3 epochs
-    # (docs/results.md, run 22)
+    # (docs/experiments.md, run 22)
     rotation_channels: int = 0
     # true: the encoder's batch norms are folded into its convolutions once its
     # (pretrained) weights are loaded, and it trains without normalisation
     # (model/fold.py): a 1.37x faster step, but with frozen ImageNet statistics the
-    # mobile preset learned far more slowly per step (docs/results.md, run 15)
+    # mobile preset learned far more slowly per step (docs/experiments.md, run 15)
     fold_encoder_bn: bool = False
     # k > 0: the encoder's modules up to its k-th feature stage (1: stride 4,
     # 2: stride 8, ...) keep their (ImageNet) weights: no gradient flows into them,
     # so their backward pass is skipped; their batch norms still normalise with
     # batch statistics and update their running ones (model/dad3dnet.py). A faster
     # step, but within the hour neither 1 nor 2 beat the mobile preset without it
-    # (docs/results.md, runs 17 and 18)
+    # (docs/experiments.md, runs 17 and 18)
     freeze_encoder_stages: int = 0
     # true (rotation_frame view only): a head for the anchor's offset from the
     # weak-perspective translation, trained by loss.anchor; the viewing ray runs

@@ -70,7 +70,7 @@ ZOOM_RANGE = (0.5, 2.0)
 #: the test-time shifts (crop pixels) :meth:`DAD3DLightning.infer` accepts
 SHIFT_RANGE = (0.0, 16.0)
 #: the test-time shift (crop pixels) of ``dad3d predict`` / ``predict-dataset`` and
-#: :class:`~dad3dheads.inference.Predictor` (docs/results.md)
+#: :class:`~dad3dheads.inference.Predictor` (docs/experiments.md)
 DEFAULT_SHIFT = 2.0
 
 
@@ -401,7 +401,7 @@ class DAD3DLightning(L.LightningModule):
                         # the shapes are averaged in model space (the mirrored one through
                         # the mirror map), then posed by the averaged camera: averaging
                         # posed points instead blends two poses, which raised Chamfer on
-                        # atypical poses of the fresh split from 3.53 to 4.82 (docs/results.md)
+                        # atypical poses of the fresh split from 3.53 to 4.82 (docs/experiments.md)
                         mm, lm = (m.to(x.device) for m in maps)  # type: ignore[union-attr]
                         Mr = M.to(R.dtype)
                         R, t, v = Mr @ R @ Mr, t * Mr.diagonal()[:2], v[:, mm] * Mr.diagonal()
