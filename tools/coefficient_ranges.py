@@ -80,9 +80,7 @@ def main() -> None:
     at = (np.isclose(packed, low, atol=1e-4) | np.isclose(packed, high, atol=1e-4)).mean()
     print(f"coefficients at a bound: {100 * at:.2f} %")
     sp = np.asarray(spread) / radius
-    print(
-        f"mesh spread / template radius: median {np.median(sp):.3f}, max {sp.max():.3f}"
-    )
+    print(f"mesh spread / template radius: median {np.median(sp):.3f}, max {sp.max():.3f}")
 
 
 if __name__ == "__main__":

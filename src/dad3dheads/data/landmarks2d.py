@@ -267,7 +267,7 @@ def read_landmark_json(path: str | Path, images: str | Path | None = None) -> li
                 visible=vis,
                 pose_deg=pose,
                 subset=str(entry.get("subset", "")),
-                face_box=face_box,  # type: ignore[arg-type]
+                face_box=face_box,
                 box_source=str(entry.get("box_source", "")),
             )
         )

@@ -70,8 +70,11 @@ ZOOM_RANGE = (0.5, 2.0)
 #: the test-time shifts (crop pixels) :meth:`DAD3DLightning.infer` accepts
 SHIFT_RANGE = (0.0, 16.0)
 #: the test-time shift (crop pixels) of ``dad3d predict`` / ``predict-dataset`` and
-#: :class:`~dad3dheads.inference.Predictor` (docs/experiments.md)
-DEFAULT_SHIFT = 2.0
+#: :class:`~dad3dheads.inference.Predictor`: 0, one view (with the flip). On the 554
+#: real validation faces the default model's inner-51 NME is 3.29 % in one pass,
+#: 3.20 % with the flip and 3.12 % with flip and 2 px shifts, at 118 / 185 / 435 ms
+#: per one-face photo (docs/results.md): the shifts cost 2.4x the time for 2.5 %
+DEFAULT_SHIFT = 0.0
 
 
 def diagonal_shifts(shift: float) -> tuple[tuple[float, float], ...]:
