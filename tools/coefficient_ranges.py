@@ -65,6 +65,10 @@ def main() -> None:
         name = names[k] if k < len(names) else f"expr{k}"
         col = E[:, k]
         print(f"  {name:20s} {col.mean():6.3f} {np.percentile(col, 95):6.3f} {col.max():7.3f}")
+    if "tongueOut" in names:
+        # the open model's tongue tip passes its outer lip line at about 0.8 (jaw closed)
+        out = int((E[:, names.index("tongueOut")] > 0.8).sum())
+        print(f"tongueOut above 0.8 (the tip past the lips): {out} of {len(E)} heads")
     ratio = np.abs(S) / b.shape_high
     k = int(ratio.max(0).argmax())
     print(

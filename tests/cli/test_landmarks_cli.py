@@ -87,5 +87,7 @@ def test_import_landmarks_adds_detector_boxes(photos, tmp_path, capsys):
     assert np.allclose(a.landmarks, pred, atol=1e-3)  # the .pts round trip
     x, _, w, _ = a.face_box
     assert x < pred[:, 0].min() + 10 and x + w > pred[:, 0].max() - 10
-    with pytest.raises(ValueError, match="overwrite"):
-        main(["dataset", "import-landmarks", "--gt", str(out), "--out", str(out)])
+    before = out.read_bytes()
+    assert main(["dataset", "import-landmarks", "--gt", str(out), "--out", str(out)]) == 1
+    assert "would overwrite the ground truth" in capsys.readouterr().err
+    assert out.read_bytes() == before

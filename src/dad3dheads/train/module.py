@@ -72,8 +72,8 @@ SHIFT_RANGE = (0.0, 16.0)
 #: the test-time shift (crop pixels) of ``dad3d predict`` / ``predict-dataset`` and
 #: :class:`~dad3dheads.inference.Predictor`: 0, one view (with the flip). On the 554
 #: real validation faces the default model's inner-51 NME is 3.29 % in one pass,
-#: 3.20 % with the flip and 3.12 % with flip and 2 px shifts, at 118 / 185 / 435 ms
-#: per one-face photo (docs/results.md): the shifts cost 2.4x the time for 2.5 %
+#: 3.20 % with the flip and 3.12 % with flip and 2 px shifts, at 71 / 107 / 385 ms
+#: per one-face photo (docs/results.md): the shifts cost 3.6x the time for 2.5 %
 DEFAULT_SHIFT = 0.0
 
 
@@ -511,8 +511,8 @@ class DAD3DLightning(L.LightningModule):
             target = self._anchor_target(batch, S).to(pred.dtype)
             terms["anchor"] = weighted_mean((pred - target).abs().mean(-1), w3)
         if out.params_raw is not None and c.bounds > 0:  # raw outputs beyond the valid range
-            k = self.net.coef_low.shape[0]  # type: ignore[union-attr]
-            terms["bounds"] = ((out.params_raw[:, :k] - out.params[:, :k]) ** 2).sum(-1).mean()
+            # params is params_raw with the bounded entries clamped: elsewhere they are equal
+            terms["bounds"] = ((out.params_raw - out.params) ** 2).sum(-1).mean()
         terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
         return terms, p, crop, out
 
