@@ -29,6 +29,19 @@ def _net_state(ckpt: dict[str, Any], ema: bool | None) -> dict[str, Any]:
     return state
 
 
+def _load_tensors_only(path: Path) -> Any:
+    """A checkpoint read with ``weights_only=True``: tensors, containers and
+    primitives only, so a file cannot run code when it is opened (a pickle that
+    names any other callable is refused, with the file in the message)."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise ValueError(
+            f"{path}: not a readable dad3dheads checkpoint (loaded as tensors and plain "
+            f"data only; anything else is refused so that no file runs code): {exc}"
+        ) from exc
+
+
 def load_checkpoint(path: str | Path, ema: bool | None = None) -> DAD3DLightning:
     """A trained module from a checkpoint (its config and head model come with it).
 
@@ -43,10 +56,7 @@ def load_checkpoint(path: str | Path, ema: bool | None = None) -> DAD3DLightning
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: checkpoint not found")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:
-        raise ValueError(f"{path}: not a readable torch checkpoint ({exc})") from exc
+    ckpt = _load_tensors_only(path)
     if not isinstance(ckpt, dict) or "dad3d" not in ckpt:
         raise ValueError(f"{path}: not a dad3dheads checkpoint (no 'dad3d' entry)")
     meta = ckpt["dad3d"]
@@ -74,8 +84,8 @@ def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
     the head model at load time). The weights are the run's moving average when
     it kept one (``dad3d.weights`` says which).
     """
-    ckpt = torch.load(Path(checkpoint), map_location="cpu", weights_only=False)
-    if "dad3d" not in ckpt:
+    ckpt = _load_tensors_only(Path(checkpoint))
+    if not isinstance(ckpt, dict) or "dad3d" not in ckpt:
         raise ValueError(f"{checkpoint}: not a dad3dheads checkpoint (no 'dad3d' entry)")
     meta = {k: v for k, v in ckpt["dad3d"].items() if k != EMA_KEY}
     meta["weights"] = "ema" if EMA_KEY in ckpt["dad3d"] else meta.get("weights", "trained")
