@@ -40,6 +40,18 @@ def test_load_and_export_refuse_code(evil, tmp_path):
     assert not marker.exists()
 
 
+def test_init_from_refuses_code(evil):
+    """``model.init_from`` reads its file through the same loader, before any network
+    is compared."""
+    from dad3dheads.train.fit import init_weights
+
+    marker, files = evil
+    for f in files:
+        with pytest.raises(ValueError, match=f.name):
+            init_weights(None, f)  # type: ignore[arg-type]
+    assert not marker.exists()
+
+
 def test_cli_entry_points_refuse_code(evil, tmp_path, capsys):
     from PIL import Image
     from skimage import data as skdata
