@@ -11,6 +11,7 @@ import numpy as np
 from .format import (
     SPLITS,
     DatasetFormatError,
+    _stays_inside,
     normalise_attributes,
     resolve_root,
     split_file,
@@ -126,10 +127,27 @@ def check_dataset(
             if item in seen:
                 problems.append(Problem(where, "duplicate item_id"))
             seen.add(item)
-            img_path = dataset_dir / rec["img_path"]
-            size = _image_size(img_path)
-            if isinstance(size, str):
-                problems.append(Problem(str(img_path), size))
+            outside = {
+                key: rec[key]
+                for key in ("img_path", "annotation_path")
+                if rec.get(key) is not None
+                and not (isinstance(rec[key], str) and _stays_inside(rec[key]))
+            }
+            for key, value in outside.items():
+                problems.append(
+                    Problem(
+                        where,
+                        f"{key} {value!r} must be a relative path inside the dataset folder "
+                        "(no absolute path, no '..'); not read",
+                    )
+                )
+            if "img_path" in outside:
+                size: tuple[int, int] | str = "not read"
+            else:
+                img_path = dataset_dir / rec["img_path"]
+                size = _image_size(img_path)
+                if isinstance(size, str):
+                    problems.append(Problem(str(img_path), size))
             bbox = rec["bbox"]
             ok_bbox = (
                 isinstance(bbox, list)
@@ -143,7 +161,7 @@ def check_dataset(
                 problems.append(
                     Problem(where, f"bbox must be [x, y, w, h] with w, h > 0, got {bbox}")
                 )
-            elif not isinstance(size, str):
+            elif not isinstance(size, str) and "img_path" not in outside:
                 W, H = size
                 x, y, w, h = bbox
                 t = BBOX_TOLERANCE_PX
@@ -160,6 +178,8 @@ def check_dataset(
             if ann is None:
                 if split != "test":
                     problems.append(Problem(where, "no annotation_path (only test may lack GT)"))
+                continue
+            if "annotation_path" in outside:
                 continue
             ann_path = dataset_dir / ann
             problems += [

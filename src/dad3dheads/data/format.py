@@ -24,7 +24,7 @@ import json
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any
 
 import numpy as np
@@ -143,6 +143,18 @@ def normalise_attributes(raw: Any, where: str | Path) -> tuple[dict[str, Any], l
     return out, problems
 
 
+def _stays_inside(relative: str) -> bool:
+    """Whether a split file's path names a file inside the dataset folder, read as
+    written: not absolute (POSIX or Windows style), no ``..`` part. Links inside the
+    folder may point elsewhere (``tools/merge_datasets.py`` joins sets by links)."""
+    if not relative or "\x00" in relative:
+        return False
+    posix, windows = PurePosixPath(relative), PureWindowsPath(relative)
+    if posix.is_absolute() or windows.is_absolute() or windows.drive or relative.startswith("\\"):
+        return False
+    return ".." not in posix.parts and ".." not in windows.parts
+
+
 def _parse_record(raw: Any, index: int, path: Path) -> Record:
     if not isinstance(raw, dict):
         raise DatasetFormatError(path, f"record {index} is not an object")
@@ -156,6 +168,16 @@ def _parse_record(raw: Any, index: int, path: Path) -> Record:
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in bbox)
     ):
         raise DatasetFormatError(path, f"record {raw['item_id']!r}: bbox must be [x, y, w, h]")
+    for key in ("img_path", "annotation_path"):
+        value = raw.get(key)
+        if key == "annotation_path" and value is None:
+            continue
+        if not isinstance(value, str) or not _stays_inside(value):
+            raise DatasetFormatError(
+                path,
+                f"record {raw['item_id']!r}: {key} {value!r} must be a relative path inside "
+                "the dataset folder (no absolute path, no '..')",
+            )
     attributes = None
     if raw.get("attributes") is not None:
         attributes, problems = normalise_attributes(raw["attributes"], path)
