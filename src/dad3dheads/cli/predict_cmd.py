@@ -172,14 +172,10 @@ def collect_images(inputs: list[Path]) -> list[Path]:
 
 
 def read_image(path: Path) -> Any:
-    import numpy as np
-    from PIL import Image, UnidentifiedImageError
+    """The photo as displayed (EXIF orientation applied, 16-bit converted by range)."""
+    from ..data.images import load_rgb
 
-    try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"))
-    except (UnidentifiedImageError, OSError, ValueError) as exc:
-        raise ValueError(f"{path}: cannot read as an image ({exc})") from None
+    return load_rgb(path)
 
 
 def _stems(files: list[Path]) -> list[str]:
