@@ -77,6 +77,30 @@ def test_cli_entry_points_refuse_code(evil, tmp_path, capsys):
     assert not marker.exists()
 
 
+def test_predict_dataset_refuses_code(evil, tmp_path, capsys):
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    marker, files = evil
+    root = tmp_path / "d"
+    synthesize(root, {"test": 1}, SynthConfig(seed=3, antialias=1), progress=False)
+    for f in files:
+        rc = main(
+            [
+                "predict-dataset",
+                "--checkpoint",
+                str(f),
+                "--dataset",
+                str(root),
+                "--split",
+                "test",
+                "--out",
+                str(tmp_path / "sub.json"),
+            ]
+        )
+        assert rc == 1 and f.name in capsys.readouterr().err
+    assert not marker.exists() and not (tmp_path / "sub.json").exists()
+
+
 def test_shipped_models_load_as_tensors_only():
     from dad3dheads.inference import MODELS, model_checkpoint
 
