@@ -81,19 +81,17 @@ def _fitted_poses(samples: list[Any]) -> list[dict[str, float]]:
     weight 0.25: a 2D dataset's jaw follows the silhouette, the model's does not)."""
     import torch
 
-    from ..fitting import LandmarkModel, fit_landmarks
+    from ..fitting import fitted_rotations
     from ..headmodel import assets_from_model, load_head_model
 
     data = load_head_model("open")
-    model = LandmarkModel(data, assets_from_model(data), num_shape=40)
     pts = torch.as_tensor(np.stack([s.landmarks for s in samples]))
     w = torch.ones(len(samples), 68, dtype=torch.float64)
     w[:, :17] = 0.25
     for i, s in enumerate(samples):
         if s.visible is not None:
             w[i] *= torch.as_tensor(s.visible, dtype=torch.float64)
-    fit = fit_landmarks(model, pts, w)
-    return [_euler(R.numpy()) for R in fit.rotation]
+    return [_euler(R.numpy()) for R in fitted_rotations(data, assets_from_model(data), pts, w)]
 
 
 def _jitter_boxes(box: tuple[float, ...], k: int, rng: np.random.Generator) -> list[tuple]:

@@ -3,17 +3,21 @@
 from .landmarks import (
     INNER_51,
     JAW_17,
+    POSE_FIT_SHAPE,
     LandmarkFit,
     LandmarkModel,
     fit_landmarks,
+    fitted_rotations,
     landmark_box_size,
 )
 
 __all__ = [
     "INNER_51",
     "JAW_17",
+    "POSE_FIT_SHAPE",
     "LandmarkFit",
     "LandmarkModel",
     "fit_landmarks",
+    "fitted_rotations",
     "landmark_box_size",
 ]

@@ -44,9 +44,11 @@ from ..headmodel.model import HeadModelData
 __all__ = [
     "INNER_51",
     "JAW_17",
+    "POSE_FIT_SHAPE",
     "LandmarkFit",
     "LandmarkModel",
     "fit_landmarks",
+    "fitted_rotations",
     "landmark_box_size",
 ]
 
@@ -404,3 +406,17 @@ def _fit_chunk(
         rms_px=torch.sqrt((w * err**2).sum(1) / wsum),
         nme=(w * err).sum(1) / wsum / landmark_box_size(target, w),
     )
+
+
+#: shape components of the pseudo-pose fit (:func:`fitted_rotations`)
+POSE_FIT_SHAPE = 40
+
+
+def fitted_rotations(
+    data: HeadModelData, assets: HeadAssets, points: Tensor, weights: Tensor | None = None
+) -> Tensor:
+    """Rotations ``(N, 3, 3)`` of the head model fitted to 2D landmarks ``(N, 68, 2)``:
+    the pseudo pose of photos without pose labels, the reference of ``dad3d benchmark
+    landmarks`` and the target of ``data.real_pose_weight`` alike."""
+    model = LandmarkModel(data, assets, num_shape=min(POSE_FIT_SHAPE, data.num_shape))
+    return fit_landmarks(model, points, weights).rotation

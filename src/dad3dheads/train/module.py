@@ -679,10 +679,9 @@ class DAD3DDataModule(L.LightningDataModule):
 
     def _fitted_rotations(self, points: Tensor, weights: Tensor) -> Tensor:
         """Rotations ``(N, 3, 3)`` of the head model fitted to 2D landmarks (pseudo pose)."""
-        from ..fitting import LandmarkModel, fit_landmarks
+        from ..fitting import fitted_rotations
 
-        model = LandmarkModel(self.head, self.assets, num_shape=min(40, self.head.num_shape))
-        return fit_landmarks(model, points, weights).rotation
+        return fitted_rotations(self.head, self.assets, points, weights)
 
     def _real(self, path: str) -> CachedSplit:
         """The cached 2D-only split of a landmark JSON (data.real_train / real_val)."""
