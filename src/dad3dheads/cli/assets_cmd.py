@@ -7,14 +7,7 @@ import json
 import os
 from typing import Any
 
-from ..headmodel import (
-    ASSETS_ENV,
-    FLAME_ENV,
-    HeadAssets,
-    HeadModelFileError,
-    load_flame_pickle,
-)
-from ..headmodel.model import MODEL_ARRAYS
+from ..defaults import ASSETS_ENV, FLAME_ENV
 
 FLAME_HELP = (
     "FLAME is licensed and cannot be shipped: register at https://flame.is.tue.mpg.de, download "
@@ -46,6 +39,9 @@ def register(sub: Any) -> None:
 
 
 def _check_flame(path: str) -> dict[str, Any]:
+    from ..headmodel import HeadModelFileError, load_flame_pickle
+    from ..headmodel.model import MODEL_ARRAYS
+
     try:
         data = load_flame_pickle(path)
     except HeadModelFileError as exc:
@@ -55,6 +51,8 @@ def _check_flame(path: str) -> dict[str, Any]:
 
 
 def _check_assets(path: str) -> dict[str, Any]:
+    from ..headmodel import HeadAssets, HeadModelFileError
+
     try:
         a = HeadAssets.from_directory(path)
     except HeadModelFileError as exc:

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..data import SPLITS
+from ..defaults import SPLITS
 
 
 def register(sub: Any) -> None:
@@ -16,10 +16,16 @@ def register(sub: Any) -> None:
     verbs = p.add_subparsers(dest="verb", metavar="VERB")
     verbs.required = True
     g = verbs.add_parser("make-gt", help="the published GT-file format from a dataset folder")
-    g.add_argument("--dataset", type=Path, required=True)
-    g.add_argument("--split", choices=SPLITS, required=True)
+    g.add_argument(
+        "--dataset", type=Path, required=True, help="ROOT, or its DAD-3DHeadsDataset folder"
+    )
+    g.add_argument("--split", choices=SPLITS, required=True, help="the split to write")
     g.add_argument("--out", type=Path, required=True, help=".json (published form) or .npz")
-    g.add_argument("--with-attributes", action="store_true")
+    g.add_argument(
+        "--with-attributes",
+        action="store_true",
+        help="also store each sample's attributes (for per-attribute tables)",
+    )
     g.set_defaults(func=run_make_gt)
     s = verbs.add_parser(
         "score",
@@ -50,9 +56,14 @@ def register(sub: Any) -> None:
     )
     s.set_defaults(func=run_score)
     c = verbs.add_parser("convert", help="convert a JSON submission or GT file to the compact .npz")
-    c.add_argument("src", type=Path)
-    c.add_argument("dst", type=Path)
-    c.add_argument("--kind", choices=["submission", "gt"], default="submission")
+    c.add_argument("src", type=Path, help="the JSON file to read")
+    c.add_argument("dst", type=Path, help="the .npz file to write")
+    c.add_argument(
+        "--kind",
+        choices=["submission", "gt"],
+        default="submission",
+        help="what SRC holds (default: submission)",
+    )
     c.set_defaults(func=run_convert)
     from . import landmarks_cmd
 

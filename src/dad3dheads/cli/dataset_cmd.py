@@ -7,13 +7,15 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..data import SPLITS, check_dataset, dataset_stats, plot_stats
-from ..headmodel import load_head_model
+from ..defaults import SPLITS
+from ._args import int_at_least, probability
 
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
-        "dataset", help="check a DAD-3DHeads-format dataset, or count its attributes"
+        "dataset",
+        help="DAD-3DHeads-format datasets: check, attribute statistics, contact sheet, "
+        "real-photo landmark import",
     )
     verbs = p.add_subparsers(dest="verb", metavar="VERB")
     verbs.required = True
@@ -22,26 +24,38 @@ def register(sub: Any) -> None:
         help="report every problem, each with its file; exit 1 if any",
         description="ROOT may be the folder holding DAD-3DHeadsDataset or that folder itself.",
     )
-    c.add_argument("root", type=Path)
+    c.add_argument("root", type=Path, help="ROOT, or its DAD-3DHeadsDataset folder")
     c.add_argument("--split", choices=SPLITS, action="append", help="(repeatable; default: all)")
     c.add_argument("--head-model", help="open, flame:PATH or npz:PATH: check vertex counts")
     c.add_argument("--json", action="store_true", help="machine-readable report")
     c.set_defaults(func=run_check)
     s = verbs.add_parser("stats", help="attribute histograms (PNG) and counts (JSON)")
-    s.add_argument("root", type=Path)
-    s.add_argument("--out", type=Path, required=True)
-    s.add_argument("--split", choices=SPLITS, action="append")
+    s.add_argument("root", type=Path, help="ROOT, or its DAD-3DHeadsDataset folder")
+    s.add_argument("--out", type=Path, required=True, help="output folder")
+    s.add_argument("--split", choices=SPLITS, action="append", help="(repeatable; default: all)")
     s.set_defaults(func=run_stats)
     sh = verbs.add_parser(
         "sheet",
         help="contact sheet: images with projected 68 landmarks, head box, pose, attributes",
     )
-    sh.add_argument("root", type=Path)
-    sh.add_argument("--out", type=Path, required=True)
-    sh.add_argument("--split", choices=SPLITS, default="train")
-    sh.add_argument("--count", type=int, default=16)
-    sh.add_argument("--head-model", default="open", help="its 68-landmark embedding is used")
-    sh.add_argument("--assets", help="the authors' index files (for FLAME annotations)")
+    sh.add_argument("root", type=Path, help="ROOT, or its DAD-3DHeadsDataset folder")
+    sh.add_argument("--out", type=Path, required=True, help="PNG file")
+    sh.add_argument("--split", choices=SPLITS, default="train", help="(default: train)")
+    sh.add_argument(
+        "--count",
+        type=int_at_least(1),
+        default=16,
+        help="images on the sheet, the split's first ones (default 16)",
+    )
+    sh.add_argument(
+        "--head-model",
+        default="open",
+        help="open (default), flame:PATH or npz:PATH: its 68-landmark embedding is used",
+    )
+    sh.add_argument(
+        "--assets",
+        help="the authors' index files, for FLAME annotations (instead of --head-model)",
+    )
     sh.set_defaults(func=run_sheet)
     im = verbs.add_parser(
         "import-landmarks",
@@ -52,18 +66,32 @@ def register(sub: Any) -> None:
         "box most, IoU >= 0.3). A face the detector misses gets the box its landmarks give "
         "(box_source: landmarks) and is counted. Images are referenced by absolute path.",
     )
-    im.add_argument("--protocol", choices=["generic", "ibug", "aflw2000-3d"], default="generic")
+    im.add_argument(
+        "--protocol",
+        choices=["generic", "ibug", "aflw2000-3d"],
+        default="generic",
+        help="the files' layout: generic (a JSON file, or a folder of 68-point .pts), ibug "
+        "(300-W's folders of image + .pts), aflw2000-3d (its .mat files); default generic",
+    )
     im.add_argument(
         "--gt", type=Path, required=True, help="a JSON file, or a folder of .pts / .mat"
     )
     im.add_argument("--images", type=Path, help="the images' folder when not beside the files")
     im.add_argument("--out", type=Path, required=True, help="the JSON file to write")
-    im.add_argument("--score-threshold", type=float, default=0.8)
-    im.add_argument("--no-progress", action="store_true")
+    im.add_argument(
+        "--score-threshold",
+        type=probability,
+        default=0.8,
+        help="the detector's confidence threshold, in (0, 1] (default 0.8)",
+    )
+    im.add_argument("--no-progress", action="store_true", help="no progress bar")
     im.set_defaults(func=run_import_landmarks)
 
 
 def run_check(args: argparse.Namespace) -> int:
+    from ..data import check_dataset
+    from ..headmodel import load_head_model
+
     num_vertices = load_head_model(args.head_model).num_vertices if args.head_model else None
     problems, counts = check_dataset(args.root, args.split, num_vertices)
     if args.json:
@@ -77,6 +105,8 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_stats(args: argparse.Namespace) -> int:
+    from ..data import dataset_stats, plot_stats
+
     stats = dataset_stats(args.root, args.split)
     for path in plot_stats(stats, args.out):
         print(f"wrote {path}")
@@ -85,7 +115,7 @@ def run_stats(args: argparse.Namespace) -> int:
 
 def run_sheet(args: argparse.Namespace) -> int:
     from ..data.sheet import dataset_sheet
-    from ..headmodel import HeadAssets, assets_from_model
+    from ..headmodel import HeadAssets, assets_from_model, load_head_model
 
     if args.assets:
         assets = HeadAssets.from_directory(args.assets)
@@ -106,8 +136,6 @@ def run_import_landmarks(args: argparse.Namespace) -> int:
     from ..data.landmarks2d import load_landmark_dataset, sample_to_json
     from ..inference.detector import RetinaFaceDetector, match_face
 
-    if not 0.0 < args.score_threshold <= 1.0:
-        raise ValueError(f"--score-threshold must be in (0, 1], got {args.score_threshold}")
     if args.out.exists() and args.out.resolve() == args.gt.resolve():
         raise ValueError(f"{args.out}: would overwrite the ground truth it reads")
     samples = load_landmark_dataset(args.protocol, args.gt, args.images)

@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ._args import int_at_least
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
@@ -29,9 +31,11 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--checkpoint", help="a dad3d train checkpoint (default: the shipped model)")
-    p.add_argument("--test", type=int, default=100, help="synthetic test images")
+    p.add_argument("--test", type=int_at_least(1), default=100, help="synthetic test images")
     p.add_argument("--seed", type=int, default=2026, help="synthetic data seed")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument(
+        "--workers", type=int_at_least(1), default=2, help="synthesis processes (default 2)"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an earlier demo in --out")
     p.set_defaults(func=run)
 

@@ -8,9 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from ..headmodel import HeadModelLayer, load_head_model, save_mesh
+from ._args import int_at_least
 
 PARAM_KEYS = {
     "shape": None,
@@ -48,13 +46,17 @@ def register(sub: Any) -> None:
     )
     sh.add_argument("--model", default="open", help="open (default) or npz:PATH")
     sh.add_argument("--out", required=True, type=Path, help="PNG file")
-    sh.add_argument("--seed", type=int, default=0)
-    sh.add_argument("--per-row", type=int, default=6)
+    sh.add_argument("--seed", type=int, default=0, help="random identities' seed (default 0)")
+    sh.add_argument(
+        "--per-row", type=int_at_least(1), default=6, help="identities per age group (default 6)"
+    )
     sh.set_defaults(func=run_sheet)
 
 
-def read_params(path: Path, num_shape: int, num_expression: int) -> dict[str, torch.Tensor]:
-    """Read and validate a params.json; errors name the file and the key."""
+def read_params(path: Path, num_shape: int, num_expression: int) -> dict[str, Any]:
+    """Read and validate a params.json (tensors by key); errors name the file and the key."""
+    import torch
+
     try:
         raw = json.loads(path.read_text())
     except OSError as exc:
@@ -86,6 +88,10 @@ def read_params(path: Path, num_shape: int, num_expression: int) -> dict[str, to
 
 
 def run_export(args: argparse.Namespace) -> int:
+    import torch
+
+    from ..headmodel import HeadModelLayer, load_head_model, save_mesh
+
     data = load_head_model(args.model)
     layer = HeadModelLayer(data, dtype=torch.float64)
     params = read_params(args.params, layer.num_shape, layer.num_expression) if args.params else {}
@@ -98,7 +104,9 @@ def run_export(args: argparse.Namespace) -> int:
 
 def run_sheet(args: argparse.Namespace) -> int:
     import numpy as np
+    import torch
 
+    from ..headmodel import HeadModelLayer, load_head_model
     from ..openhead import AGE_GROUPS, GENDERS, sample_identity
     from ..openhead.appearance import SKIN_TONES, vertex_colors
     from ..openhead.sheet import render_sheet
@@ -112,7 +120,7 @@ def run_sheet(args: argparse.Namespace) -> int:
     rows, colors = [], []
     n = args.per_row
 
-    def mesh(**params: torch.Tensor) -> np.ndarray:
+    def mesh(**params: Any) -> np.ndarray:
         with torch.no_grad():
             return layer(**params, batch_size=1).vertices[0].numpy()
 
@@ -128,7 +136,7 @@ def run_sheet(args: argparse.Namespace) -> int:
     shape = torch.as_tensor(adult)
     mid_tone = vertex_colors(data, tone=2)
 
-    def expr(**weights: float) -> torch.Tensor:
+    def expr(**weights: float) -> Any:
         e = torch.zeros(1, layer.num_expression, dtype=torch.float64)
         for key, w in weights.items():
             e[0, names.index(key)] = w

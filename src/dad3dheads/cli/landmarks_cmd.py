@@ -14,9 +14,13 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+from ..defaults import LANDMARK_SOURCES, SHIFT_RANGE
+from ._args import float_in, int_at_least
+
+if TYPE_CHECKING:
+    import numpy as np
 
 _ANGLES = ("yaw", "pitch", "roll")
 
@@ -34,13 +38,32 @@ def register(verbs: Any) -> None:
     )
     lm.add_argument("--gt", type=Path, required=True, help="JSON file, or folder of .pts / .mat")
     lm.add_argument("--images", type=Path, help="the images' folder when not beside the GT")
-    lm.add_argument("--out", type=Path, required=True)
-    lm.add_argument("--protocol", choices=["generic", "ibug", "aflw2000-3d"], default="generic")
+    lm.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output folder: results.json, per_sample.csv, tables.md, plots",
+    )
+    lm.add_argument(
+        "--protocol",
+        choices=["generic", "ibug", "aflw2000-3d"],
+        default="generic",
+        help="the files' layout, as dad3d dataset import-landmarks reads them (default generic)",
+    )
     lm.add_argument("--checkpoint", help="a dad3d checkpoint or a shipped model's name (synthetic)")
     lm.add_argument("--gt-box", action="store_true", help="boxes from the GT landmarks")
-    lm.add_argument("--no-flip", action="store_true")
-    lm.add_argument("--shift", type=float, help="test-time shift, crop px (default: predict's)")
-    lm.add_argument("--landmarks", choices=["fused", "mesh", "head"], default="fused")
+    lm.add_argument("--no-flip", action="store_true", help="no mirror-image averaging")
+    lm.add_argument(
+        "--shift",
+        type=float_in(*SHIFT_RANGE, "a number of crop pixels"),
+        help="test-time shift, crop px (default: predict's)",
+    )
+    lm.add_argument(
+        "--landmarks",
+        choices=LANDMARK_SOURCES,
+        default="fused",
+        help="the 68 landmarks from the mesh, the landmark head, or their mean (default)",
+    )
     lm.add_argument(
         "--pose-frame",
         choices=["camera", "view"],
@@ -49,14 +72,16 @@ def register(verbs: Any) -> None:
     )
     lm.add_argument(
         "--stability",
-        type=int,
+        type=int_at_least(0),
         default=0,
         metavar="K",
         help="also run each face mirrored and with K jittered boxes: pose consistency",
     )
-    lm.add_argument("--limit", type=int, help="only the first N faces")
-    lm.add_argument("--batch-size", type=int, default=16, help="images per network call")
-    lm.add_argument("--no-progress", action="store_true")
+    lm.add_argument("--limit", type=int_at_least(1), help="only the first N faces")
+    lm.add_argument(
+        "--batch-size", type=int_at_least(1), default=16, help="images per network call"
+    )
+    lm.add_argument("--no-progress", action="store_true", help="no progress bar")
     lm.set_defaults(func=run_landmarks)
 
 
@@ -72,6 +97,8 @@ def _euler(R: np.ndarray) -> dict[str, float]:
 
 
 def _mirror_rotation(R: np.ndarray) -> np.ndarray:
+    import numpy as np
+
     M = np.diag([-1.0, 1.0, 1.0])
     return M @ R @ M
 
@@ -79,6 +106,7 @@ def _mirror_rotation(R: np.ndarray) -> np.ndarray:
 def _fitted_poses(samples: list[Any]) -> list[dict[str, float]]:
     """The pose of the open head model fitted to each face's GT landmarks (jaw line at
     weight 0.25: a 2D dataset's jaw follows the silhouette, the model's does not)."""
+    import numpy as np
     import torch
 
     from ..fitting import fitted_rotations
@@ -107,6 +135,7 @@ def _jitter_boxes(box: tuple[float, ...], k: int, rng: np.random.Generator) -> l
 
 
 def run_landmarks(args: argparse.Namespace) -> int:
+    import numpy as np
     from PIL import Image
     from tqdm import tqdm
 
@@ -116,8 +145,6 @@ def run_landmarks(args: argparse.Namespace) -> int:
     from ..inference import Predictor
     from ..inference.detector import Detection, match_face
 
-    if args.stability < 0 or (args.limit is not None and args.limit < 1) or args.batch_size < 1:
-        raise ValueError("--stability must be >= 0, --limit and --batch-size >= 1")
     samples = load_landmark_dataset(args.protocol, args.gt, args.images)
     if args.limit:
         samples = samples[: args.limit]
@@ -208,6 +235,8 @@ def _stability(
 ) -> list[dict[str, float]]:
     """Per found face: the pose of its mirror image (mirrored back) against its own, and
     the spread of its pose over itself and ``k`` jittered face boxes."""
+    import numpy as np
+
     jobs = [(i, h) for i, h in enumerate(heads) if h is not None]
     if not jobs:
         return []
@@ -234,6 +263,8 @@ def _stability(
 
 
 def _stability_summary(rows: list[dict[str, float]], k: int) -> dict[str, float]:
+    import numpy as np
+
     out = {"faces": float(len(rows)), "jittered boxes per face": float(k)}
     for key in rows[0]:
         out[f"mean {key}"] = float(np.mean([r[key] for r in rows]))

@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import math
+import os
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from ..data import SPLITS
+from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, SPLITS, ZOOM_RANGE
+from ..errors import InputError
+from ._args import float_in, int_at_least, probability
 
 log = logging.getLogger(__name__)
 
@@ -17,21 +23,17 @@ _CKPT_HELP = (
     "a dad3d train checkpoint, or a shipped model by name: synthetic (trained on synthetic "
     "data only, free of 300-W's research-only terms); default: the shipped default model"
 )
+#: the focal lengths ``--focal`` accepts, pixels: from a fisheye on a thumbnail to a
+#: long lens on a gigapixel scan
+FOCAL_RANGE = (10.0, 1e6)
 _FOCAL_HELP = (
     "the camera's focal length in pixels, when known: used to turn the head's rotation "
     "relative to its viewing ray into the camera frame (default: the model's estimate; "
-    "the principal point is the image centre)"
+    f"the principal point is the image centre; {FOCAL_RANGE[0]:g} to {FOCAL_RANGE[1]:g})"
 )
 
-
-def _focal(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of pixels, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
-    return value
+_focal = float_in(*FOCAL_RANGE, "a number of pixels")
+_shift = float_in(*SHIFT_RANGE, "a number of crop pixels")
 
 
 def _zooms(text: str) -> tuple[float, ...]:
@@ -41,39 +43,15 @@ def _zooms(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated zoom factors such as 0.9,1,1.1, got {text!r}"
         ) from None
-    from ..train.module import ZOOM_RANGE, check_zooms
-
-    try:
-        return check_zooms(values)
-    except ValueError:
-        lo, hi = ZOOM_RANGE
-        raise argparse.ArgumentTypeError(
-            f"zoom factors must lie in [{lo:g}, {hi:g}], got {text!r}"
-        ) from None
-
-
-def _shift(text: str) -> float:
-    from ..train.module import SHIFT_RANGE, diagonal_shifts
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a number of crop pixels, got {text!r}"
-        ) from None
-    try:
-        diagonal_shifts(value)
-    except ValueError:
-        lo, hi = SHIFT_RANGE
-        raise argparse.ArgumentTypeError(f"must lie in [{lo:g}, {hi:g}], got {text!r}") from None
-    return value
+    lo, hi = ZOOM_RANGE
+    if not all(lo <= z <= hi for z in values):
+        raise argparse.ArgumentTypeError(f"zoom factors must lie in [{lo:g}, {hi:g}], got {text!r}")
+    return values
 
 
 def _add_camera_and_flip(parser: Any) -> None:
     """``--focal``, ``--flip`` / ``--no-flip``, ``--zoom`` and ``--shift``, shared by
     predict and predict-dataset."""
-    from ..train.module import DEFAULT_SHIFT
-
     parser.add_argument("--focal", type=_focal, metavar="PX", help=_FOCAL_HELP)
     parser.add_argument(
         "--flip",
@@ -105,8 +83,13 @@ def register(sub: Any) -> None:
         "predict",
         help="heads in images: landmarks, mesh, pose (JSON + OBJ + overlay PNG per image)",
         description="Detect faces (RetinaFace), crop each head, run DAD-3DNet and write "
-        "DIR/<stem>.json, DIR/<stem>_<k>.obj and DIR/<stem>_overlay.png. A picture "
-        "without a face gets an empty 'heads' list.",
+        "DIR/NAME.json, DIR/NAME_<k>.obj (one mesh per head) and DIR/NAME_overlay.png per "
+        "image. NAME is the image's stem (photo.jpg: photo) unless two inputs share a stem; "
+        "then it is the file name (photo.jpg, photo.png), or, for files of the same name in "
+        "different folders, the path under their common folder with / as __. Nothing is "
+        "written over another input's result. A picture without a face gets an empty "
+        "'heads' list; an image that cannot be read is reported and the others go on "
+        "(exit status 1).",
     )
     p.add_argument("inputs", nargs="+", type=Path, help="image files and/or folders")
     p.add_argument("--out", type=Path, required=True, help="output folder")
@@ -114,6 +97,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--bbox",
         action="append",
+        type=_parse_box,
         metavar="X,Y,W,H",
         help="face box(es) in pixels: skip detection (repeat for several faces)",
     )
@@ -124,24 +108,44 @@ def register(sub: Any) -> None:
         help="--bbox is a face box (as a detector gives; default) or a dataset-style head box",
     )
     _add_camera_and_flip(p)
-    p.add_argument("--batch-size", type=int, default=8, help="images per batch")
-    p.add_argument("--score-threshold", type=float, default=0.8, help="detector confidence")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--batch-size", type=int_at_least(1), default=8, help="images per batch (default 8)"
+    )
+    p.add_argument(
+        "--score-threshold",
+        type=probability,
+        default=0.8,
+        help="the detector's confidence threshold, in (0, 1] (default 0.8)",
+    )
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_predict)
 
-    q = sub.add_parser("predict-dataset", help="predict a dataset split: a benchmark submission")
+    q = sub.add_parser(
+        "predict-dataset",
+        help="predict a dataset split: a benchmark submission",
+        description="Run DAD-3DNet on every sample of a split, cropped by the dataset's head "
+        "box as the benchmark's reference does, and write the submission the benchmark "
+        "scores (dad3d benchmark score). An image that cannot be read stops it, naming the "
+        "file: a submission is never written with samples left out.",
+    )
     q.add_argument("--checkpoint", help=_CKPT_HELP)
-    q.add_argument("--dataset", type=Path, required=True)
-    q.add_argument("--split", choices=SPLITS, default="test")
+    q.add_argument(
+        "--dataset", type=Path, required=True, help="ROOT, or its DAD-3DHeadsDataset folder"
+    )
+    q.add_argument("--split", choices=SPLITS, default="test", help="(default: test)")
     q.add_argument("--out", type=Path, required=True, help="sub.json or sub.npz")
     _add_camera_and_flip(q)
     q.add_argument(
         "--landmarks",
-        choices=("fused", "mesh", "head"),
+        choices=LANDMARK_SOURCES,
         default="fused",
         help="68_landmarks_2d from the mesh, the landmark head, or their mean (default)",
     )
-    q.add_argument("--batch-size", type=int, default=32)
+    q.add_argument(
+        "--batch-size", type=int_at_least(1), default=32, help="crops per batch (default 32)"
+    )
+    q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=run_predict_dataset)
 
 
@@ -149,26 +153,38 @@ def _parse_box(text: str) -> tuple[float, float, float, float]:
     try:
         x, y, w, h = (float(v) for v in text.split(","))
     except ValueError:
-        raise ValueError(f"--bbox {text!r}: expected X,Y,W,H (four numbers)") from None
+        raise argparse.ArgumentTypeError(
+            f"expected X,Y,W,H (four numbers, pixels), got {text!r}"
+        ) from None
+    if not all(math.isfinite(v) for v in (x, y, w, h)):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
     if w <= 0 or h <= 0:
-        raise ValueError(f"--bbox {text!r}: width and height must be positive")
+        raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
     return (x, y, w, h)
 
 
 def collect_images(inputs: list[Path]) -> list[Path]:
-    """Files as given, folders expanded to their images (sorted); missing paths are errors."""
+    """Files as given, folders expanded to their images (sorted); missing paths are errors.
+    A file named twice (directly or through its folder) is predicted once."""
     files: list[Path] = []
     for p in inputs:
         if p.is_dir():
             found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
             if not found:
-                raise ValueError(f"{p}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
+                raise InputError(f"{p}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
             files.extend(found)
         elif p.exists():
             files.append(p)
         else:
-            raise ValueError(f"{p}: no such file or folder")
-    return files
+            raise InputError(f"{p}: no such file or folder")
+    seen: set[Path] = set()
+    unique = []
+    for f in files:
+        key = f.resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(f)
+    return unique
 
 
 def read_image(path: Path) -> Any:
@@ -178,15 +194,48 @@ def read_image(path: Path) -> Any:
     return load_rgb(path)
 
 
-def _stems(files: list[Path]) -> list[str]:
-    """Output stems, made unique when two inputs share a name."""
-    seen: dict[str, int] = {}
-    out = []
-    for f in files:
-        n = seen.get(f.stem, 0)
-        seen[f.stem] = n + 1
-        out.append(f.stem if n == 0 else f"{f.stem}-{n}")
-    return out
+def output_names(files: list[Path]) -> list[str]:
+    """Each input's output name, unique within the run: its stem when no other input has
+    that stem, else its file name with the extension, else (same file name in several
+    folders) its path under the inputs' common folder with ``/`` as ``__``."""
+    stems = Counter(f.stem for f in files)
+    names = [f.stem if stems[f.stem] == 1 else f.name for f in files]
+    counts = Counter(names)
+    if len(counts) == len(names):
+        return names
+    resolved = [f.resolve() for f in files]
+    root = Path(os.path.commonpath([r.parent for r in resolved]))
+    for i, name in enumerate(names):
+        if counts[name] > 1:
+            names[i] = "__".join(resolved[i].relative_to(root).parts)
+    return names
+
+
+def check_output_folder(out: Path) -> None:
+    """``out`` must be a folder, or a path where one can be made: checked before any work."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot make the folder ({exc.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise InputError(f"--out {out}: folder is not writable")
+
+
+def check_output_file(out: Path, suffixes: tuple[str, ...]) -> None:
+    """``out`` must be a file path with one of ``suffixes`` in a folder that exists or can be
+    made: checked before any work."""
+    if out.suffix.lower() not in suffixes:
+        raise InputError(f"--out {out}: expected a {' or '.join(suffixes)} file")
+    if out.is_dir():
+        raise InputError(f"--out {out}: is a folder; expected a {' or '.join(suffixes)} file")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot make its folder ({exc.strerror})") from None
+    if not os.access(out.parent, os.W_OK):
+        raise InputError(f"--out {out}: folder {out.parent} is not writable")
 
 
 def run_predict(args: argparse.Namespace) -> int:
@@ -195,8 +244,10 @@ def run_predict(args: argparse.Namespace) -> int:
     from ..inference import Predictor, RetinaFaceDetector
     from ..inference.outputs import write_prediction
 
-    boxes = [_parse_box(b) for b in args.bbox] if args.bbox else None
     files = collect_images(args.inputs)
+    check_output_folder(args.out)
+    names = output_names(files)
+    boxes = args.bbox
     detector = None if boxes else RetinaFaceDetector(score_threshold=args.score_threshold)
     predictor = Predictor.load(
         args.checkpoint,
@@ -206,9 +257,14 @@ def run_predict(args: argparse.Namespace) -> int:
         zooms=args.zoom,
         shift=args.shift,
     )
-    stems = _stems(files)
-    failed = 0
+    written: list[dict[str, Any]] = []
+    failed: list[dict[str, str]] = []
     bar = tqdm(total=len(files), unit="img", disable=args.no_progress, desc="predict")
+
+    def say(text: str) -> None:
+        # above the progress bar, on stderr, never cut into it
+        tqdm.write(text, file=sys.stderr)
+
     for start in range(0, len(files), args.batch_size):
         chunk = list(range(start, min(start + args.batch_size, len(files))))
         images, ok = [], []
@@ -217,8 +273,8 @@ def run_predict(args: argparse.Namespace) -> int:
                 images.append(read_image(files[i]))
                 ok.append(i)
             except ValueError as exc:
-                print(f"dad3d predict: error: {exc}", file=sys.stderr)
-                failed += 1
+                say(f"dad3d predict: error: {exc}")
+                failed.append({"input": str(files[i]), "error": str(exc)})
         results = predictor.predict_many(
             images,
             [boxes] * len(images) if boxes else None,
@@ -226,15 +282,24 @@ def run_predict(args: argparse.Namespace) -> int:
             box_kind=args.box_type,
         )
         for i, image, res in zip(ok, images, results, strict=True):
-            write_prediction(res, image, args.out, stems[i], predictor.faces)
+            paths = write_prediction(res, image, args.out, names[i], predictor.faces)
+            written.append(
+                {"input": str(files[i]), "heads": len(res.heads), "files": [str(p) for p in paths]}
+            )
             if not res.heads:
-                print(f"{files[i]}: no face found (empty 'heads' written)", file=sys.stderr)
+                say(f"{files[i]}: no face found (empty 'heads' written)")
         bar.update(len(chunk))
     bar.close()
-    print(
-        f"wrote {len(files) - failed} predictions to {args.out}"
-        + (f"; {failed} failed" if failed else "")
-    )
+    if args.json:
+        print(json.dumps({"out": str(args.out), "written": written, "failed": failed}, indent=2))
+    else:
+        renamed = [(f, n) for f, n in zip(files, names, strict=True) if n != f.stem]
+        for f, n in renamed:
+            print(f"{f} -> {args.out / n}.json (its stem is shared by another input)")
+        print(
+            f"wrote {len(written)} predictions to {args.out}"
+            + (f"; {len(failed)} failed" if failed else "")
+        )
     return 1 if failed else 0
 
 
@@ -242,6 +307,7 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
     from ..inference.default_model import resolve_checkpoint
     from ..train.predict import load_checkpoint, predict_dataset, write_submission
 
+    check_output_file(args.out, (".json", ".npz"))
     module = load_checkpoint(resolve_checkpoint(args.checkpoint))
     sub = predict_dataset(
         module,

@@ -14,9 +14,13 @@ def register(sub: Any) -> None:
         description="Example: dad3d train --config configs/mobile.yaml trainer.max_epochs=5",
     )
     p.add_argument("--config", type=Path, help="YAML experiment config (defaults otherwise)")
-    p.add_argument("overrides", nargs="*", help="section.key=value")
-    p.add_argument("--resume", help="checkpoint to resume from")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "overrides",
+        nargs="*",
+        help="section.key=value settings over the config's (anywhere on the line)",
+    )
+    p.add_argument("--resume", help="a checkpoint of this run (last.ckpt) to continue from")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from ..defaults import DATASET_DIR, SPLITS
+
 __all__ = [
     "ATTRIBUTES",
     "DATASET_DIR",
@@ -46,8 +48,6 @@ __all__ = [
     "split_file",
 ]
 
-DATASET_DIR = "DAD-3DHeadsDataset"
-SPLITS = ("train", "val", "test")
 ATTRIBUTES: dict[str, tuple[Any, ...]] = {
     "quality": ("hq", "lq"),
     "gender": ("female", "male", "undefined"),

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..defaults import ASSETS_ENV
 from .errors import HeadModelFileError
 from .model import HeadModelData
 from .safe_pickle import load_npy_pickle, safe_load_pickle
@@ -42,8 +43,6 @@ __all__ = [
     "assets_to_extras",
 ]
 
-#: Environment variable holding the authors' index-file directory.
-ASSETS_ENV = "DAD3D_ASSETS"
 #: The 7 alignment keypoints as indices into the 68 landmarks: outer/inner eye
 #: corners, nose base, mouth corners.
 ALIGNMENT_KEYPOINTS_68 = (36, 39, 42, 45, 33, 48, 54)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
+from ..defaults import FLAME_ENV
 from .errors import HeadModelFileError
 from .safe_pickle import safe_load_pickle
 
@@ -43,8 +44,6 @@ __all__ = [
     "save_npz",
 ]
 
-#: Environment variable holding the path of a user's FLAME pickle.
-FLAME_ENV = "DAD3D_FLAME"
 FLAME_JOINT_NAMES = ("global", "neck", "jaw", "left_eye", "right_eye")
 #: FLAME's ``shapedirs`` holds 300 identity components, then the expression ones.
 FLAME_SHAPE_COMPONENTS = 300

@@ -23,6 +23,7 @@ from torch import Tensor
 from ..benchmark.metrics import zn_accuracy
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
+from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, ZOOM_RANGE
 from ..geometry.crop import CropTransform
 from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
 from ..geometry.rotations import (
@@ -63,18 +64,6 @@ from .config import ExperimentConfig
 
 log = logging.getLogger(__name__)
 
-#: where :meth:`DAD3DLightning.infer` takes the 68 landmarks from
-LANDMARK_SOURCES = ("fused", "mesh", "head")
-#: the test-time zoom factors :meth:`DAD3DLightning.infer` accepts
-ZOOM_RANGE = (0.5, 2.0)
-#: the test-time shifts (crop pixels) :meth:`DAD3DLightning.infer` accepts
-SHIFT_RANGE = (0.0, 16.0)
-#: the test-time shift (crop pixels) of ``dad3d predict`` / ``predict-dataset`` and
-#: :class:`~dad3dheads.inference.Predictor`: 0, one view (with the flip). On the 554
-#: real validation faces the default model's inner-51 NME is 3.29 % in one pass,
-#: 3.20 % with the flip and 3.12 % with flip and 2 px shifts, at 71 / 107 / 385 ms
-#: per one-face photo (docs/results.md): the shifts cost 3.6x the time for 2.5 %
-DEFAULT_SHIFT = 0.0
 
 
 def diagonal_shifts(shift: float) -> tuple[tuple[float, float], ...]:

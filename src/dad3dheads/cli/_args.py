@@ -1,0 +1,78 @@
+"""Argument types for the command line: each checks its range and says what it expected.
+
+Standard library only (``dad3d --help`` imports no numpy or torch). argparse prints a
+type's :class:`argparse.ArgumentTypeError` as ``dad3d VERB: error: argument --flag: ...``
+and exits with status 2, before any work starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+from collections.abc import Callable, Sequence
+
+#: a comma-separated list of numbers, any of them negative (``-500,-500,100,100``)
+_NUMBER_LIST = re.compile(r"^-[\d.]+(e[-+]?\d+)?(,[-+]?[\d.]+(e[-+]?\d+)?)+$", re.IGNORECASE)
+
+
+def int_at_least(low: int, what: str = "a whole number") -> Callable[[str], int]:
+    """An ``int`` type that refuses values below ``low``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be at least {low}, got {text!r}")
+        return value
+
+    parse.__name__ = "int"
+    return parse
+
+
+def float_in(
+    low: float,
+    high: float,
+    what: str = "a number",
+    *,
+    low_open: bool = False,
+) -> Callable[[str], float]:
+    """A finite ``float`` type within ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        above = value > low if low_open else value >= low
+        if not (math.isfinite(value) and above and value <= high):
+            bracket = "(" if low_open else "["
+            raise argparse.ArgumentTypeError(
+                f"must lie in {bracket}{low:g}, {high:g}], got {text!r}"
+            )
+        return value
+
+    parse.__name__ = "float"
+    return parse
+
+
+#: a detector confidence
+probability = float_in(0.0, 1.0, "a confidence in (0, 1]", low_open=True)
+
+
+def join_number_lists(argv: Sequence[str], options: Sequence[str]) -> list[str]:
+    """``--bbox -500,-500,100,100`` as ``--bbox=-500,...``: argparse takes a value that
+    starts with ``-`` and is not a plain negative number for an unknown option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token in options and i + 1 < len(argv) and _NUMBER_LIST.match(argv[i + 1]):
+            out.append(f"{token}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(token)
+        i += 1
+    return out

@@ -1,0 +1,31 @@
+"""Names and defaults shared by the library and the command line.
+
+Standard library only, so that ``dad3d --help`` and every subcommand's ``--help``
+build their parsers without importing numpy, torch or Lightning. The modules
+that own these values (``data.format``, ``headmodel``, ``train.module``) import
+them from here, so there is one home for each.
+"""
+
+from __future__ import annotations
+
+#: the dataset's folder inside a ROOT, as the published release names it
+DATASET_DIR = "DAD-3DHeadsDataset"
+#: the published splits
+SPLITS = ("train", "val", "test")
+#: environment variable holding the path of a user's FLAME pickle
+FLAME_ENV = "DAD3D_FLAME"
+#: environment variable holding the authors' index-file directory
+ASSETS_ENV = "DAD3D_ASSETS"
+#: where the network's 68 landmarks come from at inference: the mean of the mesh's and
+#: the landmark head's, the mesh's, or the landmark head's
+LANDMARK_SOURCES = ("fused", "mesh", "head")
+#: the test-time zoom factors inference accepts
+ZOOM_RANGE = (0.5, 2.0)
+#: the test-time shifts (crop pixels) inference accepts
+SHIFT_RANGE = (0.0, 16.0)
+#: the test-time shift (crop pixels) of ``dad3d predict`` / ``predict-dataset`` and
+#: :class:`~dad3dheads.inference.Predictor`: 0, one view (with the flip). On the 554
+#: real validation faces the default model's inner-51 NME is 3.29 % in one pass,
+#: 3.20 % with the flip and 3.12 % with flip and 2 px shifts, at 71 / 107 / 385 ms
+#: per one-face photo (docs/results.md): the shifts cost 3.6x the time for 2.5 %
+DEFAULT_SHIFT = 0.0
