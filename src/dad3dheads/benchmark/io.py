@@ -11,12 +11,18 @@
   rotation_matrix``. They load in seconds instead of a minute.
 
 Every malformed entry is reported with its id and field; nothing is skipped
-silently.
+silently. An id appears once in a file: a repeated one (in the GT, or a
+submission key that a JSON object repeats, which parsers would keep the last
+of silently) is an error naming the file and the ids. Numbers must be finite
+and within ``MAX_COORDINATE``.
 """
 
 from __future__ import annotations
 
 import json
+import re
+from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +30,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "MAX_COORDINATE",
     "PRED_FIELDS",
     "GroundTruth",
     "Prediction",
@@ -42,6 +49,16 @@ PRED_FIELDS = {
     "7_landmarks_3d": (7, 3),
     "rotation_matrix": (3, 3),
 }
+
+#: the largest magnitude a coordinate may have: far beyond any pixel or length
+#: unit (a head in nanometres is ~2e8), and small enough that squared distances
+#: stay finite even in float32 (whose squares overflow above ~1.8e19)
+MAX_COORDINATE = 1e12
+#: the 7 keypoints must spread at least this much relative to their magnitude:
+#: Chamfer aligns the vertices by them, and coincident points fix no scale
+_MIN_KEYPOINT_SPREAD = 1e-9
+#: a JSON object key, for counting the keys a JSON text writes (duplicate check)
+_JSON_KEY = re.compile(rb'"(?:[^"\\]|\\.)*"\s*:')
 
 
 class SubmissionError(ValueError):
@@ -81,11 +98,14 @@ class Prediction:
     rotation: np.ndarray  # (3, 3)
 
 
-def _parse_json(path: Path) -> Any:
+def _read(path: Path) -> bytes:
     try:
-        data = path.read_bytes()
+        return path.read_bytes()
     except OSError as exc:
         raise SubmissionError(f"{path}: cannot read ({exc.strerror})") from exc
+
+
+def _loads(data: bytes, path: Path) -> Any:
     try:
         import orjson
 
@@ -94,6 +114,69 @@ def _parse_json(path: Path) -> Any:
         return json.loads(data)
     except ValueError as exc:
         raise SubmissionError(f"{path}: invalid or truncated JSON ({exc})") from exc
+
+
+def _parse_json(path: Path) -> Any:
+    return _loads(_read(path), path)
+
+
+def _key_count(obj: Any) -> int:
+    """Keys of ``obj`` and of the objects nested in it through objects (lists not walked)."""
+    n, stack = 0, [obj]
+    while stack:
+        o = stack.pop()
+        if isinstance(o, dict):
+            n += len(o)
+            stack.extend(v for v in o.values() if isinstance(v, dict))
+    return n
+
+
+def _refuse_repeated_keys(data: bytes, parsed: dict[str, Any], path: Path) -> None:
+    """A :class:`SubmissionError` if the JSON text repeats an id (or a field of an entry).
+
+    JSON parsers keep the last of repeated keys silently. Counting the keys the
+    text writes costs ~1 % of the parse; only when that count differs from the
+    parsed one is the text parsed again, keeping every key, to name the repeats.
+    """
+    if sum(1 for _ in _JSON_KEY.finditer(data)) == _key_count(parsed):
+        return
+    repeats: dict[int, list[str]] = {}  # id() of a parsed object -> its repeated keys
+    top: list[tuple[str, Any]] = []
+
+    def hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        nonlocal top
+        top = pairs  # the outermost object closes last
+        obj = dict(pairs)
+        if len(obj) < len(pairs):
+            repeats[id(obj)] = _repeated(k for k, _ in pairs)
+        return obj
+
+    outer = json.loads(data, object_pairs_hook=hook)
+    ids = repeats.get(id(outer), [])
+    if ids:
+        more = f" and {len(ids) - 5} more" if len(ids) > 5 else ""
+        raise SubmissionError(
+            f"{path}: duplicate id(s) {', '.join(ids[:5])}{more}: each id must appear once"
+        )
+    for key, value in top:
+        if id(value) in repeats:
+            raise SubmissionError(
+                f"{path} [{key}]: repeats the field(s) {', '.join(repeats[id(value)])}: "
+                "each must appear once"
+            )
+
+
+def _repeated(ids: Iterable[str]) -> list[str]:
+    return [i for i, c in Counter(ids).items() if c > 1]
+
+
+def _refuse_duplicate_ids(ids: list[str], path: Path) -> None:
+    dup = _repeated(ids)
+    if dup:
+        more = f" and {len(dup) - 5} more" if len(dup) > 5 else ""
+        raise SubmissionError(
+            f"{path}: duplicate id(s) {', '.join(dup[:5])}{more}: each id must appear once"
+        )
 
 
 def _array(value: Any, shape: tuple[int | None, ...], where: str) -> np.ndarray:
@@ -106,9 +189,17 @@ def _array(value: Any, shape: tuple[int | None, ...], where: str) -> np.ndarray:
     ):
         want = "x".join("N" if w is None else str(w) for w in shape)
         raise SubmissionError(f"{where}: expected shape {want}, got {arr.shape}")
+    _check_values(arr, where)
+    return arr
+
+
+def _check_values(arr: np.ndarray, where: str) -> None:
     if not np.isfinite(arr).all():
         raise SubmissionError(f"{where}: contains NaN or inf")
-    return arr
+    if arr.size and (peak := float(np.abs(arr).max())) > MAX_COORDINATE:
+        raise SubmissionError(
+            f"{where}: a value of magnitude {peak:.3g}, expected at most {MAX_COORDINATE:.0e}"
+        )
 
 
 def validate_prediction(entry: Any, item_id: str, source: str = "submission") -> Prediction:
@@ -128,6 +219,13 @@ def validate_prediction(entry: Any, item_id: str, source: str = "submission") ->
             f"{source} [{item_id}] rotation_matrix: not a rotation "
             f"(|R R^T - I| = {err:.2g}, det = {det:.3f})"
         )
+    kp = arrays["7_landmarks_3d"]
+    spread = float(np.sqrt(((kp - kp.mean(0)) ** 2).sum(1).mean()))
+    if not spread > _MIN_KEYPOINT_SPREAD * max(1.0, float(np.abs(kp).max())):
+        raise SubmissionError(
+            f"{source} [{item_id}] 7_landmarks_3d: the 7 keypoints coincide (spread "
+            f"{spread:.3g}); expected distinct points, Chamfer aligns the vertices by them"
+        )
     return Prediction(
         arrays["68_landmarks_2d"], arrays["N_landmarks_3d"], arrays["7_landmarks_3d"], R
     )
@@ -145,13 +243,26 @@ def load_submission(path: str | Path) -> dict[str, Any]:
             missing = [k for k in ("id", *PRED_FIELDS) if k not in z.files]
             if missing:
                 raise SubmissionError(f"{path}: missing arrays {missing}")
-            ids = [str(i) for i in z["id"]]
+            ids = [str(i) for i in np.atleast_1d(z["id"])]
             arrays = {k: z[k] for k in PRED_FIELDS}
+        _refuse_duplicate_ids(ids, path)
+        _refuse_ragged(arrays, len(ids), path)
         return {i: {k: arrays[k][n] for k in PRED_FIELDS} for n, i in enumerate(ids)}
-    raw = _parse_json(path)
+    data = _read(path)
+    raw = _loads(data, path)
     if not isinstance(raw, dict):
         raise SubmissionError(f"{path}: expected a JSON object {{item_id: prediction}}")
+    _refuse_repeated_keys(data, raw, path)
     return raw
+
+
+def _refuse_ragged(arrays: dict[str, np.ndarray], n: int, path: Path) -> None:
+    for key, arr in arrays.items():
+        if arr.ndim == 0 or len(arr) != n:
+            raise SubmissionError(
+                f"{path}: array {key!r} holds {len(arr) if arr.ndim else 0} entries, "
+                f"expected one per id ({n})"
+            )
 
 
 def save_submission_npz(submission: dict[str, Any], path: str | Path) -> None:
@@ -173,6 +284,25 @@ def save_submission_npz(submission: dict[str, Any], path: str | Path) -> None:
     )
 
 
+def _check_gt(g: GroundTruth, where: str) -> GroundTruth:
+    """``g`` if its numbers can be scored against, else a :class:`SubmissionError`."""
+    for name, arr in (
+        ("bbox", g.bbox),
+        ("vertices", g.vertices),
+        ("model_view_matrix", g.model_view),
+        ("projection_matrix", g.projection),
+    ):
+        _check_values(arr, f"{where} {name}")
+    if not (g.bbox[2] > 0 and g.bbox[3] > 0):
+        raise SubmissionError(
+            f"{where} bbox: expected [x, y, w, h] with w, h > 0 (NME divides by sqrt(w h)), "
+            f"got {np.asarray(g.bbox).tolist()}"
+        )
+    if not (np.isfinite(g.image_height) and g.image_height > 0):
+        raise SubmissionError(f"{where} image_height: expected > 0, got {g.image_height}")
+    return g
+
+
 def _gt_entry(raw: Any, k: int, path: Path) -> GroundTruth:
     if not isinstance(raw, dict):
         raise SubmissionError(f"{path} [entry {k}]: not an object")
@@ -180,43 +310,84 @@ def _gt_entry(raw: Any, k: int, path: Path) -> GroundTruth:
         if key not in raw:
             raise SubmissionError(f"{path} [{raw.get('id', k)}] {key}: missing")
     where = f"{path} [{raw['id']}]"
-    return GroundTruth(
-        id=str(raw["id"]),
-        bbox=_array(raw["bbox"], (4,), f"{where} bbox"),
-        vertices=_array(raw["vertices"], (None, 3), f"{where} vertices"),
-        model_view=_array(raw["model_view_matrix"], (4, 4), f"{where} model_view_matrix"),
-        projection=_array(raw["projection_matrix"], (4, 4), f"{where} projection_matrix"),
-        image_height=float(raw["image_height"]),
-        attributes=raw.get("attributes"),
+    try:
+        height = float(raw["image_height"])
+    except (TypeError, ValueError):
+        raise SubmissionError(f"{where} image_height: not a number") from None
+    return _check_gt(
+        GroundTruth(
+            id=str(raw["id"]),
+            bbox=_array(raw["bbox"], (4,), f"{where} bbox"),
+            vertices=_array(raw["vertices"], (None, 3), f"{where} vertices"),
+            model_view=_array(raw["model_view_matrix"], (4, 4), f"{where} model_view_matrix"),
+            projection=_array(raw["projection_matrix"], (4, 4), f"{where} projection_matrix"),
+            image_height=height,
+            attributes=raw.get("attributes"),
+        ),
+        where,
     )
 
 
 def ground_truth_from_entries(
     entries: list[Any], source: str | Path = "ground truth"
 ) -> list[GroundTruth]:
-    """Validated :class:`GroundTruth` from published GT-file entries."""
-    return [_gt_entry(r, k, Path(source)) for k, r in enumerate(entries)]
+    """Validated :class:`GroundTruth` from published GT-file entries (each id once)."""
+    gt = [_gt_entry(r, k, Path(source)) for k, r in enumerate(entries)]
+    _refuse_duplicate_ids([g.id for g in gt], Path(source))
+    return gt
+
+
+#: the arrays of a GT ``.npz`` and the shape of one entry's
+_GT_NPZ = {
+    "id": (),
+    "bbox": (4,),
+    "vertices": (None, 3),
+    "model_view_matrix": (4, 4),
+    "projection_matrix": (4, 4),
+    "image_height": (),
+}
 
 
 def load_ground_truth(path: str | Path) -> list[GroundTruth]:
-    """GT entries from the published JSON or the ``.npz`` form."""
+    """GT entries from the published JSON or the ``.npz`` form (validated, each id once)."""
     path = Path(path)
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
+        try:
+            z = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise SubmissionError(f"{path}: not a readable .npz ({exc})") from exc
+        with z:
+            missing = [k for k in _GT_NPZ if k not in z.files]
+            if missing:
+                raise SubmissionError(f"{path}: missing arrays {missing}")
             # each z[key] access reads from the archive again: read every array once
             a = {k: z[k] for k in z.files}
-        ids = [str(i) for i in a["id"]]
+        ids = [str(i) for i in np.atleast_1d(a["id"])]
+        _refuse_ragged({k: a[k] for k in _GT_NPZ if k != "id"}, len(ids), path)
+        for key, shape in _GT_NPZ.items():
+            got = a[key].shape[1:]
+            if len(got) != len(shape) or any(
+                w is not None and s != w for s, w in zip(got, shape, strict=True)
+            ):
+                want = "x".join("N" if w is None else str(w) for w in shape) or "a number"
+                raise SubmissionError(
+                    f"{path}: array {key!r}: expected {want} per entry, got {got}"
+                )
+        _refuse_duplicate_ids(ids, path)
         attrs = json.loads(str(a["attributes_json"])) if "attributes_json" in a else None
         verts = a["vertices"].astype(np.float64)
         return [
-            GroundTruth(
-                id=i,
-                bbox=a["bbox"][n].astype(np.float64),
-                vertices=verts[n],
-                model_view=a["model_view_matrix"][n].astype(np.float64),
-                projection=a["projection_matrix"][n].astype(np.float64),
-                image_height=float(a["image_height"][n]),
-                attributes=None if attrs is None else attrs[n],
+            _check_gt(
+                GroundTruth(
+                    id=i,
+                    bbox=a["bbox"][n].astype(np.float64),
+                    vertices=verts[n],
+                    model_view=a["model_view_matrix"][n].astype(np.float64),
+                    projection=a["projection_matrix"][n].astype(np.float64),
+                    image_height=float(a["image_height"][n]),
+                    attributes=None if attrs is None else attrs[n],
+                ),
+                f"{path} [{i}]",
             )
             for n, i in enumerate(ids)
         ]

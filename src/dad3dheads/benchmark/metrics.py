@@ -157,12 +157,21 @@ def chamfer(
         pred_kp7: ``(7, 3)`` submitted keypoints.
         gt_kp7_fn: vertices ``(V, 3)`` -> their 7 keypoints ``(7, 3)`` (landmark embedding).
         face_indices: the GT face set.
+
+    Returns:
+        The distance; NaN when the alignment is not finite (degenerate keypoints,
+        overflowing numbers), for the caller to refuse.
     """
     kp = gt_kp7_fn(gt_mv)
-    scale = 20.0 / np.linalg.norm(kp[1] - kp[2])
+    gap = float(np.linalg.norm(kp[1] - kp[2]))
+    if not (gap > 0 and np.isfinite(kp).all()):
+        return float("nan")  # the GT eye corners coincide: no scale to normalise by
+    scale = 20.0 / gap
     gt = gt_mv * scale
     b, T, c = procrustes_best(kp * scale, pred_kp7)
     aligned = b * pred_vertices @ T + c
+    if not (np.isfinite(aligned).all() and np.isfinite(gt).all()):
+        return float("nan")  # the k-d tree refuses non-finite points
     tree = cKDTree(aligned, balanced_tree=False, compact_nodes=False)
     d, _ = tree.query(gt[face_indices], k=1)
     return float(np.mean(d**2))

@@ -41,7 +41,8 @@ def markdown(res: BenchmarkResult) -> str:
     lines.append(
         f"Topology `{s.get('topology')}`, Z_n mode `{s.get('zn_mode')}`; {res.counts['scored']} of "
         f"{res.counts['ground_truth']} samples scored, {res.counts['missing']} missing, "
-        f"{res.counts['malformed']} malformed."
+        f"{res.counts['malformed']} malformed, {len(res.unknown)} predictions for ids not in "
+        "the ground truth."
     )
     lines += ["", "## Overall and the paper's subsets (Table 4 layout)", ""]
     lines.append("| metric | overall | pose (atypical) | expression | occlusions |")
@@ -86,6 +87,13 @@ def markdown(res: BenchmarkResult) -> str:
         lines += (
             ["## Malformed predictions", ""] + [f"- {m['error']}" for m in res.malformed] + [""]
         )
+    if res.unknown:
+        lines += [
+            "## Predictions for ids not in the ground truth (not scored)",
+            "",
+            ", ".join(res.unknown),
+            "",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -179,4 +187,11 @@ def summary(res: BenchmarkResult) -> str:
         )
     for m in res.malformed[:5]:
         lines.append(f"  malformed: {m['error']}")
+    if len(res.malformed) > 5:
+        lines.append(f"  ... and {len(res.malformed) - 5} more malformed")
+    if res.unknown:
+        lines.append(
+            f"  {len(res.unknown)} not in the ground truth (not scored): "
+            f"{', '.join(res.unknown[:10])}{' ...' if len(res.unknown) > 10 else ''}"
+        )
     return "\n".join(lines)

@@ -4,11 +4,15 @@ Aggregation as published: the mean over samples; per attribute value, the
 mean over the samples with that value. Unlike the published script, a
 missing or malformed prediction is never skipped silently: it is listed
 (``missing`` / ``malformed``) and each metric's sample count is reported;
-``strict=True`` makes it an error.
+``strict=True`` makes it an error. A prediction whose numbers give a
+non-finite metric is malformed too: no inf or NaN reaches a mean. Predictions
+for ids the ground truth does not have are listed (``unknown``) and counted;
+with ``strict=True`` they are an error as well.
 """
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -16,9 +20,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from ..headmodel.assets import ALIGNMENT_KEYPOINTS_68, HeadAssets
-from .io import GroundTruth, SubmissionError, validate_prediction
+from .io import GroundTruth, Prediction, SubmissionError, validate_prediction
 from .metrics import (
     ZN_CURVE_N,
     chamfer,
@@ -78,9 +83,25 @@ def score_sample(
     *,
     zn_mode: str = "official",
     zn_ns: tuple[int, ...] = (5,),
+    source: str = "submission",
 ) -> dict[str, float | None]:
-    """All metrics of one sample (raises :class:`SubmissionError` if the entry is malformed)."""
-    pred = validate_prediction(pred_entry, gt.id)
+    """All metrics of one sample (raises :class:`SubmissionError` if the entry is malformed,
+    a non-finite metric included; ``source`` names the submission in the message)."""
+    pred = validate_prediction(pred_entry, gt.id, source)
+    with np.errstate(all="ignore"):  # overflow shows as a non-finite metric, refused below
+        out = _metrics(gt, pred, topo, zn_mode, zn_ns)
+    bad = [f"{k} = {v}" for k, v in out.items() if v is not None and not math.isfinite(v)]
+    if bad:
+        raise SubmissionError(
+            f"{source} [{gt.id}]: non-finite {', '.join(bad)} (expected finite metrics: the "
+            "numbers of this prediction or of its GT entry overflow or are degenerate)"
+        )
+    return out
+
+
+def _metrics(
+    gt: GroundTruth, pred: Prediction, topo: Topology, zn_mode: str, zn_ns: tuple[int, ...]
+) -> dict[str, float | None]:
     if gt.vertices.shape[0] != topo.num_vertices:
         raise SubmissionError(
             f"GT [{gt.id}] vertices: {gt.vertices.shape[0]}, the topology {topo.name} has "
@@ -139,6 +160,8 @@ class BenchmarkResult:
     per_sample: list[dict[str, Any]] = field(default_factory=list)
     zn_curve: dict[str, float | None] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
+    #: submission ids the ground truth does not have (sorted; never scored)
+    unknown: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -148,6 +171,7 @@ class BenchmarkResult:
             "counts": self.counts,
             "missing": self.missing,
             "malformed": self.malformed,
+            "unknown_ids": self.unknown,
             "zn_curve": self.zn_curve,
             "settings": self.settings,
         }
@@ -169,7 +193,14 @@ def _score_range(bounds: tuple[int, int]) -> list[dict[str, Any]]:
             out.append({"id": gt.id, "missing": True})
             continue
         try:
-            m = score_sample(gt, sub[gt.id], topo, zn_mode=_SHARED["mode"], zn_ns=_SHARED["ns"])
+            m = score_sample(
+                gt,
+                sub[gt.id],
+                topo,
+                zn_mode=_SHARED["mode"],
+                zn_ns=_SHARED["ns"],
+                source=_SHARED["source"],
+            )
         except SubmissionError as exc:
             out.append({"id": gt.id, "error": str(exc)})
             continue
@@ -187,34 +218,78 @@ def score(
     strict: bool = False,
     zn_curve: bool = False,
     workers: int = 1,
+    source: str = "submission",
+    progress: bool = False,
 ) -> BenchmarkResult:
     """Score a submission (``{item_id: entry}``) against GT entries.
 
     ``workers > 1`` scores in forked processes (the parsed inputs are shared
-    copy-on-write, only the per-sample numbers come back).
+    copy-on-write, only the per-sample numbers come back). ``source`` names the
+    submission in messages; ``progress`` shows a progress bar on stderr (when it
+    is a terminal and scoring takes more than a second).
     """
+    heads = len(topo.head_indices)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be an integer >= 1 (the n of Z_n), got {n!r}")
+    if n >= heads:
+        raise ValueError(
+            f"n must be below the {heads} head vertices of the topology "
+            f"{topo.name} (the n of Z_n), got {n}"
+        )
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     ns = tuple(sorted(set((n, *(ZN_CURVE_N if zn_curve else ())))))
     zkey = f"z{n}_accuracy"
     metrics = ("nme_reprojection", zkey, "chamfer", "pose_error", "pose_angle_deg")
+    known = {g.id for g in ground_truth}
+    unknown = sorted(i for i in submission if i not in known)
     if strict:
         absent = [g.id for g in ground_truth if g.id not in submission]
         if absent:
-            raise SubmissionError(f"submission: no prediction for {', '.join(absent[:5])}")
-    _SHARED.update(gt=ground_truth, sub=submission, topo=topo, mode=zn_mode, ns=ns, child=False)
+            raise SubmissionError(f"{source}: no prediction for {', '.join(absent[:5])}")
+        if unknown:
+            more = " ..." if len(unknown) > 5 else ""
+            raise SubmissionError(
+                f"{source}: {len(unknown)} prediction(s) for ids not in the ground truth: "
+                f"{', '.join(unknown[:5])}{more} (expected only the ground truth's ids)"
+            )
+    _SHARED.update(
+        gt=ground_truth,
+        sub=submission,
+        topo=topo,
+        mode=zn_mode,
+        ns=ns,
+        child=False,
+        source=source,
+    )
     try:
         N = len(ground_truth)
-        if workers > 1 and N > 1:
-            import multiprocessing as mp
+        parallel = workers > 1 and N > 1
+        step = max(1, -(-N // (workers * 4))) if parallel else 16
+        chunks = [(i, min(i + step, N)) for i in range(0, N, step)]
+        scored: list[dict[str, Any]] = []
+        with tqdm(
+            total=N,
+            desc="score",
+            unit="sample",
+            disable=None if progress else True,  # None: off when stderr is not a terminal
+            delay=1.0,
+            leave=False,
+        ) as bar:
+            if parallel:
+                import multiprocessing as mp
 
-            step = max(1, -(-N // (workers * 4)))
-            chunks = [(i, min(i + step, N)) for i in range(0, N, step)]
-            _SHARED["child"] = True
-            with mp.get_context("fork").Pool(workers) as pool:
-                parts = pool.map(_score_range, chunks)
-            _SHARED["child"] = False
-            scored = [r for part in parts for r in part]
-        else:
-            scored = _score_range((0, N))
+                _SHARED["child"] = True
+                with mp.get_context("fork").Pool(workers) as pool:
+                    for part in pool.imap(_score_range, chunks):
+                        scored += part
+                        bar.update(len(part))
+                _SHARED["child"] = False
+            else:
+                for chunk in chunks:
+                    part = _score_range(chunk)
+                    scored += part
+                    bar.update(len(part))
     finally:
         _SHARED.clear()
     rows, missing, malformed = [], [], []
@@ -259,7 +334,6 @@ def score(
     if zn_curve:
         for k in ZN_CURVE_N:
             curve[str(k)] = _mean(r.get(f"z{k}_accuracy") for r in rows)[0]
-    unknown = sorted(set(submission) - {g.id for g in ground_truth})
     counts["unknown_ids"] = len(unknown)
     return BenchmarkResult(
         overall=overall,
@@ -271,6 +345,7 @@ def score(
         per_sample=rows,
         zn_curve=curve,
         settings={"zn_mode": zn_mode, "n": n, "topology": topo.name, "strict": strict},
+        unknown=unknown,
     )
 
 

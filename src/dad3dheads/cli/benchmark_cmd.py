@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..defaults import SPLITS
+from ._args import int_at_least
 
 
 def register(sub: Any) -> None:
@@ -37,22 +38,34 @@ def register(sub: Any) -> None:
     src = s.add_mutually_exclusive_group(required=True)
     src.add_argument("--gt", type=Path, help="GT file (.json or .npz)")
     src.add_argument("--dataset", type=Path, help="dataset ROOT (with --split)")
-    s.add_argument("--split", choices=SPLITS, default="test")
+    s.add_argument("--split", choices=SPLITS, default="test", help="with --dataset (default: test)")
     s.add_argument("--submission", type=Path, required=True, help=".json or .npz")
     topo = s.add_mutually_exclusive_group(required=True)
     topo.add_argument("--assets", help="the authors' FLAME index files")
     topo.add_argument("--head-model", help="open, or npz:PATH carrying its own vertex sets")
     s.add_argument("--out", type=Path, help="write results.json, per_sample.csv, tables.md, plots")
-    s.add_argument("--zn-mode", choices=["official", "knn", "both"], default="official")
-    s.add_argument("--n", type=int, default=5)
     s.add_argument(
-        "--strict", action="store_true", help="a missing or malformed prediction is an error"
+        "--zn-mode",
+        choices=["official", "knn", "both"],
+        default="official",
+        help="Z_n pairing: official (the released code's, default), knn (the paper's text) or both",
+    )
+    s.add_argument("--n", type=int_at_least(1), default=5, help="the n of Z_n (default 5)")
+    s.add_argument(
+        "--strict",
+        action="store_true",
+        help="a missing or malformed prediction, or one for an id not in the GT, is an error",
     )
     s.add_argument(
         "--workers",
-        type=int,
+        type=int_at_least(1),
         default=min(4, os.cpu_count() or 1),
         help="processes for the metrics (default: up to 4)",
+    )
+    s.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (there is none either when stderr is not a terminal)",
     )
     s.set_defaults(func=run_score)
     c = verbs.add_parser("convert", help="convert a JSON submission or GT file to the compact .npz")
@@ -120,6 +133,8 @@ def run_score(args: argparse.Namespace) -> int:
             strict=args.strict,
             zn_curve=args.out is not None,
             workers=args.workers,
+            source=str(args.submission),
+            progress=not args.no_progress,
         )
         for m in modes
     ]

@@ -25,7 +25,14 @@ def register(sub: Any) -> None:
         description="ROOT may be the folder holding DAD-3DHeadsDataset or that folder itself.",
     )
     c.add_argument("root", type=Path, help="ROOT, or its DAD-3DHeadsDataset folder")
-    c.add_argument("--split", choices=SPLITS, action="append", help="(repeatable; default: all)")
+    c.add_argument(
+        "--split",
+        choices=SPLITS,
+        action="append",
+        help="(repeatable) a split named here whose file is missing is a problem; default: "
+        "every split whose file exists, the absent ones named in the output (no split file "
+        "at all is a problem)",
+    )
     c.add_argument("--head-model", help="open, flame:PATH or npz:PATH: check vertex counts")
     c.add_argument("--json", action="store_true", help="machine-readable report")
     c.set_defaults(func=run_check)
@@ -89,16 +96,21 @@ def register(sub: Any) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    from ..data import check_dataset
+    from ..data.check import check_dataset_report
     from ..headmodel import load_head_model
 
     num_vertices = load_head_model(args.head_model).num_vertices if args.head_model else None
-    problems, counts = check_dataset(args.root, args.split, num_vertices)
+    report = check_dataset_report(args.root, args.split, num_vertices)
+    problems, counts = report.problems, report.samples
     if args.json:
-        print(json.dumps({"samples": counts, "problems": [vars(p) for p in problems]}, indent=2))
+        out = {"samples": counts, "problems": [vars(p) for p in problems]}
+        print(json.dumps({**out, "absent_splits": report.absent}, indent=2))
     else:
         for p in problems:
             print(p)
+        if report.absent:
+            names = ", ".join(f"{s} ({path})" for s, path in report.absent.items())
+            print(f"not found (not checked): {names}")
         checked = ", ".join(f"{k}: {v}" for k, v in counts.items()) or "nothing"
         print(f"checked {checked}; {len(problems)} problem(s)")
     return 1 if problems else 0

@@ -1,9 +1,17 @@
-"""``dad3d dataset check``: every problem of a dataset, each with its file."""
+"""``dad3d dataset check``: every problem of a dataset, each with its file.
+
+Besides the format (``data/format.py``), an annotation's matrices must be usable
+(``docs/conventions.md`` §2): ``model_view_matrix`` an affine map whose 3x3 part
+is a rotation times a scale > 0 (bottom row ``[0, 0, 0, 1]``), and
+``projection_matrix`` invertible. Splits: those asked for must have their file;
+with none asked for, every split whose file exists is checked and the absent
+ones are named (:attr:`DatasetCheck.absent`); no split file at all is a problem.
+"""
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +25,18 @@ from .format import (
     split_file,
 )
 
-__all__ = ["Problem", "check_dataset"]
+__all__ = ["DatasetCheck", "Problem", "check_dataset", "check_dataset_report"]
 
 #: how far (pixels) a bbox may reach outside its image before it is reported
 BBOX_TOLERANCE_PX = 1.0
+#: how far the model-view's 3x3 part ``A`` may be from a rotation times a scale
+#: ``s``: ``max |A^T A / s^2 - I|`` (``s^2`` the mean squared column length)
+MODEL_VIEW_TOLERANCE = 1e-3
+#: ``|det A| / s^3`` at or below this: the model-view's 3x3 part is singular
+MODEL_VIEW_SINGULAR = 1e-6
+#: ``|det P|`` over the product of ``P``'s row lengths at or below this: not invertible
+#: (a pinhole ``P`` with a 1 mm near plane and a 1000 px focal length gives ~1e-6)
+PROJECTION_SINGULAR = 1e-12
 
 
 @dataclass(frozen=True)
@@ -30,6 +46,52 @@ class Problem:
 
     def __str__(self) -> str:
         return f"{self.path}: {self.message}"
+
+
+@dataclass
+class DatasetCheck:
+    """What :func:`check_dataset_report` found.
+
+    Attributes:
+        problems: every problem, each with its file.
+        samples: records checked per split.
+        absent: ``{split: its missing split file}`` for the splits that were not
+            asked for and have no file (not checked, not a problem by themselves).
+    """
+
+    problems: list[Problem] = field(default_factory=list)
+    samples: dict[str, int] = field(default_factory=dict)
+    absent: dict[str, str] = field(default_factory=dict)
+
+
+def _matrix_problem(key: str, m: np.ndarray) -> str | None:
+    """Why a finite 4x4 ``model_view_matrix`` / ``projection_matrix`` is unusable, or None."""
+    if key == "projection_matrix":
+        rows = np.linalg.norm(m, axis=1)
+        det = float(np.linalg.det(m))
+        if not abs(det) > PROJECTION_SINGULAR * float(np.prod(rows)):
+            return (
+                f"'projection_matrix' is not invertible (det {det:.3g}); expected a camera "
+                "matrix mapping MV space to pixels (docs/conventions.md §2)"
+            )
+        return None
+    A = m[:3, :3]
+    s2 = float((A * A).sum() / 3.0)  # s^2 if A = s R
+    det = float(np.linalg.det(A))
+    expected = "expected a rotation times a scale > 0 (docs/conventions.md §2)"
+    if not (s2 > 0 and abs(det) > MODEL_VIEW_SINGULAR * s2**1.5):
+        return f"'model_view_matrix' is singular (its 3x3 part has det {det:.3g}); {expected}"
+    deviation = float(np.abs(A.T @ A / s2 - np.eye(3)).max())
+    if deviation > MODEL_VIEW_TOLERANCE:
+        return (
+            f"'model_view_matrix': its 3x3 part is not a rotation times a scale "
+            f"(|A^T A / s^2 - I| = {deviation:.2g}, a shear or an uneven scale); {expected}"
+        )
+    if det < 0:
+        return f"'model_view_matrix': its 3x3 part is a reflection (det {det:.3g}); {expected}"
+    if np.abs(m[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-6:
+        return f"'model_view_matrix' has bottom row {m[3].tolist()}, expected [0, 0, 0, 1]"
+    return None
 
 
 def _image_size(path: Path) -> tuple[int, int] | str:
@@ -77,6 +139,8 @@ def _check_annotation(path: Path, num_vertices: int | None) -> list[str]:
             continue
         if not np.isfinite(arr).all():
             problems.append(f"{key!r} contains non-finite numbers (NaN or inf)")
+        elif key != "vertices" and (problem := _matrix_problem(key, arr)) is not None:
+            problems.append(problem)
         if key == "vertices" and num_vertices is not None and arr.shape[0] != num_vertices:
             problems.append(f"{arr.shape[0]} vertices, the head model has {num_vertices}")
     return problems
@@ -85,17 +149,38 @@ def _check_annotation(path: Path, num_vertices: int | None) -> list[str]:
 def check_dataset(
     root: str | Path, splits: list[str] | None = None, num_vertices: int | None = None
 ) -> tuple[list[Problem], dict[str, int]]:
-    """Check splits of a dataset. Returns (problems, samples checked per split)."""
+    """Check splits of a dataset. Returns (problems, samples checked per split);
+    :func:`check_dataset_report` also names the absent splits."""
+    report = check_dataset_report(root, splits, num_vertices)
+    return report.problems, report.samples
+
+
+def check_dataset_report(
+    root: str | Path, splits: list[str] | None = None, num_vertices: int | None = None
+) -> DatasetCheck:
+    """Check splits of a dataset (``None``: every split whose file exists).
+
+    A split asked for whose file is missing is a problem naming the file; with
+    ``splits=None`` the absent split files are listed in
+    :attr:`DatasetCheck.absent`, and none existing at all is a problem.
+    """
     try:
         dataset_dir = resolve_root(root)
     except DatasetFormatError as exc:
-        return [Problem(str(exc.path), exc.problem)], {}
+        return DatasetCheck([Problem(str(exc.path), exc.problem)])
+    absent: dict[str, str] = {}
     if splits is None:
-        splits = [s for s in SPLITS if split_file(dataset_dir, s).exists()]
+        absent = {
+            s: str(split_file(dataset_dir, s))
+            for s in SPLITS
+            if not split_file(dataset_dir, s).exists()
+        }
+        splits = [s for s in SPLITS if s not in absent]
         if not splits:
-            return [
-                Problem(str(dataset_dir), "no split file (train.json / val.json / test.json)")
-            ], {}
+            return DatasetCheck(
+                [Problem(str(dataset_dir), "no split file (train.json / val.json / test.json)")],
+                absent=absent,
+            )
     problems: list[Problem] = []
     counts: dict[str, int] = {}
     for split in splits:
@@ -107,6 +192,9 @@ def check_dataset(
             continue
         except json.JSONDecodeError as exc:
             problems.append(Problem(str(path), f"invalid or truncated JSON ({exc})"))
+            continue
+        except (OSError, UnicodeDecodeError) as exc:
+            problems.append(Problem(str(path), f"unreadable split file ({exc})"))
             continue
         if not isinstance(raw, list):
             problems.append(Problem(str(path), "expected a JSON list of records"))
@@ -185,4 +273,4 @@ def check_dataset(
             problems += [
                 Problem(str(ann_path), m) for m in _check_annotation(ann_path, num_vertices)
             ]
-    return problems, counts
+    return DatasetCheck(problems, counts, absent)
