@@ -32,12 +32,12 @@ def _imports_after(argv):
         f"    main({list(argv)!r})\n"
         "except SystemExit:\n"
         "    pass\n"
-        f"print(','.join(m for m in {HEAVY!r} if m in sys.modules))\n"
+        f"print('HEAVY:' + ','.join(m for m in {HEAVY!r} if m in sys.modules))\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
     )
-    return out.stdout.strip().splitlines()[-1] if out.stdout.strip() else ""
+    return out.stdout.strip().splitlines()[-1].removeprefix("HEAVY:")
 
 
 def test_every_verb_is_listed():
