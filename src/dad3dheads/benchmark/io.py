@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = [
     "MAX_COORDINATE",
     "PRED_FIELDS",
@@ -61,7 +63,7 @@ _MIN_KEYPOINT_SPREAD = 1e-9
 _JSON_KEY = re.compile(rb'"(?:[^"\\]|\\.)*"\s*:')
 
 
-class SubmissionError(ValueError):
+class SubmissionError(InputError):
     """A malformed file or entry (the message names the file, id and field)."""
 
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..data.format import atomic_write_bytes, atomic_write_json
 from ..data.landmarks2d import LandmarkSample
+from ..errors import InputError
 
 __all__ = [
     "INTEROCULAR",
@@ -78,7 +79,7 @@ def landmark_nme(
     """The four NMEs of one face, in percent (module docstring)."""
     pred, gt = np.asarray(pred, np.float64), np.asarray(gt, np.float64)
     if pred.shape != (68, 2) or gt.shape != (68, 2):
-        raise ValueError(f"expected (68, 2) points, got {pred.shape} and {gt.shape}")
+        raise InputError(f"expected (68, 2) points, got {pred.shape} and {gt.shape}")
     vis = np.ones(68, bool) if visible is None else np.asarray(visible, bool)
     lo, hi = gt.min(0), gt.max(0)
     box = math.sqrt(max(float(np.prod(hi - lo)), 1e-12))
@@ -156,10 +157,10 @@ def score_landmarks(
     it came from (``dataset``, or ``fit`` for the fitted head model).
     """
     if len(predictions) != len(samples):
-        raise ValueError(f"{len(samples)} samples but {len(predictions)} predictions")
+        raise InputError(f"{len(samples)} samples but {len(predictions)} predictions")
     refs = [s.pose_deg for s in samples] if reference_pose is None else list(reference_pose)
     if len(refs) != len(samples):
-        raise ValueError(f"{len(samples)} samples but {len(refs)} reference poses")
+        raise InputError(f"{len(samples)} samples but {len(refs)} reference poses")
     rows = []
     for s, p, ref in zip(samples, predictions, refs, strict=True):
         row: dict[str, Any] = {"id": s.item_id, "subset": s.subset, "detected": p is not None}

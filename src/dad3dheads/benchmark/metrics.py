@@ -27,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..errors import InputError
+
 __all__ = [
     "ZN_CURVE_N",
     "chamfer",
@@ -110,7 +112,7 @@ def zn_accuracy(
         mode: ``"official"`` or ``"knn"``.
     """
     if gt_head.shape != pred_head.shape:
-        raise ValueError(
+        raise InputError(
             f"Z_n needs matching point sets, got {gt_head.shape} and {pred_head.shape}"
         )
     nmax = max(ns)
@@ -121,7 +123,7 @@ def zn_accuracy(
         # drop self (rank 0); exact duplicates keep their order from the tree
         partners = idx[:, 1:]
     else:
-        raise ValueError(f"mode must be 'official' or 'knn', got {mode!r}")
+        raise InputError(f"mode must be 'official' or 'knn', got {mode!r}")
     gz, pz = gt_head[:, 2], pred_head[:, 2]
     agree = (gz[:, None] >= gz[partners]) == (pz[:, None] >= pz[partners])  # (N, nmax)
     cum = np.cumsum(agree.mean(axis=0))

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from ..errors import InputError
 from ..headmodel.assets import ALIGNMENT_KEYPOINTS_68, HeadAssets
 from .io import GroundTruth, Prediction, SubmissionError, validate_prediction
 from .metrics import (
@@ -230,14 +231,14 @@ def score(
     """
     heads = len(topo.head_indices)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be an integer >= 1 (the n of Z_n), got {n!r}")
+        raise InputError(f"n must be an integer >= 1 (the n of Z_n), got {n!r}")
     if n >= heads:
-        raise ValueError(
+        raise InputError(
             f"n must be below the {heads} head vertices of the topology "
             f"{topo.name} (the n of Z_n), got {n}"
         )
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        raise InputError(f"workers must be an integer >= 1, got {workers!r}")
     ns = tuple(sorted(set((n, *(ZN_CURVE_N if zn_curve else ())))))
     zkey = f"z{n}_accuracy"
     metrics = ("nme_reprojection", zkey, "chamfer", "pose_error", "pose_angle_deg")

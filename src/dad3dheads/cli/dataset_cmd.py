@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..defaults import SPLITS
+from ..errors import InputError
 from ._args import int_at_least, probability
 
 
@@ -149,7 +150,7 @@ def run_import_landmarks(args: argparse.Namespace) -> int:
     from ..inference.detector import RetinaFaceDetector, match_face
 
     if args.out.exists() and args.out.resolve() == args.gt.resolve():
-        raise ValueError(f"{args.out}: would overwrite the ground truth it reads")
+        raise InputError(f"{args.out}: would overwrite the ground truth it reads")
     samples = load_landmark_dataset(args.protocol, args.gt, args.images)
     detector = RetinaFaceDetector(score_threshold=args.score_threshold)
     missed = 0

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
 from ._args import int_at_least
 
 
@@ -67,13 +68,13 @@ def _step(title: str, argv: list[str], log: list[dict[str, Any]]) -> None:
     seconds = time.perf_counter() - t
     log.append({"step": title, "command": "dad3d " + " ".join(argv), "seconds": seconds, "rc": rc})
     if rc != 0:
-        raise ValueError(f"demo step {title!r} failed (exit code {rc}): dad3d {' '.join(argv)}")
+        raise InputError(f"demo step {title!r} failed (exit code {rc}): dad3d {' '.join(argv)}")
 
 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     if (out / "report.html").exists() and not args.overwrite:
-        raise ValueError(
+        raise InputError(
             f"{out}: holds an earlier demo (report.html); use --overwrite or another --out"
         )
     out.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
 from ._args import int_at_least
 
 PARAM_KEYS = {
@@ -60,14 +61,14 @@ def read_params(path: Path, num_shape: int, num_expression: int) -> dict[str, An
     try:
         raw = json.loads(path.read_text())
     except OSError as exc:
-        raise ValueError(f"{path}: cannot read ({exc.strerror})") from exc
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+        raise InputError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(raw, dict):
-        raise ValueError(f"{path}: expected a JSON object with keys {sorted(PARAM_KEYS)}")
+        raise InputError(f"{path}: expected a JSON object with keys {sorted(PARAM_KEYS)}")
     unknown = sorted(set(raw) - set(PARAM_KEYS))
     if unknown:
-        raise ValueError(f"{path}: unknown keys {unknown}; allowed: {sorted(PARAM_KEYS)}")
+        raise InputError(f"{path}: unknown keys {unknown}; allowed: {sorted(PARAM_KEYS)}")
     limits = {"shape": num_shape, "expression": num_expression}
     out = {}
     for key, value in raw.items():
@@ -75,12 +76,12 @@ def read_params(path: Path, num_shape: int, num_expression: int) -> dict[str, An
             isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
             for v in value
         ):
-            raise ValueError(f"{path}: '{key}' must be a list of finite numbers")
+            raise InputError(f"{path}: '{key}' must be a list of finite numbers")
         want = PARAM_KEYS[key]
         if want is not None and len(value) != want:
-            raise ValueError(f"{path}: '{key}' must have {want} values, got {len(value)}")
+            raise InputError(f"{path}: '{key}' must have {want} values, got {len(value)}")
         if want is None and len(value) > limits[key]:
-            raise ValueError(
+            raise InputError(
                 f"{path}: '{key}' has {len(value)} values, the model has {limits[key]}"
             )
         out[key] = torch.tensor([value], dtype=torch.float64)
@@ -113,7 +114,7 @@ def run_sheet(args: argparse.Namespace) -> int:
 
     data = load_head_model(args.model)
     if "identity_group_means" not in data.extras:
-        raise ValueError(f"{data.name}: a sheet needs the open model's identity cells")
+        raise InputError(f"{data.name}: a sheet needs the open model's identity cells")
     layer = HeadModelLayer(data, dtype=torch.float64)
     rng = np.random.default_rng(args.seed)
     names = list(data.metadata.get("expression_names", []))

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..defaults import DATASET_DIR, SPLITS
+from ..errors import InputError
 
 __all__ = [
     "ATTRIBUTES",
@@ -59,7 +60,7 @@ ATTRIBUTES: dict[str, tuple[Any, ...]] = {
 }
 
 
-class DatasetFormatError(ValueError):
+class DatasetFormatError(InputError):
     """A dataset file is missing or does not follow the published format."""
 
     def __init__(self, path: str | Path, problem: str) -> None:
@@ -208,7 +209,7 @@ def _load_json(path: Path) -> Any:
 def read_split(root: str | Path, split: str) -> list[Record]:
     """The records of ``<split>.json`` (annotations are not read)."""
     if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        raise InputError(f"split must be one of {SPLITS}, got {split!r}")
     path = split_file(resolve_root(root), split)
     raw = _load_json(path)
     if not isinstance(raw, list):

@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = [
     "IMAGE_SUFFIXES",
     "PROTOCOLS",
@@ -64,7 +66,7 @@ PROTOCOLS = ("generic", "ibug", "aflw2000-3d")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
 
-class LandmarkDataError(ValueError):
+class LandmarkDataError(InputError):
     """A landmark file that does not match its format (the message names the file)."""
 
 
@@ -303,7 +305,7 @@ def load_landmark_dataset(
     """
     gt = Path(gt)
     if protocol not in PROTOCOLS:
-        raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
+        raise InputError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
     if not gt.exists():
         raise LandmarkDataError(f"{gt}: no such file or folder")
     if protocol == "aflw2000-3d":
@@ -351,7 +353,7 @@ class Landmark2DDataset:
         self, samples: list[LandmarkSample], image_size: int, jaw_weight: float = 1.0
     ) -> None:
         if not 0.0 <= jaw_weight <= 1.0:
-            raise ValueError(f"jaw_weight must be in [0, 1], got {jaw_weight}")
+            raise InputError(f"jaw_weight must be in [0, 1], got {jaw_weight}")
         self.samples = samples
         self.image_size = image_size
         self.jaw_weight = jaw_weight

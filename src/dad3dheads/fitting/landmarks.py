@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..errors import InputError
 from ..geometry.projection import MESH_OFFSET
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..headmodel.assets import HeadAssets
@@ -97,7 +98,7 @@ class LandmarkModel(nn.Module):
             data, num_shape=num_shape, num_expression=num_expression, dtype=torch.float64
         )
         if data.num_joints != 5:
-            raise ValueError(f"{data.name}: fitting needs FLAME's 5 joints, got {data.num_joints}")
+            raise InputError(f"{data.name}: fitting needs FLAME's 5 joints, got {data.num_joints}")
         assets.check_model(data.num_vertices, data.name)
         idx, w = assets.landmarks_68.vertex_weights(np.asarray(assets.faces))
         V, S, E = layer.num_vertices, layer.num_shape, layer.num_expression
@@ -232,14 +233,14 @@ def fit_landmarks(
     """
     points = torch.as_tensor(points, dtype=torch.float64)
     if points.dim() != 3 or points.shape[1:] != (68, 2):
-        raise ValueError(f"points must be (N, 68, 2), got {tuple(points.shape)}")
+        raise InputError(f"points must be (N, 68, 2), got {tuple(points.shape)}")
     N = points.shape[0]
     w = torch.ones(N, 68, dtype=torch.float64) if weights is None else torch.as_tensor(weights)
     w = w.to(torch.float64)
     if w.shape != (N, 68) or bool((w < 0).any()) or bool(((w > 0).sum(1) < 6).any()):
-        raise ValueError("weights must be (N, 68), non-negative, with at least 6 points each")
+        raise InputError("weights must be (N, 68), non-negative, with at least 6 points each")
     if not bool(torch.isfinite(points[w > 0]).all()):
-        raise ValueError("points with a positive weight must be finite")
+        raise InputError("points with a positive weight must be finite")
     parts = [
         _fit_chunk(
             model,

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ..errors import InputError
+
 __all__ = ["CropBox", "CropTransform", "extend_bbox", "head_crop_transform"]
 
 
@@ -58,7 +60,7 @@ class CropTransform:
 
     def __post_init__(self) -> None:
         if not (self.scale > 0 and math.isfinite(self.scale)):
-            raise ValueError(f"scale must be a positive finite number, got {self.scale}")
+            raise InputError(f"scale must be a positive finite number, got {self.scale}")
 
     def matrix(self, dtype: torch.dtype = torch.float64) -> Tensor:
         """The 3x3 affine matrix acting on homogeneous column vectors ``[x, y, 1]``."""
@@ -129,7 +131,7 @@ def extend_bbox(
     """
     x, y, w, h = (float(v) for v in bbox_xywh)
     if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
-        raise ValueError(f"bbox must be finite [x, y, w, h] with w, h > 0, got {bbox_xywh}")
+        raise InputError(f"bbox must be finite [x, y, w, h] with w, h > 0, got {bbox_xywh}")
     W, H = image_size
     left, top, right, bottom = fractions
     x0 = max(0, math.floor(x - left * w))
@@ -137,7 +139,7 @@ def extend_bbox(
     x1 = min(W, math.ceil(x + w + right * w))
     y1 = min(H, math.ceil(y + h + bottom * h))
     if x1 <= x0 or y1 <= y0:
-        raise ValueError(f"bbox {bbox_xywh} does not overlap the {W}x{H} image")
+        raise InputError(f"bbox {bbox_xywh} does not overlap the {W}x{H} image")
     return CropBox(x0, y0, x1, y1)
 
 
@@ -155,7 +157,7 @@ def head_crop_transform(box: CropBox, out_size: int) -> CropTransform:
         The image-to-crop :class:`CropTransform`.
     """
     if out_size <= 0:
-        raise ValueError(f"out_size must be positive, got {out_size}")
+        raise InputError(f"out_size must be positive, got {out_size}")
     longest = max(box.width, box.height)
     scale = out_size / longest
     new_w = round(box.width * scale)

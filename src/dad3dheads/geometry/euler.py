@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ..errors import InputError
 from .projection import GRAPHICS_TO_VISION
 from .rotations import _axis_rotation, _check_last
 
@@ -62,7 +63,7 @@ _AXES = {"X": 0, "Y": 1, "Z": 2}
 
 def _parse_axes(axes: str) -> tuple[int, int, int]:
     if len(axes) != 3 or any(a not in _AXES for a in axes) or len(set(axes)) != 3:
-        raise ValueError(
+        raise InputError(
             f"axes must be a Tait-Bryan sequence of three different letters from 'XYZ' "
             f"(for example 'YXZ'), got {axes!r}"
         )
@@ -230,7 +231,7 @@ def _convention(name: str) -> EulerConvention:
         return EULER_CONVENTIONS[name]
     except KeyError:
         known = ", ".join(sorted(EULER_CONVENTIONS))
-        raise ValueError(f"unknown Euler convention {name!r}; known: {known}") from None
+        raise InputError(f"unknown Euler convention {name!r}; known: {known}") from None
 
 
 def euler_to_matrix(angles: Tensor, convention: str = "dad3d") -> Tensor:

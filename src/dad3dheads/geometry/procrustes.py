@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ..errors import InputError
+
 __all__ = ["SimilarityTransform", "similarity_procrustes"]
 
 
@@ -59,12 +61,12 @@ def similarity_procrustes(
         A :class:`SimilarityTransform`.
     """
     if source.shape != target.shape or source.shape[-1] != 3 or source.dim() < 2:
-        raise ValueError(
+        raise InputError(
             f"source and target must both be (*, P, 3) of the same shape, got "
             f"{tuple(source.shape)} and {tuple(target.shape)}"
         )
     if source.shape[-2] < 3:
-        raise ValueError(f"need at least 3 points, got {source.shape[-2]}")
+        raise InputError(f"need at least 3 points, got {source.shape[-2]}")
     mu_s = source.mean(-2, keepdim=True)
     mu_t = target.mean(-2, keepdim=True)
     s0 = source - mu_s

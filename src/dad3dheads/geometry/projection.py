@@ -18,6 +18,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..errors import InputError
 from .rotations import _check_last
 
 __all__ = [
@@ -133,7 +134,7 @@ def weak_perspective_to_crop(
     _check_last(points, (points.shape[-2], 3), "points")
     _check_last(scale, (1,), "scale")
     if translation.shape[-1] not in (2, 3):
-        raise ValueError(f"translation must be (*, 2) or (*, 3), got {tuple(translation.shape)}")
+        raise InputError(f"translation must be (*, 2) or (*, 3), got {tuple(translation.shape)}")
     t = torch.nn.functional.pad(translation[..., :2], (0, 1))[..., None, :]
     scaled = points * (1.0 + scale[..., None, :]) + t
     return (scaled + 1.0) / 2.0 * crop_size

@@ -19,6 +19,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..errors import InputError
+
 __all__ = [
     "axis_angle_to_matrix",
     "matrix_to_axis_angle",
@@ -40,7 +42,7 @@ def _check_last(x: Tensor, dims: tuple[int, ...], name: str) -> None:
         raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
     if tuple(x.shape[len(x.shape) - len(dims) :]) != dims or x.dim() < len(dims):
         want = "(*, " + ", ".join(str(d) for d in dims) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {tuple(x.shape)}")
+        raise InputError(f"{name} must have shape {want}, got {tuple(x.shape)}")
 
 
 def rotation_6d_to_matrix(d6: Tensor) -> Tensor:

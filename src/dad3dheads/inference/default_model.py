@@ -19,6 +19,8 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from ..errors import InputError
+
 __all__ = [
     "DEFAULT_MODEL_LABEL",
     "MODELS",
@@ -43,7 +45,7 @@ MODELS = {
 def model_checkpoint(name: str) -> Path:
     """Path of the shipped model ``name`` (:data:`MODELS`), or a clear error."""
     if name not in MODELS:
-        raise ValueError(f"no shipped model {name!r}; shipped: {', '.join(MODELS)}")
+        raise InputError(f"no shipped model {name!r}; shipped: {', '.join(MODELS)}")
     path = Path(str(resources.files("dad3dheads.inference") / "data" / MODELS[name][0]))
     if not path.is_file():
         raise FileNotFoundError(

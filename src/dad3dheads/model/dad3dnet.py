@@ -44,6 +44,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..errors import InputError
 from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
 from ..geometry.rotations import rotation_6d_to_matrix
 from ..headmodel.layer import HeadModelLayer
@@ -125,7 +126,7 @@ def _load_encoder_state(model: nn.Module, state: dict[str, Tensor], encoder: str
     unknown = [k for k in state if k not in own]
     covered = sum(1 for k in own if k in state)
     if bad or covered < len(own) // 2:
-        raise ValueError(
+        raise InputError(
             f"the pretrained state does not fit {encoder}: {len(bad)} tensors of another shape "
             f"(e.g. {bad[:2]}), {covered}/{len(own)} of the model's tensors covered"
         )
@@ -268,7 +269,7 @@ class DAD3DNet(nn.Module):
         self.tail = nn.ModuleList(modules[n] for n in names[cut:])
         self._taps = set(taps)
         if not 0 <= freeze_stages <= 4:
-            raise ValueError(f"freeze_stages must be in 0..4, got {freeze_stages}")
+            raise InputError(f"freeze_stages must be in 0..4, got {freeze_stages}")
         if freeze_stages:
             last = taps[freeze_stages - 1] if freeze_stages <= 3 else len(names) - 1
             for n in names[: last + 1]:
@@ -295,11 +296,11 @@ class DAD3DNet(nn.Module):
             self.head_conv = _head_conv(c4, head_channels, pretrained_state)
             pooled = head_channels
         if pool_grid < 1:
-            raise ValueError(f"pool_grid must be >= 1, got {pool_grid}")
+            raise InputError(f"pool_grid must be >= 1, got {pool_grid}")
         self.pool_grid = pool_grid
         self.pool_reduce: nn.Sequential | None = None
         if rotation_channels < 0 or (rotation_channels and not (rotation_head and pool_grid > 1)):
-            raise ValueError(
+            raise InputError(
                 f"rotation_channels {rotation_channels}: must be 0, or > 0 with "
                 f"rotation_head and pool_grid > 1 (got {rotation_head}, {pool_grid})"
             )
@@ -326,7 +327,7 @@ class DAD3DNet(nn.Module):
         self.anchor_head = _head(pooled, 2, head_dropout) if anchor_head else None
         if heatmap_prior is not None:
             if not 0.0 < heatmap_prior < 1.0:
-                raise ValueError(f"heatmap_prior must be in (0, 1), got {heatmap_prior}")
+                raise InputError(f"heatmap_prior must be in (0, 1), got {heatmap_prior}")
             last = self.heatmap_head[-1]
             assert isinstance(last, nn.Conv2d) and last.bias is not None
             nn.init.constant_(last.bias, math.log(heatmap_prior / (1.0 - heatmap_prior)))
@@ -350,9 +351,9 @@ class DAD3DNet(nn.Module):
             or sl["expression"].start != sl["shape"].stop
             or (sl["jaw"].start != sl["expression"].stop)
         ):
-            raise ValueError("coefficient bounds need shape | expression | jaw first in the spec")
+            raise InputError("coefficient bounds need shape | expression | jaw first in the spec")
         if low.shape != (width,) or high.shape != (width,) or bool((low > high).any()):
-            raise ValueError(f"bounds must be ({width},) each with low <= high")
+            raise InputError(f"bounds must be ({width},) each with low <= high")
         self.register_buffer("coef_low", low.float().clone(), persistent=False)
         self.register_buffer("coef_high", high.float().clone(), persistent=False)
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ..errors import InputError
+
 __all__ = ["HeadParams", "ParameterSpec"]
 
 
@@ -61,7 +63,7 @@ class ParameterSpec:
 
     def unpack(self, vector: Tensor) -> HeadParams:
         if vector.shape[-1] != self.size:
-            raise ValueError(f"expected (B, {self.size}) parameters, got {tuple(vector.shape)}")
+            raise InputError(f"expected (B, {self.size}) parameters, got {tuple(vector.shape)}")
         s = self.slices()
         return HeadParams(**{name: vector[..., sl] for name, sl in s.items()})
 
@@ -70,7 +72,7 @@ class ParameterSpec:
         for name, width in self.fields:
             t = getattr(params, name)
             if t.shape[-1] != width:
-                raise ValueError(f"{name} must have {width} columns, got {t.shape[-1]}")
+                raise InputError(f"{name} must have {width} columns, got {t.shape[-1]}")
             parts.append(t)
         return torch.cat(parts, dim=-1)
 

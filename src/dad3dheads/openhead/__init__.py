@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..headmodel.model import HeadModelData, load_npz
 
 __all__ = [
@@ -67,7 +68,7 @@ def sample_identity(
     cells = identity_cells(data)
     key = f"{age_group}/{gender}"
     if key not in cells:
-        raise ValueError(f"unknown identity cell {key!r}; known: {', '.join(cells)}")
+        raise InputError(f"unknown identity cell {key!r}; known: {', '.join(cells)}")
     means = np.asarray(data.extras["identity_group_means"], dtype=np.float64)
     is_group = np.asarray(data.extras["identity_is_group_component"]).astype(bool)
     beta = np.tile(means[cells.index(key)], (n, 1))

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
+
 log = logging.getLogger(__name__)
 
 ANNY_VERSION = "0.6.2"
@@ -146,7 +148,7 @@ def _patched_head_selection() -> None:
 
     def faces_to_keep(base_data, submodel):  # type: ignore[no-untyped-def]
         if submodel != "head":
-            raise ValueError(f"the open-head build only patches the head submodel, got {submodel}")
+            raise InputError(f"the open-head build only patches the head submodel, got {submodel}")
         return get_face_segmentation_mask(model_transforms.edit_mesh(base_data), list(HEAD_LABELS))
 
     full_model._faces_to_keep_from_submodel = faces_to_keep

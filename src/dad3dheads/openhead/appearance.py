@@ -13,6 +13,7 @@ import itertools
 
 import numpy as np
 
+from ..errors import InputError
 from ..headmodel.assets import assets_from_model
 from ..headmodel.model import HeadModelData
 
@@ -81,7 +82,7 @@ def vertex_colors(
         brow_dist: :func:`brow_distance` of the model, if already computed.
     """
     if "appearance:lips" not in data.extras:
-        raise ValueError(f"{data.name} carries no appearance masks (appearance:lips)")
+        raise InputError(f"{data.name} carries no appearance masks (appearance:lips)")
     base = SKIN_TONES[tone] if np.ndim(tone) == 0 else np.asarray(tone, dtype=np.float64)
     V = data.num_vertices
 

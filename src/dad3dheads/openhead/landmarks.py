@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..headmodel.assets import (
     HeadAssets,
     LandmarkEmbedding,
@@ -85,7 +86,7 @@ class SurfaceTools:
                 bc[list(tri).index(a)] = 1.0 - t
                 bc[list(tri).index(b)] = t
                 return fi, bc
-        raise ValueError(f"no skin face holds edge {a}-{b}")
+        raise InputError(f"no skin face holds edge {a}-{b}")
 
     def position(self, p: Point) -> np.ndarray:
         fi, bc = p
@@ -96,7 +97,7 @@ class SurfaceTools:
         tri = [int(self.mirror[v]) for v in self.f[fi]]
         fj = self._face_lookup.get(frozenset(tri))
         if fj is None:
-            raise ValueError(f"face {fi} has no mirror-image face")
+            raise InputError(f"face {fi} has no mirror-image face")
         new = np.zeros(3)
         for k, v in enumerate(tri):
             new[list(self.f[fj]).index(v)] = bc[k]
@@ -124,7 +125,7 @@ class SurfaceTools:
         wa = 1 - wb - wc
         inside = ok & (wa >= -1e-9) & (wb >= -1e-9) & (wc >= -1e-9)
         if not inside.any():
-            raise ValueError(f"the frontal ray at ({x:.4f}, {y:.4f}) misses the surface")
+            raise InputError(f"the frontal ray at ({x:.4f}, {y:.4f}) misses the surface")
         z = wa * tri[:, 0, 2] + wb * tri[:, 1, 2] + wc * tri[:, 2, 2]
         z = np.where(inside, z, -np.inf)
         k = int(np.argmax(z))

@@ -14,26 +14,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = ["Camera", "OrthographicCamera", "PerspectiveCamera"]
 
 
 def _check_points(points: np.ndarray) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"points must have shape (N, 3), got {p.shape}")
+        raise InputError(f"points must have shape (N, 3), got {p.shape}")
     return p
 
 
 def _check_size(width: int, height: int) -> None:
     for name, value in (("width", width), ("height", height)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
-            raise ValueError(f"camera {name} must be a positive integer, got {value!r}")
+            raise InputError(f"camera {name} must be a positive integer, got {value!r}")
 
 
 def _check_finite(**values: float) -> None:
     for name, value in values.items():
         if not math.isfinite(float(value)):
-            raise ValueError(f"camera {name} must be finite, got {value!r}")
+            raise InputError(f"camera {name} must be finite, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -64,9 +66,9 @@ class PerspectiveCamera:
         _check_size(self.width, self.height)
         _check_finite(fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy, near=self.near)
         if self.fx == 0 or self.fy == 0:
-            raise ValueError(f"camera focal lengths must be non-zero, got {self.fx}, {self.fy}")
+            raise InputError(f"camera focal lengths must be non-zero, got {self.fx}, {self.fy}")
         if not (0 < self.near < self.far):
-            raise ValueError(f"camera needs 0 < near < far, got near={self.near}, far={self.far}")
+            raise InputError(f"camera needs 0 < near < far, got near={self.near}, far={self.far}")
 
     @property
     def is_perspective(self) -> bool:
@@ -129,7 +131,7 @@ class OrthographicCamera:
         _check_size(self.width, self.height)
         _check_finite(scale=self.scale, cx=self.cx, cy=self.cy)
         if self.scale == 0:
-            raise ValueError("orthographic camera scale must be non-zero")
+            raise InputError("orthographic camera scale must be non-zero")
 
     @property
     def is_perspective(self) -> bool:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = ["draw_landmarks", "draw_pose_axes", "draw_wireframe"]
 
 _GREEN = (0.0, 1.0, 0.0)
@@ -24,11 +26,11 @@ def _check_image(image: np.ndarray) -> tuple[np.ndarray, float]:
     """Validate ``image``; return a float64 working copy and its value scale."""
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3:
-        raise ValueError(f"image must have shape (H, W, 3), got {img.shape}")
+        raise InputError(f"image must have shape (H, W, 3), got {img.shape}")
     if img.dtype == np.uint8:
         return img.astype(np.float64), 255.0
     if not np.issubdtype(img.dtype, np.floating):
-        raise ValueError(f"image must be uint8 or float, got dtype {img.dtype}")
+        raise InputError(f"image must be uint8 or float, got dtype {img.dtype}")
     return img.astype(np.float64), 1.0
 
 
@@ -46,16 +48,16 @@ def _color(color, scale: float, default: tuple[float, ...], n: int | None = None
     c = np.asarray(color, dtype=np.float64)
     if c.shape == (3,) or (n is not None and c.shape == (n, 3)):
         if not np.all(np.isfinite(c)):
-            raise ValueError("color must be finite")
+            raise InputError("color must be finite")
         return c
     want = "(3,)" if n is None else f"(3,) or ({n}, 3)"
-    raise ValueError(f"color must have shape {want}, got {c.shape}")
+    raise InputError(f"color must have shape {want}, got {c.shape}")
 
 
 def _check_points(points_xy: np.ndarray) -> np.ndarray:
     p = np.asarray(points_xy, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] not in (2, 3):
-        raise ValueError(f"points_xy must have shape (N, 2) (or (N, 3), z ignored), got {p.shape}")
+        raise InputError(f"points_xy must have shape (N, 2) (or (N, 3), z ignored), got {p.shape}")
     return p[:, :2]
 
 
@@ -86,7 +88,7 @@ def draw_landmarks(
     p = _check_points(points_xy)
     col = _color(color, scale, _GREEN, n=len(p))
     if not (np.isfinite(radius) and radius >= 0):
-        raise ValueError(f"radius must be finite and >= 0, got {radius!r}")
+        raise InputError(f"radius must be finite and >= 0, got {radius!r}")
     H, W = work.shape[:2]
     r = int(np.ceil(radius)) + 1
     ok = np.isfinite(p).all(axis=1)
@@ -110,12 +112,12 @@ def draw_landmarks(
 def _edges(edges_or_faces: np.ndarray, n_points: int) -> np.ndarray:
     e = np.asarray(edges_or_faces)
     if e.ndim != 2 or e.shape[1] not in (2, 3):
-        raise ValueError(f"edges_or_faces must have shape (E, 2) or (F, 3), got {e.shape}")
+        raise InputError(f"edges_or_faces must have shape (E, 2) or (F, 3), got {e.shape}")
     if e.size and not np.issubdtype(e.dtype, np.integer):
-        raise ValueError(f"edges_or_faces must hold integers, got dtype {e.dtype}")
+        raise InputError(f"edges_or_faces must hold integers, got dtype {e.dtype}")
     e = e.astype(np.int64)
     if e.size and (e.min() < 0 or e.max() >= n_points):
-        raise ValueError(
+        raise InputError(
             f"edges_or_faces indices out of range: found [{e.min()}, {e.max()}] "
             f"for {n_points} points"
         )
@@ -178,7 +180,7 @@ def draw_wireframe(
     p = _check_points(points_xy)
     col = _color(color, scale, _CYAN)
     if not (np.isfinite(alpha) and 0.0 <= alpha <= 1.0):
-        raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
+        raise InputError(f"alpha must lie in [0, 1], got {alpha!r}")
     e = _edges(edges_or_faces, len(p))
     H, W = work.shape[:2]
     if len(e) == 0:
@@ -261,12 +263,12 @@ def draw_pose_axes(
     work, scale = _check_image(image)
     R = np.asarray(rotation, dtype=np.float64)
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise ValueError(f"rotation must be a finite (3, 3) matrix, got shape {R.shape}")
+        raise InputError(f"rotation must be a finite (3, 3) matrix, got shape {R.shape}")
     o = np.asarray(origin_xy, dtype=np.float64)
     if o.shape != (2,) or not np.all(np.isfinite(o)):
-        raise ValueError(f"origin_xy must be a finite (2,) point, got shape {o.shape}")
+        raise InputError(f"origin_xy must be a finite (2,) point, got shape {o.shape}")
     if not (np.isfinite(length_px) and np.isfinite(thickness) and thickness > 0):
-        raise ValueError("length_px must be finite and thickness finite and > 0")
+        raise InputError("length_px must be finite and thickness finite and > 0")
     half = max(thickness / 2.0, 0.5)
     for k in np.argsort(-R[2], kind="stable"):
         end = o + length_px * R[:2, k]

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from . import _kernels
 from .camera import OrthographicCamera, PerspectiveCamera
 
@@ -55,11 +56,11 @@ class Light:
         d = np.asarray(self.direction, dtype=np.float64)
         c = np.asarray(self.color, dtype=np.float64)
         if d.shape != (3,) or not np.all(np.isfinite(d)) or not np.any(d != 0):
-            raise ValueError(f"light direction must be a finite non-zero 3-vector, got {d}")
+            raise InputError(f"light direction must be a finite non-zero 3-vector, got {d}")
         if c.shape != (3,) or not np.all(np.isfinite(c)):
-            raise ValueError(f"light color must be a finite RGB triple, got {c}")
+            raise InputError(f"light color must be a finite RGB triple, got {c}")
         if not np.isfinite(self.intensity):
-            raise ValueError(f"light intensity must be finite, got {self.intensity}")
+            raise InputError(f"light intensity must be finite, got {self.intensity}")
         object.__setattr__(self, "direction", tuple(float(x) for x in d))
         object.__setattr__(self, "color", tuple(float(x) for x in c))
         object.__setattr__(self, "intensity", float(self.intensity))
@@ -97,9 +98,9 @@ class RenderResult:
 def _as_vertices(vertices: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise ValueError(f"vertices must have shape (V, 3), got {v.shape}")
+        raise InputError(f"vertices must have shape (V, 3), got {v.shape}")
     if not np.issubdtype(v.dtype, np.number) or np.issubdtype(v.dtype, np.complexfloating):
-        raise ValueError(f"vertices must be real numbers, got dtype {v.dtype}")
+        raise InputError(f"vertices must be real numbers, got dtype {v.dtype}")
     return np.ascontiguousarray(v, dtype=np.float64)
 
 
@@ -109,12 +110,12 @@ def _as_index(
     a = np.asarray(index)
     if a.ndim != 2 or a.shape[1] != 3 or (n_rows is not None and a.shape[0] != n_rows):
         rows = "F" if n_rows is None else str(n_rows)
-        raise ValueError(f"{name} must have shape ({rows}, 3), got {a.shape}")
+        raise InputError(f"{name} must have shape ({rows}, 3), got {a.shape}")
     if a.size and not np.issubdtype(a.dtype, np.integer):
-        raise ValueError(f"{name} must hold integers, got dtype {a.dtype}")
+        raise InputError(f"{name} must hold integers, got dtype {a.dtype}")
     a = np.ascontiguousarray(a, dtype=np.int64)
     if a.size and (a.min() < 0 or a.max() >= n_items):
-        raise ValueError(
+        raise InputError(
             f"{name} index {item}s out of range: found [{a.min()}, {a.max()}] for {n_items} {item}s"
         )
     return a
@@ -125,11 +126,11 @@ def _as_colors(image: np.ndarray, name: str, shape: tuple[int, ...] | None) -> n
     a = np.asarray(image)
     if shape is not None and a.shape != shape:
         want = "(" + ", ".join(str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {a.shape}")
+        raise InputError(f"{name} must have shape {want}, got {a.shape}")
     if a.dtype == np.uint8:
         return a.astype(np.float32) / np.float32(255.0)
     if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating):
-        raise ValueError(f"{name} must be real numbers or uint8, got dtype {a.dtype}")
+        raise InputError(f"{name} must be real numbers or uint8, got dtype {a.dtype}")
     return a
 
 
@@ -176,12 +177,12 @@ def _background(background, H: int, W: int) -> np.ndarray | None:
     elif b.ndim == 3:
         b = _as_colors(b, "background", (H, W, 3))
     else:
-        raise ValueError(
+        raise InputError(
             f"background must be None, an RGB triple or an ({H}, {W}, 3) image, got shape {b.shape}"
         )
     b = np.asarray(b, dtype=np.float32)
     if b.size and not (np.all(np.isfinite(b)) and b.min() >= 0.0 and b.max() <= 1.0):
-        raise ValueError(
+        raise InputError(
             "background values must lie in [0, 1] (floats) or be a uint8 array, "
             f"got range [{b.min()}, {b.max()}]"
         )
@@ -195,7 +196,7 @@ def _lights(lights: Sequence[Light]) -> tuple[np.ndarray, np.ndarray]:
     cols = np.zeros((len(lights), 3))
     for k, light in enumerate(lights):
         if not isinstance(light, Light):
-            raise ValueError(f"lights must be Light instances, got {type(light).__name__}")
+            raise InputError(f"lights must be Light instances, got {type(light).__name__}")
         d = np.asarray(light.direction, dtype=np.float64)
         dirs[k] = d / np.linalg.norm(d)
         cols[k] = np.asarray(light.color, dtype=np.float64) * light.intensity
@@ -280,14 +281,14 @@ def render_mesh(
             parameters, with a message naming the argument.
     """
     if not isinstance(camera, PerspectiveCamera | OrthographicCamera):
-        raise ValueError(
+        raise InputError(
             f"camera must be a PerspectiveCamera or OrthographicCamera, got {type(camera).__name__}"
         )
     if isinstance(antialias, bool) or not isinstance(antialias, int | np.integer) or antialias < 1:
-        raise ValueError(f"antialias must be an integer >= 1, got {antialias!r}")
+        raise InputError(f"antialias must be an integer >= 1, got {antialias!r}")
     for name, value in (("ambient", ambient), ("specular", specular), ("shininess", shininess)):
         if not np.isfinite(value):
-            raise ValueError(f"{name} must be finite, got {value!r}")
+            raise InputError(f"{name} must be finite, got {value!r}")
     v = _as_vertices(vertices)
     V = len(v)
     f = _as_index(faces, "faces", None, V, "vertex")
@@ -303,20 +304,20 @@ def render_mesh(
     color_mode = 0
     if texture is not None:
         if vertex_colors is not None:
-            raise ValueError("give either vertex_colors or texture, not both")
+            raise InputError("give either vertex_colors or texture, not both")
         if uv is None:
-            raise ValueError("texture needs uv (T, 2) texture coordinates")
+            raise InputError("texture needs uv (T, 2) texture coordinates")
         t = _as_colors(texture, "texture", None)
         if t.ndim != 3 or t.shape[2] != 3 or t.shape[0] == 0 or t.shape[1] == 0:
-            raise ValueError(f"texture must have shape (Ht, Wt, 3), got {t.shape}")
+            raise InputError(f"texture must have shape (Ht, Wt, 3), got {t.shape}")
         tex = np.ascontiguousarray(t, dtype=np.float32)
         uv_a = np.asarray(uv)
         if uv_a.ndim != 2 or uv_a.shape[1] != 2:
-            raise ValueError(f"uv must have shape (T, 2), got {uv_a.shape}")
+            raise InputError(f"uv must have shape (T, 2), got {uv_a.shape}")
         uv_a = np.ascontiguousarray(uv_a, dtype=np.float64)
         if faces_uv is None:
             if len(uv_a) != V:
-                raise ValueError(
+                raise InputError(
                     f"faces_uv is required when uv has {len(uv_a)} rows but there are {V} vertices"
                 )
             fuv = f
@@ -324,7 +325,7 @@ def render_mesh(
             fuv = _as_index(faces_uv, "faces_uv", F, len(uv_a), "uv")
         color_mode = 2
     elif uv is not None or faces_uv is not None:
-        raise ValueError("uv / faces_uv given without a texture")
+        raise InputError("uv / faces_uv given without a texture")
     elif vertex_colors is not None:
         c = _as_colors(vertex_colors, "vertex_colors", (V, 3))
         vcol = np.ascontiguousarray(c, dtype=np.float64)

@@ -29,6 +29,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, normalize_images
+from ..errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +90,7 @@ class CachedSplit(Dataset):
     ) -> CachedSplit:
         """Preprocess every sample of ``dataset`` (or load the saved cache of the same split)."""
         if dataset.train or dataset.normalize:
-            raise ValueError(
+            raise InputError(
                 "cache the evaluation preprocessing without normalisation "
                 "(train=False, normalize=False); batches are augmented and normalised later"
             )
@@ -105,7 +106,7 @@ class CachedSplit(Dataset):
         loader = DataLoader(dataset, batch_size=64, num_workers=workers)
         for batch in loader:
             if "vertices" not in batch:
-                raise ValueError(
+                raise InputError(
                     f"{dataset.dataset_dir}: split {dataset.split!r} has no annotations"
                 )
             parts["image"].append((batch["image"] * 255).round().clamp(0, 255).to(torch.uint8))
@@ -200,7 +201,7 @@ class CachedSplit(Dataset):
         keys = set(parts[0].tensors)
         for p in parts[1:]:
             if set(p.tensors) != keys:
-                raise ValueError(
+                raise InputError(
                     f"cannot join splits with keys {sorted(keys)} and {sorted(p.tensors)}"
                 )
         tensors = {k: torch.cat([p.tensors[k] for p in parts]) for k in parts[0].tensors}
@@ -231,9 +232,9 @@ class MixedBatchSampler(Sampler[list[int]]):
         self, first: int, second_count: int, batch_size: int, second: int, seed: int = 0
     ) -> None:
         if not 0 < second < batch_size:
-            raise ValueError(f"the second part's share must leave room for both, got {second}")
+            raise InputError(f"the second part's share must leave room for both, got {second}")
         if first < batch_size - second or second_count < 1:
-            raise ValueError("both parts need samples for at least one batch")
+            raise InputError("both parts need samples for at least one batch")
         self.first, self.second_count = first, second_count
         self.batch_size, self.second = batch_size, second
         self.seed, self.epoch = seed, 0
@@ -310,7 +311,7 @@ def flip_batch(
     is returned; the input's tensors are not changed.
     """
     if not 0.0 <= p <= 1.0:
-        raise ValueError(f"the flip probability must be in [0, 1], got {p}")
+        raise InputError(f"the flip probability must be in [0, 1], got {p}")
     img = batch["image"]
     B, dev = img.shape[0], img.device
     chosen = torch.rand(B, generator=generator) < p

@@ -26,6 +26,8 @@ import lightning as L
 import torch
 from torch import Tensor
 
+from ..errors import InputError
+
 log = logging.getLogger(__name__)
 
 __all__ = ["EMA_KEY", "NetEMA"]
@@ -39,7 +41,7 @@ class NetEMA(L.Callback):
 
     def __init__(self, decay: float) -> None:
         if not 0.0 < decay < 1.0:
-            raise ValueError(f"optim.ema_decay must be in (0, 1), got {decay}")
+            raise InputError(f"optim.ema_decay must be in (0, 1), got {decay}")
         self.decay = decay
         self.updates = 0
         self.shadow: dict[str, Tensor] | None = None
@@ -59,7 +61,7 @@ class NetEMA(L.Callback):
             self.shadow = self._snapshot(pl_module)
         else:
             if self.shadow.keys() != current.keys():
-                raise ValueError("the checkpoint's EMA weights do not fit this network")
+                raise InputError("the checkpoint's EMA weights do not fit this network")
             self.shadow = {k: v.to(current[k].device) for k, v in self.shadow.items()}
 
     def current_decay(self) -> float:
