@@ -1,3 +1,4 @@
+import importlib
 import itertools
 import json
 
@@ -503,8 +504,12 @@ def test_init_from_starts_the_network_from_a_checkpoint(tmp_path, monkeypatch):
 
     seen = {}
     monkeypatch.setattr(L.Trainer, "fit", lambda self, module, **kw: seen.setdefault("m", module))
+    # no dataset here, and the stubbed Trainer.fit writes no checkpoint
+    fit_module = importlib.import_module("dad3dheads.train.fit")  # not the package's fit()
+    monkeypatch.setattr(fit_module, "check_training_batches", lambda *a, **k: 0)
     over = [*SMALL, f"model.init_from={path}", f"trainer.out_dir={tmp_path / 'run'}"]
-    fit_fn(load_config(None, over), progress=False)
+    with pytest.raises(ValueError, match="training ended without writing a checkpoint"):
+        fit_fn(load_config(None, over), progress=False)
     assert torch.equal(seen["m"].net.state_dict()[w], source.net.state_dict()[w])
     other = DAD3DLightning(load_config(None, [*SMALL, "model.num_shape=12"]).to_dict())
     with pytest.raises(ValueError, match=r"source\.ckpt: model\.init_from was trained with"):

@@ -1,19 +1,30 @@
 """Experiment configuration: frozen dataclasses per domain, YAML with dotted overrides.
 
 ``dad3d train --config configs/mobile.yaml trainer.max_epochs=5 optim.lr=3e-4``:
-the YAML file is read, each ``key.sub=value`` override is applied (values
-parsed as YAML scalars), unknown keys are errors, and the resolved config is
-saved next to every checkpoint.
+the YAML file is read, each ``key.sub=value`` override is applied, unknown keys
+are errors, and the resolved config is saved next to every checkpoint.
+
+Every value, from the file or an override, is read by its field's declared type:
+a boolean is true/false, yes/no or 1/0; a number must parse (and be finite); an
+optional field also takes null / none; a string field keeps an override's text
+as written. Values outside a field's obvious range (``data.batch_size >= 1``,
+``optim.lr > 0``, ...) are refused too, naming the key, the value, what was
+expected and the file or override it came from.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import yaml
+
+from ..errors import InputError
 
 __all__ = [
     "DataConfig",
@@ -209,88 +220,119 @@ _SECTIONS = {
 }
 
 
-def _build(raw: dict[str, Any], where: str) -> ExperimentConfig:
+def _build(
+    raw: dict[str, Any], where: str, overrides: dict[str, str] | None = None
+) -> ExperimentConfig:
+    """The validated config of ``raw`` (a YAML file's mapping, with any overrides applied).
+
+    ``where`` names the source in errors (the file, ``defaults``, ``checkpoint config``);
+    ``overrides`` maps each ``section.key`` an override set to the override's text, so
+    an error about that value names the override instead (its value is read from the
+    text by the field's type)."""
+    overrides = overrides or {}
+    if not isinstance(raw, dict):
+        raise InputError(
+            f"{where}: expected a mapping of sections (model, data, ...), got {type(raw).__name__}"
+        )
     unknown = set(raw) - {"name", *_SECTIONS}
     if unknown:
-        raise ValueError(f"{where}: unknown sections {sorted(unknown)}; known: {sorted(_SECTIONS)}")
+        raise InputError(f"{where}: unknown sections {sorted(unknown)}; known: {sorted(_SECTIONS)}")
+
+    def origin(key: str) -> str:
+        return f"override {overrides[key]!r}" if key in overrides else where
+
+    def fail(key: str, problem: str) -> NoReturn:
+        raise InputError(f"{origin(key)}: {key} {problem}")
+
     parts: dict[str, Any] = {}
     for name, cls in _SECTIONS.items():
-        values = raw.get(name) or {}
+        values = raw.get(name)
+        if values is None:
+            values = {}
         if not isinstance(values, dict):
-            raise ValueError(f"{where}: section {name!r} must be a mapping")
+            raise InputError(
+                f"{where}: section {name!r} must be a mapping, got {type(values).__name__}"
+            )
         names = {f.name for f in dataclasses.fields(cls)}
         bad = set(values) - names
         if bad:
-            raise ValueError(
-                f"{where}: unknown keys {sorted(bad)} in {name!r}; known: {sorted(names)}"
+            raise InputError(
+                f"{origin(f'{name}.{sorted(map(str, bad))[0]}')}: unknown keys "
+                f"{sorted(map(str, bad))} in {name!r}; known: {sorted(names)}"
             )
-        parts[name] = cls(**_coerce(cls, values, where))
+        parts[name] = cls(**_coerce(cls, name, values, origin, overrides))
+    if not isinstance(raw.get("name", ""), str | int | float) or isinstance(raw.get("name"), bool):
+        raise InputError(f"{where}: name must be a string, got {raw['name']!r}")
     cfg = ExperimentConfig(name=str(raw.get("name", "experiment")), **parts)
+    for key, ok, expected in _LIMITS:
+        section, _, field_name = key.partition(".")
+        value = getattr(getattr(cfg, section), field_name)
+        if value is not None and not ok(value):
+            raise InputError(f"{origin(key)}: {key} must be {expected}, got {value!r}")
     if cfg.model.image_size % 32:
-        raise ValueError(f"{where}: model.image_size must be a multiple of 32")
+        fail("model.image_size", "must be a multiple of 32")
     if cfg.optim.lr <= 0:
-        raise ValueError(f"{where}: optim.lr must be positive")
+        fail("optim.lr", "must be positive")
     if cfg.model.rotation_frame not in ("camera", "view"):
-        raise ValueError(f"{where}: model.rotation_frame must be 'camera' or 'view'")
+        fail("model.rotation_frame", "must be 'camera' or 'view'")
     if cfg.model.anchor_head and cfg.model.rotation_frame != "view":
-        raise ValueError(
-            f"{where}: model.anchor_head needs model.rotation_frame=view (only the viewing "
-            "ray uses the anchor)"
+        fail(
+            "model.anchor_head",
+            "needs model.rotation_frame=view (only the viewing ray uses the anchor)",
         )
     hp = cfg.model.heatmap_prior
     if hp is not None and not (isinstance(hp, int | float) and 0 < hp < 1):
-        raise ValueError(f"{where}: model.heatmap_prior must be a number in (0, 1) or null")
+        fail("model.heatmap_prior", "must be a number in (0, 1) or null")
     if not 0.0 <= cfg.model.head_dropout < 1.0:
-        raise ValueError(f"{where}: model.head_dropout must be in [0, 1)")
+        fail("model.head_dropout", "must be in [0, 1)")
     if cfg.model.pool_grid < 1:
-        raise ValueError(f"{where}: model.pool_grid must be an integer >= 1 (1: the mean)")
+        fail("model.pool_grid", "must be an integer >= 1 (1: the mean)")
     d = cfg.data
     if d.low_res_size and not (
         d.low_res_size % 32 == 0 and 0 < d.low_res_size < cfg.model.image_size
     ):
-        raise ValueError(
-            f"{where}: data.low_res_size must be 0 (off) or a multiple of 32 below "
-            f"model.image_size ({cfg.model.image_size}), got {d.low_res_size}"
+        fail(
+            "data.low_res_size",
+            f"must be 0 (off) or a multiple of 32 below "
+            f"model.image_size ({cfg.model.image_size}), got {d.low_res_size}",
         )
     if d.low_res_size and not d.cache:
-        raise ValueError(f"{where}: data.low_res_size needs data.cache: true")
+        fail("data.low_res_size", "needs data.cache: true")
     if not isinstance(d.oversample, dict) or not all(
         isinstance(v, int | float) and not isinstance(v, bool) and v > 0
         for v in d.oversample.values()
     ):
-        raise ValueError(
-            f"{where}: data.oversample must map attribute values to positive weights "
-            f"(e.g. {{atypical: 2}}), got {d.oversample!r}"
+        fail(
+            "data.oversample",
+            f"must map attribute values to positive weights "
+            f"(e.g. {{atypical: 2}}), got {d.oversample!r}",
         )
     if not 0.0 <= d.low_res_until <= 1.0:
-        raise ValueError(f"{where}: data.low_res_until must be in [0, 1] (a share of training)")
+        fail("data.low_res_until", "must be in [0, 1] (a share of training)")
     if (d.real_train or d.real_val) and not d.cache:
-        raise ValueError(f"{where}: data.real_train / real_val need data.cache: true")
+        fail("data.real_train", "/ real_val need data.cache: true")
     if not 0.0 < d.real_share < 1.0:
-        raise ValueError(f"{where}: data.real_share must be in (0, 1) (a share of each batch)")
+        fail("data.real_share", "must be in (0, 1) (a share of each batch)")
     if d.real_train and not 1 <= round(d.real_share * d.batch_size) < d.batch_size:
-        raise ValueError(
-            f"{where}: data.real_share {d.real_share} of batch {d.batch_size} leaves no room "
-            "for both kinds of sample"
+        fail(
+            "data.real_share",
+            f"{d.real_share} of batch {d.batch_size} leaves no room for both kinds of sample",
         )
     for name in ("real_jaw_weight", "real_flip"):
         if not 0.0 <= getattr(d, name) <= 1.0:
-            raise ValueError(f"{where}: data.{name} must be in [0, 1]")
+            fail(f"data.{name}", "must be in [0, 1]")
     if d.real_pose_weight < 0:
-        raise ValueError(f"{where}: data.real_pose_weight must be >= 0")
+        fail("data.real_pose_weight", "must be >= 0")
     if cfg.trainer.monitor.startswith("val_real/") and not d.real_val:
-        raise ValueError(f"{where}: trainer.monitor={cfg.trainer.monitor} needs data.real_val")
+        fail("trainer.monitor", f"{cfg.trainer.monitor!r} needs data.real_val")
     if not 0.0 <= cfg.data.aug_flip <= 1.0:
-        raise ValueError(f"{where}: data.aug_flip must be in [0, 1] (a share of the samples)")
+        fail("data.aug_flip", "must be in [0, 1] (a share of the samples)")
     if cfg.optim.schedule not in ("plateau", "cosine", "cosine_time"):
-        raise ValueError(f"{where}: optim.schedule must be 'plateau', 'cosine' or 'cosine_time'")
+        fail("optim.schedule", "must be 'plateau', 'cosine' or 'cosine_time'")
     if not 0.0 <= cfg.optim.ema_decay < 1.0:
-        raise ValueError(f"{where}: optim.ema_decay must be in [0, 1) (0: off)")
+        fail("optim.ema_decay", "must be in [0, 1) (0: off)")
     if cfg.optim.schedule == "cosine_time" and not cfg.trainer.max_time_minutes:
-        raise ValueError(
-            f"{where}: optim.schedule=cosine_time decays over trainer.max_time_minutes, "
-            "which is not set"
-        )
+        fail("optim.schedule", "cosine_time decays over trainer.max_time_minutes, which is not set")
     return cfg
 
 
@@ -305,44 +347,216 @@ def _scalar(text: str) -> Any:
     return value
 
 
-def _coerce(cls: type, values: dict[str, Any], where: str) -> dict[str, Any]:
-    out = dict(values)
-    for f in dataclasses.fields(cls):
-        if f.name not in out or f.default is dataclasses.MISSING:
-            continue
-        default, value = f.default, out[f.name]
-        if isinstance(default, bool) or default is None or value is None:
-            continue
-        if isinstance(default, float) and isinstance(value, int | float | str):
+#: the values that stand for ``None`` in a field that may be null (an override's text or
+#: a YAML string), and those that stand for true / false in a boolean field
+_NULL_WORDS = frozenset({"", "null", "none", "~"})
+_TRUE_WORDS = frozenset({"true", "yes", "1"})
+_FALSE_WORDS = frozenset({"false", "no", "0"})
+
+
+class _BadValueError(Exception):
+    """A value that is not of its field's type; ``args[0]`` says what was expected."""
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _to_float(value: Any) -> float:
+    expected = "a number"
+    if isinstance(value, str):
+        try:
+            value = float(value.strip())
+        except ValueError:
+            raise _BadValueError(expected) from None
+    if not _is_number(value) or not math.isfinite(value):
+        raise _BadValueError(f"{expected} (finite)" if _is_number(value) else expected)
+    return float(value)
+
+
+def _to_int(value: Any) -> int:
+    expected = "an integer"
+    if isinstance(value, str):
+        text = value.strip()
+        try:
+            return int(text)
+        except ValueError:
             try:
-                out[f.name] = float(value)
+                value = float(text)
             except ValueError:
-                raise ValueError(
-                    f"{where}: {cls.__name__}.{f.name} must be a number, got {value!r}"
-                ) from None
-        elif isinstance(default, int) and not isinstance(value, int):
-            raise ValueError(f"{where}: {cls.__name__}.{f.name} must be an integer, got {value!r}")
+                raise _BadValueError(expected) from None
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return int(value)
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise _BadValueError(expected)
+    return value
+
+
+def _to_bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return value
+    word = str(value).strip().lower() if isinstance(value, str | int) else None
+    if word in _TRUE_WORDS:
+        return True
+    if word in _FALSE_WORDS:
+        return False
+    raise _BadValueError("a boolean (true/false, yes/no or 1/0)")
+
+
+def _to_str(value: Any) -> str:
+    if isinstance(value, str):
+        return value
+    if _is_number(value):  # e.g. ``precision: 16`` or ``train_split: 2024`` in a YAML file
+        return str(value)
+    raise _BadValueError("a string")
+
+
+def _to_mapping(value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise _BadValueError("a mapping (e.g. {atypical: 2})")
+    out = {}
+    for k, v in value.items():
+        if not _is_number(v):  # the weights' range is checked with the rest of the config
+            raise _BadValueError("a mapping of names to numbers (e.g. {atypical: 2})")
+        out[str(k)] = float(v)
     return out
 
 
-def load_config(path: str | Path | None, overrides: list[str] = ()) -> ExperimentConfig:  # type: ignore[assignment]
-    """Read a YAML config (or the defaults), apply ``section.key=value`` overrides, validate."""
-    raw: dict[str, Any] = {}
+_CONVERTERS: dict[Any, Any] = {
+    float: _to_float,
+    int: _to_int,
+    bool: _to_bool,
+    str: _to_str,
+    dict: _to_mapping,
+}
+
+
+def _convert(value: Any, hint: Any, text: str | None) -> Any:
+    """``value`` as the type ``hint`` declares (``text``: an override's own text, read by
+    the type instead of as YAML, so ``data.train_split=010`` stays the string ``010``)."""
+    if hint is Any:
+        return value
+    args = typing.get_args(hint)
+    optional = type(None) in args
+    if optional:
+        (hint,) = [a for a in args if a is not type(None)]
+        raw = text if text is not None else value
+        if raw is None or (isinstance(raw, str) and raw.strip().lower() in _NULL_WORDS):
+            return None
+    base = typing.get_origin(hint) or hint
+    if base is dict:  # a mapping: the override's text as YAML
+        text = None
+    convert = _CONVERTERS[base]
+    try:
+        return convert(text if text is not None else value)
+    except _BadValueError as exc:
+        raise _BadValueError(f"{exc.args[0]} or null" if optional else exc.args[0]) from None
+
+
+def _coerce(
+    cls: type,
+    section: str,
+    values: dict[str, Any],
+    origin: Any,
+    overrides: dict[str, str],
+) -> dict[str, Any]:
+    """``values`` converted to the field types of ``cls``; an ``InputError`` names the key,
+    the value, the type expected and where the value came from (``origin(key)``)."""
+    hints = typing.get_type_hints(cls)
+    out = dict(values)
+    for f in dataclasses.fields(cls):
+        if f.name not in out:
+            continue
+        key = f"{section}.{f.name}"
+        text = overrides[key].partition("=")[2] if key in overrides else None
+        try:
+            out[f.name] = _convert(out[f.name], hints[f.name], text)
+        except _BadValueError as exc:
+            shown = text if text is not None else out[f.name]
+            raise InputError(f"{origin(key)}: {key} must be {exc.args[0]}, got {shown!r}") from None
+    return out
+
+
+def _between(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> Any:
+    def ok(v: float) -> bool:
+        return (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
+
+    return ok
+
+
+#: ranges of single values (``key``, test, what it must be); the checks of several
+#: values together follow in :func:`_build`
+_LIMITS: tuple[tuple[str, Any, str], ...] = (
+    ("model.image_size", lambda v: v >= 32, "a multiple of 32, >= 32"),
+    ("model.feature_size", lambda v: v >= 1, ">= 1"),
+    ("model.bifpn_blocks", lambda v: v >= 0, ">= 0"),
+    ("model.num_shape", lambda v: v >= 0, ">= 0"),
+    ("model.num_expression", lambda v: v >= 0, ">= 0"),
+    ("model.head_channels", lambda v: v >= 0, ">= 0 (0: none)"),
+    ("model.rotation_channels", lambda v: v >= 0, ">= 0 (0: none)"),
+    ("model.freeze_encoder_stages", lambda v: v >= 0, ">= 0 (0: none)"),
+    ("data.batch_size", lambda v: v >= 1, ">= 1"),
+    ("data.num_workers", lambda v: v >= 0, ">= 0"),
+    ("data.heatmap_sigma", lambda v: v > 0, "> 0"),
+    ("data.aug_zoom", lambda v: v >= 0, ">= 0"),
+    ("data.aug_shift", lambda v: v >= 0, ">= 0"),
+    ("data.aug_color", lambda v: v >= 0, ">= 0"),
+    *(
+        (f"loss.{f.name}", lambda v: v >= 0, ">= 0 (a loss weight; 0: off)")
+        for f in dataclasses.fields(LossConfig)
+        if f.type in ("float", float)
+    ),
+    ("loss.heatmap_loss", lambda v: v in ("soft_iou", "awing"), "'soft_iou' or 'awing'"),
+    ("optim.lr", lambda v: v > 0, "> 0"),
+    ("optim.weight_decay", lambda v: v >= 0, ">= 0"),
+    ("optim.plateau_factor", _between(0, 1, lo_open=True, hi_open=True), "in (0, 1)"),
+    ("optim.plateau_patience", lambda v: v >= 0, ">= 0"),
+    ("optim.warmup_epochs", lambda v: v >= 0, ">= 0"),
+    ("optim.min_lr_ratio", _between(0, 1), "in [0, 1]"),
+    ("trainer.max_epochs", lambda v: v >= 1, ">= 1"),
+    ("trainer.max_time_minutes", lambda v: v > 0, "> 0 or null (no limit)"),
+    ("trainer.num_nodes", lambda v: v >= 1, ">= 1"),
+    ("trainer.log_every_n_steps", lambda v: v >= 1, ">= 1"),
+    ("trainer.seed", _between(0, 2**32 - 1), f"in [0, {2**32 - 1}]"),
+)
+
+
+def load_config(path: str | Path | None, overrides: Sequence[str] = ()) -> ExperimentConfig:
+    """Read a YAML config (or the defaults), apply ``section.key=value`` overrides, validate.
+
+    Every value is checked against its field's type (an ``InputError`` names the key, the
+    value, the type expected, and the config file or the override it came from)."""
+    raw: Any = {}
     where = str(path) if path else "defaults"
     if path:
         try:
-            raw = yaml.safe_load(Path(path).read_text()) or {}
+            raw = yaml.safe_load(Path(path).read_text())
         except OSError as exc:
-            raise ValueError(f"{path}: cannot read ({exc.strerror})") from exc
+            raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
         except yaml.YAMLError as exc:
-            raise ValueError(f"{path}: invalid YAML ({exc})") from exc
+            raise InputError(f"{path}: invalid YAML ({exc})") from exc
+        if raw is None:
+            raw = {}
+        if not isinstance(raw, dict):
+            raise InputError(
+                f"{path}: expected a mapping of sections (model, data, ...), "
+                f"got {type(raw).__name__}"
+            )
+    texts: dict[str, str] = {}
     for item in overrides:
         key, sep, value = item.partition("=")
+        key = key.strip()
         if not sep or "." not in key:
-            raise ValueError(f"override {item!r}: expected section.key=value")
+            raise InputError(f"override {item!r}: expected section.key=value")
         section, _, name = key.partition(".")
-        raw.setdefault(section, {})
+        if section not in _SECTIONS:
+            raise InputError(
+                f"override {item!r}: unknown section {section!r}; known: {sorted(_SECTIONS)}"
+            )
+        if raw.get(section) is None:
+            raw[section] = {}
         if not isinstance(raw[section], dict):
-            raise ValueError(f"override {item!r}: {section!r} is not a section")
+            raise InputError(f"override {item!r}: {section!r} is not a section in {where}")
         raw[section][name] = _scalar(value)
-    return _build(raw, where)
+        texts[key] = f"{key}={value}"
+    return _build(raw, where, texts)
