@@ -106,5 +106,6 @@ def test_predict_cli_writes_json_obj_overlay_and_handles_bad_inputs(
     assert overlay.shape == (112, 128, 3)
     with pytest.raises(SystemExit):
         main(["predict", str(good), "--out", str(tmp_path), "--bbox"])
-    assert main(["predict", str(good), "--out", str(tmp_path), "--bbox", "1,2,3"]) == 1
+    with pytest.raises(SystemExit):  # refused by the parser, before any work
+        main(["predict", str(good), "--out", str(tmp_path), "--bbox", "1,2,3"])
     assert "expected X,Y,W,H" in capsys.readouterr().err

@@ -88,7 +88,7 @@ def test_predict_dataset_focal_option(tiny_view_checkpoint, synth_root, tmp_path
     assert ea[k]["rotation_matrix"] != eb[k]["rotation_matrix"]
     with pytest.raises(SystemExit):
         main([*args, str(synth_root), "--out", str(b), "--focal", "-3"])
-    assert "must be positive" in capsys.readouterr().err
+    assert "--focal: must lie in" in capsys.readouterr().err
     c = tmp_path / "c.json"
     assert (
         main([*args, str(synth_root), "--split", "test", "--out", str(c), "--zoom", "0.9,1.1"]) == 0
