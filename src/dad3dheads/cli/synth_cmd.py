@@ -3,8 +3,39 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+# the limits of dad3dheads.synth.SynthConfig (kept here so that building the parser
+# imports no numpy or torch; tests/robustness/test_synth_overwrite.py checks they agree)
+MIN_SIZE = 32
+MAX_SIZE = 4096
+MAX_ANTIALIAS = 8
+MAX_RENDER_SIDE = 8192
+
+
+def _int_in(low: int, high: int | None = None, unit: str = "") -> Callable[[str], int]:
+    """An ``int`` argument type within ``[low, high]``: argparse reports a bad value as
+    ``dad3d synth: error: argument --flag: ...`` before anything runs."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            where = f"at least {low}" if high is None else f"in [{low}, {high}]"
+            raise argparse.ArgumentTypeError(f"must be {where}{unit}, got {text!r}")
+        return value
+
+    parse.__name__ = "int"
+    return parse
+
+
+_count = _int_in(0)
+_size = _int_in(MIN_SIZE, MAX_SIZE, " px")
 
 
 def register(sub: Any) -> None:
@@ -19,15 +50,17 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--out", required=True, type=Path, help="ROOT (DAD-3DHeadsDataset is made in it)"
     )
-    p.add_argument("--train", type=int, default=0)
-    p.add_argument("--val", type=int, default=0)
-    p.add_argument("--test", type=int, default=0)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train", type=_count, default=0)
+    p.add_argument("--val", type=_count, default=0)
+    p.add_argument("--test", type=_count, default=0)
+    p.add_argument("--seed", type=_int_in(0), default=0)
     p.add_argument("--head-model", default="open", help="open (default), flame:PATH or npz:PATH")
     p.add_argument("--assets", help="the authors' index files (needed with a FLAME model)")
-    p.add_argument("--size", type=int, nargs=2, default=(384, 384), metavar=("W", "H"))
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--antialias", type=int, default=2, help="supersampling factor")
+    p.add_argument("--size", type=_size, nargs=2, default=(384, 384), metavar=("W", "H"))
+    p.add_argument("--workers", type=_int_in(1), default=1)
+    p.add_argument(
+        "--antialias", type=_int_in(1, MAX_ANTIALIAS), default=2, help="supersampling factor"
+    )
     p.add_argument(
         "--style",
         choices=["portrait", "classic"],
@@ -42,28 +75,39 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..synth import SynthConfig, synthesize
-
     counts = {"train": args.train, "val": args.val, "test": args.test}
     if sum(counts.values()) <= 0:
         raise ValueError("nothing to do: give --train, --val and/or --test counts")
+    width, height = args.size
+    if max(width, height) * args.antialias > MAX_RENDER_SIDE:
+        raise ValueError(
+            f"--size {width} {height} with --antialias {args.antialias} renders "
+            f"{max(width, height) * args.antialias} px a side, at most {MAX_RENDER_SIDE}: "
+            "lower --size or --antialias"
+        )
+    from ..synth import SynthConfig, synthesize
+
     cfg = SynthConfig(
         head_model=args.head_model,
         assets_dir=args.assets,
-        width=args.size[0],
-        height=args.size[1],
+        width=width,
+        height=height,
         seed=args.seed,
         antialias=args.antialias,
         style=args.style,
     )
-    files = synthesize(
-        args.out,
-        counts,
-        cfg,
-        workers=args.workers,
-        overwrite=args.overwrite,
-        progress=not args.no_progress,
-    )
+    try:
+        files = synthesize(
+            args.out,
+            counts,
+            cfg,
+            workers=args.workers,
+            overwrite=args.overwrite,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        print("dad3d synth: interrupted", file=sys.stderr)
+        return 130
     for split, path in files.items():
         print(f"wrote {path} ({counts[split]} samples)")
     return 0

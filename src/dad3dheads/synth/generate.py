@@ -4,26 +4,54 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import signal
+import sys
 from dataclasses import dataclass
+from numbers import Integral
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from ..data.format import Record
-from ..data.writer import prepare_dataset_dir, write_sample, write_split
+from ..data.format import SPLITS, Record
+from ..data.writer import StagedSplits, write_sample
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
 from .compose import HeadModelBundle, compose
-from .scene import sample_scene
+from .scene import STYLES, sample_scene
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SynthConfig", "make_bundle", "model_info", "synthesize"]
+__all__ = [
+    "MAX_ANTIALIAS",
+    "MAX_RENDER_SIDE",
+    "MAX_SIZE",
+    "MIN_SIZE",
+    "SynthConfig",
+    "make_bundle",
+    "model_info",
+    "synthesize",
+]
+
+#: the smallest image side (pixels): below it a head is a few pixels and its crop empty
+MIN_SIZE = 32
+#: the largest image side (pixels)
+MAX_SIZE = 4096
+#: the largest supersampling factor
+MAX_ANTIALIAS = 8
+#: the largest side of the supersampled render (image side x antialias), which sets the
+#: memory one sample takes
+MAX_RENDER_SIDE = 8192
+
+
+def _whole(value: Any) -> bool:
+    return isinstance(value, Integral) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
 class SynthConfig:
+    """What one sample looks like; ``ValueError`` for a value out of range."""
+
     head_model: str = "open"
     assets_dir: str | None = None
     width: int = 384
@@ -31,6 +59,36 @@ class SynthConfig:
     seed: int = 0
     antialias: int = 2
     style: str = "classic"  # synth.scene.STYLES
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if not _whole(value) or not MIN_SIZE <= value <= MAX_SIZE:
+                raise ValueError(
+                    f"SynthConfig.{name} must be a whole number of pixels in "
+                    f"[{MIN_SIZE}, {MAX_SIZE}], got {value!r}"
+                )
+        if not _whole(self.antialias) or not 1 <= self.antialias <= MAX_ANTIALIAS:
+            raise ValueError(
+                f"SynthConfig.antialias must be a whole number in [1, {MAX_ANTIALIAS}], "
+                f"got {self.antialias!r}"
+            )
+        side = max(self.width, self.height) * self.antialias
+        if side > MAX_RENDER_SIDE:
+            raise ValueError(
+                f"SynthConfig: {self.width}x{self.height} with antialias {self.antialias} "
+                f"renders {side} px a side, at most {MAX_RENDER_SIDE}: lower the size or the "
+                "antialias"
+            )
+        if not _whole(self.seed) or self.seed < 0:
+            raise ValueError(f"SynthConfig.seed must be a whole number >= 0, got {self.seed!r}")
+        if self.style not in STYLES:
+            raise ValueError(f"SynthConfig.style must be one of {STYLES}, got {self.style!r}")
+        if not isinstance(self.head_model, str | Path) or not str(self.head_model):
+            raise ValueError(
+                "SynthConfig.head_model must be open, flame:PATH or npz:PATH, got "
+                f"{self.head_model!r}"
+            )
 
 
 def _assets(data: Any, assets_dir: str | None) -> HeadAssets:
@@ -131,6 +189,9 @@ _WORKER: dict[str, Any] = {}
 
 def _init_pool_worker(cfg: SynthConfig, dataset_dir: Path) -> None:
     torch.set_num_threads(1)  # one process per core
+    # Ctrl-C reaches the whole process group: the parent stops the pool (and discards
+    # the partial output); a worker has nothing to clean up
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _init_worker(cfg, dataset_dir)
 
 
@@ -150,6 +211,18 @@ def _make_one(job: tuple[str, int]) -> Record:
     )
 
 
+def _check_run(counts: dict[str, int], workers: int) -> list[str]:
+    """The splits to write; ``ValueError`` for a bad count or worker number."""
+    for split, n in counts.items():
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        if not _whole(n) or n < 0:
+            raise ValueError(f"the count of {split} samples must be a whole number >= 0, got {n!r}")
+    if not _whole(workers) or workers < 1:
+        raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+    return [s for s, n in counts.items() if n > 0]
+
+
 def synthesize(
     out: str | Path,
     counts: dict[str, int],
@@ -159,30 +232,47 @@ def synthesize(
     overwrite: bool = False,
     progress: bool = True,
 ) -> dict[str, Path]:
-    """Write ``counts[split]`` samples per split under ``out``; return the split files."""
-    splits = [s for s, n in counts.items() if n > 0]
-    dataset_dir = prepare_dataset_dir(out, splits, overwrite=overwrite)
+    """Write ``counts[split]`` samples per split under ``out``; return the split files.
+
+    Every argument, the head model and the existing splits are checked before anything is
+    written. The samples are written to a partial folder inside the dataset and each
+    split replaces its old version whole, once complete (:class:`~dad3dheads.data.writer.
+    StagedSplits`): an interrupted or failed run leaves the dataset as it was, and its
+    other splits are never touched. The progress bar goes to stderr.
+    """
+    splits = _check_run(counts, workers)
+    if not splits:
+        return {}
+    staged = StagedSplits(out, splits, overwrite=overwrite)
+    # the head model (and assets) load before anything is written: a wrong one writes nothing
+    if workers <= 1:
+        _init_worker(cfg, staged.dir)
+    else:
+        _assets(load_head_model(cfg.head_model), cfg.assets_dir)
     jobs = [(s, i) for s in splits for i in range(counts[s])]
     records: dict[str, list[Record]] = {s: [] for s in splits}
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    with staged:
+        bar = None
+        if progress:
+            from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), desc="synth", unit="img")
-    if workers <= 1:
-        _init_worker(cfg, dataset_dir)
-        results = map(_make_one, jobs)
-        for rec in results:
-            records[rec.item_id.split("_")[0]].append(rec)
+            bar = tqdm(total=len(jobs), desc="synth", unit="img", file=sys.stderr)
+        try:
+            if workers <= 1:
+                for rec in map(_make_one, jobs):
+                    records[rec.item_id.split("_")[0]].append(rec)
+                    if bar:
+                        bar.update()
+            else:
+                ctx = mp.get_context("fork")
+                with ctx.Pool(
+                    workers, initializer=_init_pool_worker, initargs=(cfg, staged.dir)
+                ) as pool:
+                    for rec in pool.imap(_make_one, jobs, chunksize=4):
+                        records[rec.item_id.split("_")[0]].append(rec)
+                        if bar:
+                            bar.update()
+        finally:
             if bar:
-                bar.update()
-    else:
-        ctx = mp.get_context("fork")
-        with ctx.Pool(workers, initializer=_init_pool_worker, initargs=(cfg, dataset_dir)) as pool:
-            for rec in pool.imap(_make_one, jobs, chunksize=4):
-                records[rec.item_id.split("_")[0]].append(rec)
-                if bar:
-                    bar.update()
-    if bar:
-        bar.close()
-    return {s: write_split(dataset_dir, s, records[s]) for s in splits}
+                bar.close()
+        return staged.commit(records)
