@@ -30,6 +30,7 @@ import torch
 from torch import Tensor
 
 from ..defaults import ASSETS_ENV
+from ..errors import InputError
 from .errors import HeadModelFileError
 from .model import HeadModelData
 from .safe_pickle import load_npy_pickle, safe_load_pickle
@@ -130,7 +131,7 @@ class HeadAssets:
 
     def check_vertices(self, count: int) -> None:
         if count != self.num_vertices:
-            raise ValueError(
+            raise InputError(
                 f"the head assets from {self.source or '?'} index a {self.num_vertices}-vertex "
                 f"mesh, got {count} vertices"
             )

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from .model import HeadModelData
 
 __all__ = ["SHAPE_SD_LIMIT", "CoefficientBounds", "coefficient_bounds"]
@@ -63,7 +64,7 @@ def coefficient_bounds(
     S = data.num_shape if num_shape is None else int(num_shape)
     E = data.num_expression if num_expression is None else int(num_expression)
     if not (0 <= S <= data.num_shape and 0 <= E <= data.num_expression):
-        raise ValueError(
+        raise InputError(
             f"{data.name}: {S} shape / {E} expression components asked, the model has "
             f"{data.num_shape} / {data.num_expression}"
         )

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import InputError
+
 __all__ = ["HeadModelFileError"]
 
 
-class HeadModelFileError(ValueError):
+class HeadModelFileError(InputError):
     """A head-model or asset file is missing, unreadable or malformed.
 
     The message always starts with the file's path and says what was expected.

@@ -7,20 +7,22 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = ["save_mesh", "save_obj", "save_ply"]
 
 
 def _check(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None) -> None:
     if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise ValueError(f"vertices must be (V, 3), got {vertices.shape}")
+        raise InputError(f"vertices must be (V, 3), got {vertices.shape}")
     if faces.ndim != 2 or faces.shape[1] != 3:
-        raise ValueError(f"faces must be (F, 3), got {faces.shape}")
+        raise InputError(f"faces must be (F, 3), got {faces.shape}")
     if faces.size and (faces.min() < 0 or faces.max() >= vertices.shape[0]):
-        raise ValueError(f"faces index vertices outside 0..{vertices.shape[0] - 1}")
+        raise InputError(f"faces index vertices outside 0..{vertices.shape[0] - 1}")
     if colors is not None and colors.shape != vertices.shape:
-        raise ValueError(f"colors must be (V, 3) like vertices, got {colors.shape}")
+        raise InputError(f"colors must be (V, 3) like vertices, got {colors.shape}")
     if not np.isfinite(vertices).all():
-        raise ValueError("vertices contain non-finite values")
+        raise InputError("vertices contain non-finite values")
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -88,4 +90,4 @@ def save_mesh(
     elif suffix == ".ply":
         save_ply(path, vertices, faces, colors)
     else:
-        raise ValueError(f"{path}: unsupported mesh format {suffix!r}; use .obj or .ply")
+        raise InputError(f"{path}: unsupported mesh format {suffix!r}; use .obj or .ply")

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..errors import InputError
 from ..geometry.rotations import axis_angle_to_matrix
 from .model import HeadModelData
 
@@ -79,9 +80,9 @@ class HeadModelLayer(nn.Module):
         S = data.num_shape if num_shape is None else int(num_shape)
         E = data.num_expression if num_expression is None else int(num_expression)
         if not 0 <= S <= data.num_shape:
-            raise ValueError(f"num_shape must be in 0..{data.num_shape} for {data.name}, got {S}")
+            raise InputError(f"num_shape must be in 0..{data.num_shape} for {data.name}, got {S}")
         if not 0 <= E <= data.num_expression:
-            raise ValueError(
+            raise InputError(
                 f"num_expression must be in 0..{data.num_expression} for {data.name}, got {E}"
             )
         self.name = data.name
@@ -134,13 +135,13 @@ class HeadModelLayer(nn.Module):
         if value is None:
             return torch.zeros(batch, width, dtype=dtype, device=device)
         if value.dim() != 2 or value.shape[0] != batch:
-            raise ValueError(f"{name} must be (B={batch}, {width}), got {tuple(value.shape)}")
+            raise InputError(f"{name} must be (B={batch}, {width}), got {tuple(value.shape)}")
         n = value.shape[1]
         if n == width:
             return value.to(dtype)
         if pad and n < width:
             return torch.nn.functional.pad(value.to(dtype), (0, width - n))
-        raise ValueError(
+        raise InputError(
             f"{name} must have {'at most ' if pad else ''}{width} columns for {self.name}, got {n}"
         )
 
@@ -178,7 +179,7 @@ class HeadModelLayer(nn.Module):
         if batch_size is not None:
             sizes.add(int(batch_size))
         if len(sizes) != 1:
-            raise ValueError(
+            raise InputError(
                 "batch size is ambiguous: pass batch_size when no parameter is given, "
                 f"and parameters of one batch size (got sizes {sorted(sizes)})"
             )
@@ -198,7 +199,7 @@ class HeadModelLayer(nn.Module):
             ).view(B, 5, 3)
         else:
             if any(t is not None for t in (neck_pose, jaw_pose, eye_pose)):
-                raise ValueError(f"{self.name} has {J} joints: only global_pose is supported")
+                raise InputError(f"{self.name} has {J} joints: only global_pose is supported")
             pose = torch.zeros(B, J, 3, dtype=shape.dtype, device=shape.device)
             pose[:, 0] = self._param(global_pose, 3, "global_pose", B)
         return self.forward_full_pose(torch.cat([shape, expression], dim=1), pose)

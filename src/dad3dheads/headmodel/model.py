@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse
 
 from ..defaults import FLAME_ENV
+from ..errors import InputError
 from .errors import HeadModelFileError
 from .safe_pickle import safe_load_pickle
 
@@ -270,7 +271,7 @@ def save_npz(
     arrays["meta_json"] = np.array(json.dumps(meta, sort_keys=True))
     for key, value in data.extras.items():
         if key in arrays:
-            raise ValueError(f"extra array name {key!r} clashes with a model array")
+            raise InputError(f"extra array name {key!r} clashes with a model array")
         arrays[key] = value
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("wb") as f:
@@ -347,7 +348,7 @@ def load_head_model(spec: str | Path) -> HeadModelData:
         return load_flame_pickle(path)
     if path.suffix == ".npz":
         return load_npz(path)
-    raise ValueError(
+    raise InputError(
         f"unknown head model {text!r}: expected open, flame:PATH, npz:PATH, "
         f"'flame' (with {FLAME_ENV} set) or a .pkl / .npz path"
     )

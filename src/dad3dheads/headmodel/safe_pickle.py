@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse
 
+from ..errors import InputError
 from .errors import HeadModelFileError
 
 __all__ = ["UnsafePickleError", "load_npy_pickle", "safe_load_pickle", "to_numpy"]
@@ -43,7 +44,7 @@ class ChumpyArray:
                     return np.asarray(state[key])
                 if isinstance(state.get(key), ChumpyArray):
                     return state[key].value()
-        raise ValueError("chumpy object without an array value ('x')")
+        raise InputError("chumpy object without an array value ('x')")
 
 
 class SparseMatrixState:
@@ -65,7 +66,7 @@ class SparseMatrixState:
             row = s.get("row", s.get("coords", (None, None))[0])
             col = s.get("col", s.get("coords", (None, None))[1])
             return scipy.sparse.coo_matrix((s["data"], (row, col)), shape=shape)
-        raise ValueError(f"unsupported sparse format {fmt!r}")
+        raise InputError(f"unsupported sparse format {fmt!r}")
 
 
 class _CsrState(SparseMatrixState):

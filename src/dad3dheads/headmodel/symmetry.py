@@ -9,6 +9,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..errors import InputError
+
 if TYPE_CHECKING:
     from .assets import HeadAssets
 
@@ -29,11 +31,11 @@ def mirror_map(reference: np.ndarray, tolerance: float | None = None) -> np.ndar
 
     ref = np.asarray(reference, dtype=np.float64)
     if ref.ndim != 2 or ref.shape[1] != 3:
-        raise ValueError(f"expected (V, 3) vertices, got shape {ref.shape}")
+        raise InputError(f"expected (V, 3) vertices, got shape {ref.shape}")
     dist, idx = cKDTree(ref).query(ref * np.array([-1.0, 1.0, 1.0]))
     log.info("mirror map: max pair distance %.3g (mesh units)", dist.max())
     if tolerance is not None and dist.max() > tolerance:
-        raise ValueError(
+        raise InputError(
             f"the mesh is not left/right symmetric: a vertex's mirror image is {dist.max():.3g} "
             f"from the nearest vertex (tolerance {tolerance:g})"
         )
@@ -60,5 +62,5 @@ def mirror_maps(
     )
     for name, m in zip(("vertex", "landmark"), maps, strict=True):
         if not np.array_equal(m[m], np.arange(len(m))):
-            raise ValueError(f"the {name} mirror map does not pair the points one to one")
+            raise InputError(f"the {name} mirror map does not pair the points one to one")
     return torch.as_tensor(maps[0]), torch.as_tensor(maps[1])

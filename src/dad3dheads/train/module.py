@@ -24,6 +24,7 @@ from ..benchmark.metrics import zn_accuracy
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, ZOOM_RANGE
+from ..errors import InputError
 from ..geometry.crop import CropTransform
 from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
 from ..geometry.rotations import (
@@ -65,14 +66,13 @@ from .config import ExperimentConfig
 log = logging.getLogger(__name__)
 
 
-
 def diagonal_shifts(shift: float) -> tuple[tuple[float, float], ...]:
     """The test-time shifts of ``dad3d predict`` / ``predict-dataset`` (crop pixels):
     the crop itself for ``shift`` 0, else it and its four diagonal shifts by
     ``shift`` (a ``ValueError`` outside :data:`SHIFT_RANGE`)."""
     lo, hi = SHIFT_RANGE
     if not lo <= shift <= hi:
-        raise ValueError(f"shift must be in [{lo:g}, {hi:g}] crop pixels, got {shift}")
+        raise InputError(f"shift must be in [{lo:g}, {hi:g}] crop pixels, got {shift}")
     if shift == 0:
         return ((0.0, 0.0),)
     s = float(shift)
@@ -87,10 +87,10 @@ def check_shifts(shifts: Sequence[Sequence[float]]) -> tuple[tuple[float, float]
     for d in shifts:
         pair = tuple(float(v) for v in d)
         if len(pair) != 2 or not all(abs(v) <= hi for v in pair):
-            raise ValueError(f"shifts must be (dx, dy) pairs within +-{hi:g} crop pixels, got {d}")
+            raise InputError(f"shifts must be (dx, dy) pairs within +-{hi:g} crop pixels, got {d}")
         out.append(pair)
     if not out:
-        raise ValueError("shifts must not be empty (use ((0, 0),) for the crop itself)")
+        raise InputError("shifts must not be empty (use ((0, 0),) for the crop itself)")
     return tuple(out)  # type: ignore[return-value]
 
 
@@ -98,7 +98,7 @@ def check_zooms(zooms: Sequence[float]) -> tuple[float, ...]:
     """``zooms`` as floats, or a ``ValueError`` unless non-empty and within :data:`ZOOM_RANGE`."""
     lo, hi = ZOOM_RANGE
     if not zooms or not all(lo <= z <= hi for z in zooms):
-        raise ValueError(f"zooms must be factors in [{lo:g}, {hi:g}], got {tuple(zooms)}")
+        raise InputError(f"zooms must be factors in [{lo:g}, {hi:g}], got {tuple(zooms)}")
     return tuple(float(z) for z in zooms)
 
 
@@ -310,7 +310,7 @@ class DAD3DLightning(L.LightningModule):
         elif log_focal is not None:
             f = torch.exp(log_focal[:, 0].to(dt)) * S / crop[:, 2]
         else:
-            raise ValueError("a view-frame model needs a focal length or its focal head")
+            raise InputError("a view-frame model needs a focal length or its focal head")
         K = torch.stack((f, f, size[:, 0] / 2, size[:, 1] / 2), dim=-1)
         return to_camera_frame(rotation.to(dt), anchor, K).to(rotation.dtype), f
 
@@ -368,7 +368,7 @@ class DAD3DLightning(L.LightningModule):
         (:class:`CropInference`).
         """
         if landmarks not in LANDMARK_SOURCES:
-            raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
+            raise InputError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         zooms = check_zooms(zooms)
         offsets = check_shifts(shifts)
         S = self.cfg.model.image_size
@@ -641,7 +641,7 @@ class DAD3DDataModule(L.LightningDataModule):
             try:
                 self.mirror = mirror_maps(head.v_template, self.assets)
             except ValueError as exc:
-                raise ValueError(
+                raise InputError(
                     f"data.aug_flip / real_flip need a symmetric head model: {exc}"
                 ) from exc
 
@@ -738,7 +738,7 @@ class DAD3DDataModule(L.LightningDataModule):
         for rec in dataset.records:
             attrs = rec.attributes or {}
             if name not in attrs:
-                raise ValueError(
+                raise InputError(
                     f"{where}: {rec.item_id} has no attribute {name!r} "
                     f"(data.oversample_attribute), needed by data.oversample"
                 )
@@ -746,7 +746,7 @@ class DAD3DDataModule(L.LightningDataModule):
         weights = {str(k).lower(): float(v) for k, v in d.oversample.items()}
         unseen = sorted(set(weights) - set(values))
         if unseen:
-            raise ValueError(
+            raise InputError(
                 f"{where}: data.oversample lists {name} values {unseen} that no training "
                 f"sample has; its values: {sorted(set(values))}"
             )
@@ -761,7 +761,7 @@ class DAD3DDataModule(L.LightningDataModule):
             ds = records = self._dataset(d.train_split, True)
         if d.real_train:  # mixed batches: a fixed share of 2D-only real photos in each
             if d.oversample:
-                raise ValueError("data.oversample and data.real_train cannot be combined")
+                raise InputError("data.oversample and data.real_train cannot be combined")
             real = self._real(d.real_train)
             k = round(d.real_share * d.batch_size)
             sampler = MixedBatchSampler(len(ds), len(real), d.batch_size, k, self.cfg.trainer.seed)
@@ -771,7 +771,7 @@ class DAD3DDataModule(L.LightningDataModule):
         sampler = None
         if d.oversample:  # with replacement, an epoch's worth of draws
             if d.cache and ds.item_ids != [r.item_id for r in records.records]:
-                raise ValueError(  # the weights index the split's records
+                raise InputError(  # the weights index the split's records
                     f"{split_file(records.dataset_dir, d.train_split)}: the preprocessing "
                     "cache does not hold the split's samples in its order"
                 )
