@@ -16,20 +16,28 @@ from collections.abc import Callable, Sequence
 _NUMBER_LIST = re.compile(r"^-[\d.]+(e[-+]?\d+)?(,[-+]?[\d.]+(e[-+]?\d+)?)+$", re.IGNORECASE)
 
 
-def int_at_least(low: int, what: str = "a whole number") -> Callable[[str], int]:
-    """An ``int`` type that refuses values below ``low``."""
+def int_in(
+    low: int, high: int | None = None, what: str = "a whole number", unit: str = ""
+) -> Callable[[str], int]:
+    """An ``int`` type within ``[low, high]`` (no upper bound when ``high`` is None)."""
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be at least {low}, got {text!r}")
+        if value < low or (high is not None and value > high):
+            where = f"at least {low}" if high is None else f"in [{low}, {high}]"
+            raise argparse.ArgumentTypeError(f"must be {where}{unit}, got {text!r}")
         return value
 
     parse.__name__ = "int"
     return parse
+
+
+def int_at_least(low: int, what: str = "a whole number") -> Callable[[str], int]:
+    """An ``int`` type that refuses values below ``low``."""
+    return int_in(low, None, what)
 
 
 def float_in(

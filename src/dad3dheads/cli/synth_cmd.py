@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from ..errors import InputError
+from ._args import int_in
 
 # the limits of dad3dheads.synth.SynthConfig (kept here so that building the parser
 # imports no numpy or torch; tests/robustness/test_synth_overwrite.py checks they agree)
@@ -16,26 +18,8 @@ MAX_ANTIALIAS = 8
 MAX_RENDER_SIDE = 8192
 
 
-def _int_in(low: int, high: int | None = None, unit: str = "") -> Callable[[str], int]:
-    """An ``int`` argument type within ``[low, high]``: argparse reports a bad value as
-    ``dad3d synth: error: argument --flag: ...`` before anything runs."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if value < low or (high is not None and value > high):
-            where = f"at least {low}" if high is None else f"in [{low}, {high}]"
-            raise argparse.ArgumentTypeError(f"must be {where}{unit}, got {text!r}")
-        return value
-
-    parse.__name__ = "int"
-    return parse
-
-
-_count = _int_in(0)
-_size = _int_in(MIN_SIZE, MAX_SIZE, " px")
+_count = int_in(0)
+_size = int_in(MIN_SIZE, MAX_SIZE, " px")
 
 
 def register(sub: Any) -> None:
@@ -50,16 +34,28 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--out", required=True, type=Path, help="ROOT (DAD-3DHeadsDataset is made in it)"
     )
-    p.add_argument("--train", type=_count, default=0)
-    p.add_argument("--val", type=_count, default=0)
-    p.add_argument("--test", type=_count, default=0)
-    p.add_argument("--seed", type=_int_in(0), default=0)
+    p.add_argument("--train", type=_count, default=0, help="training samples (default 0)")
+    p.add_argument("--val", type=_count, default=0, help="validation samples (default 0)")
+    p.add_argument("--test", type=_count, default=0, help="test samples (default 0)")
+    p.add_argument(
+        "--seed", type=int_in(0), default=0, help="the data's seed: same seed, same data"
+    )
     p.add_argument("--head-model", default="open", help="open (default), flame:PATH or npz:PATH")
     p.add_argument("--assets", help="the authors' index files (needed with a FLAME model)")
-    p.add_argument("--size", type=_size, nargs=2, default=(384, 384), metavar=("W", "H"))
-    p.add_argument("--workers", type=_int_in(1), default=1)
     p.add_argument(
-        "--antialias", type=_int_in(1, MAX_ANTIALIAS), default=2, help="supersampling factor"
+        "--size",
+        type=_size,
+        nargs=2,
+        default=(384, 384),
+        metavar=("W", "H"),
+        help=f"image size in pixels, {MIN_SIZE} to {MAX_SIZE} (default 384 384)",
+    )
+    p.add_argument("--workers", type=int_in(1), default=1, help="rendering processes (default 1)")
+    p.add_argument(
+        "--antialias",
+        type=int_in(1, MAX_ANTIALIAS),
+        default=2,
+        help=f"supersampling factor, 1 to {MAX_ANTIALIAS} (default 2)",
     )
     p.add_argument(
         "--style",
@@ -69,18 +65,23 @@ def register(sub: Any) -> None:
         "photo-like backgrounds, camera effects; classic: the bald heads of the "
         "synthetic-only model's data (same heads and poses for a seed)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace existing split files")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the splits asked for when they exist (others are kept); the old "
+        "split stays whole until the new one is complete",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     counts = {"train": args.train, "val": args.val, "test": args.test}
     if sum(counts.values()) <= 0:
-        raise ValueError("nothing to do: give --train, --val and/or --test counts")
+        raise InputError("nothing to do: give --train, --val and/or --test counts")
     width, height = args.size
     if max(width, height) * args.antialias > MAX_RENDER_SIDE:
-        raise ValueError(
+        raise InputError(
             f"--size {width} {height} with --antialias {args.antialias} renders "
             f"{max(width, height) * args.antialias} px a side, at most {MAX_RENDER_SIDE}: "
             "lower --size or --antialias"

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from .format import (
     DATASET_DIR,
     SPLITS,
@@ -55,7 +56,7 @@ def encode_png(image: np.ndarray) -> bytes:
     from PIL import Image
 
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
+        raise InputError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="PNG", compress_level=3)
     return buf.getvalue()
@@ -71,9 +72,9 @@ def _check_split_names(splits: Iterable[str]) -> tuple[str, ...]:
     out = tuple(splits)
     for split in out:
         if split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+            raise InputError(f"split must be one of {SPLITS}, got {split!r}")
     if len(set(out)) != len(out):
-        raise ValueError(f"a split is named twice in {list(out)}")
+        raise InputError(f"a split is named twice in {list(out)}")
     return out
 
 
@@ -136,7 +137,7 @@ def write_sample(
     if attributes is not None:
         _, problems = normalise_attributes(attributes, item_id)
         if problems:
-            raise ValueError(f"{item_id}: {problems[0]}")
+            raise InputError(f"{item_id}: {problems[0]}")
     img_rel = f"{split}/images/{item_id}.png"
     atomic_write_bytes(dataset_dir / img_rel, encode_png(image))
     ann_rel = None
@@ -156,7 +157,7 @@ def write_split(dataset_dir: Path, split: str, records: list[Record]) -> Path:
     """Write ``<split>/<split>.json`` atomically (last, after every sample is on disk)."""
     ids = [r.item_id for r in records]
     if len(set(ids)) != len(ids):
-        raise ValueError(f"duplicate item ids in split {split!r}")
+        raise InputError(f"duplicate item ids in split {split!r}")
     path = split_file(dataset_dir, split)
     atomic_write_json(path, [r.to_json() for r in records])
     return path
@@ -250,7 +251,7 @@ class StagedSplits:
             raise RuntimeError("StagedSplits.commit() needs begin() first, and runs once")
         missing = [s for s in self.splits if s not in records]
         if missing:
-            raise ValueError(f"no records for the splits {missing}")
+            raise InputError(f"no records for the splits {missing}")
         for split in self.splits:
             write_split(self.dir, split, records[split])
         self._old.mkdir(exist_ok=True)

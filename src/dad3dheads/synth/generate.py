@@ -16,6 +16,7 @@ import torch
 
 from ..data.format import SPLITS, Record
 from ..data.writer import StagedSplits, write_sample
+from ..errors import InputError
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
 from .compose import HeadModelBundle, compose
 from .scene import STYLES, sample_scene
@@ -64,28 +65,28 @@ class SynthConfig:
         for name in ("width", "height"):
             value = getattr(self, name)
             if not _whole(value) or not MIN_SIZE <= value <= MAX_SIZE:
-                raise ValueError(
+                raise InputError(
                     f"SynthConfig.{name} must be a whole number of pixels in "
                     f"[{MIN_SIZE}, {MAX_SIZE}], got {value!r}"
                 )
         if not _whole(self.antialias) or not 1 <= self.antialias <= MAX_ANTIALIAS:
-            raise ValueError(
+            raise InputError(
                 f"SynthConfig.antialias must be a whole number in [1, {MAX_ANTIALIAS}], "
                 f"got {self.antialias!r}"
             )
         side = max(self.width, self.height) * self.antialias
         if side > MAX_RENDER_SIDE:
-            raise ValueError(
+            raise InputError(
                 f"SynthConfig: {self.width}x{self.height} with antialias {self.antialias} "
                 f"renders {side} px a side, at most {MAX_RENDER_SIDE}: lower the size or the "
                 "antialias"
             )
         if not _whole(self.seed) or self.seed < 0:
-            raise ValueError(f"SynthConfig.seed must be a whole number >= 0, got {self.seed!r}")
+            raise InputError(f"SynthConfig.seed must be a whole number >= 0, got {self.seed!r}")
         if self.style not in STYLES:
-            raise ValueError(f"SynthConfig.style must be one of {STYLES}, got {self.style!r}")
+            raise InputError(f"SynthConfig.style must be one of {STYLES}, got {self.style!r}")
         if not isinstance(self.head_model, str | Path) or not str(self.head_model):
-            raise ValueError(
+            raise InputError(
                 "SynthConfig.head_model must be open, flame:PATH or npz:PATH, got "
                 f"{self.head_model!r}"
             )
@@ -215,11 +216,11 @@ def _check_run(counts: dict[str, int], workers: int) -> list[str]:
     """The splits to write; ``ValueError`` for a bad count or worker number."""
     for split, n in counts.items():
         if split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+            raise InputError(f"split must be one of {SPLITS}, got {split!r}")
         if not _whole(n) or n < 0:
-            raise ValueError(f"the count of {split} samples must be a whole number >= 0, got {n!r}")
+            raise InputError(f"the count of {split} samples must be a whole number >= 0, got {n!r}")
     if not _whole(workers) or workers < 1:
-        raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+        raise InputError(f"workers must be a whole number >= 1, got {workers!r}")
     return [s for s, n in counts.items() if n > 0]
 
 

@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..errors import InputError
+
 __all__ = ["PACKAGE_PHOTOS", "photo_background", "photographic", "sample_photo_effects"]
 
 #: (package, file) of the installed non-face photos the backgrounds crop
@@ -175,7 +177,7 @@ def photo_background(spec: dict[str, Any], H: int, W: int) -> np.ndarray:
     elif kind == "outdoor":
         img = _outdoor(rng, H, W)
     else:
-        raise ValueError(f"unknown photo background kind {kind!r}")
+        raise InputError(f"unknown photo background kind {kind!r}")
     return _blur(img.astype(np.float32), float(spec.get("blur", 0.0)))
 
 

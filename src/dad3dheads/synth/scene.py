@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..geometry.euler import euler_to_matrix
 
 __all__ = [
@@ -286,7 +287,7 @@ def sample_scene(
     poses.
     """
     if style not in STYLES:
-        raise ValueError(f"style must be one of {STYLES}, got {style!r}")
+        raise InputError(f"style must be one of {STYLES}, got {style!r}")
     rng = np.random.default_rng((seed, SPLIT_CODES[split], index))
     shape, age, gender = model_info["identity"](rng)
     names = list(model_info["expression_names"])
