@@ -306,3 +306,25 @@ def test_resume_continues_a_run_and_refuses_another_network(three, tmp_path):
     assert again.is_file()
     assert torch.load(last, weights_only=True)["epoch"] == 1  # a second epoch ran
     assert json.loads((out / "config.json").read_text())["trainer"]["max_epochs"] == 2
+
+
+# ------------------------------------------------------------------ output streams
+def test_train_progress_goes_to_stderr_and_stdout_holds_the_result(three, tmp_path):
+    """``dad3d train ... > log``: the bars stay on the terminal, stdout has the result."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    argv = [*_train_args(three, out, "data.batch_size=2")]
+    run = subprocess.run(
+        [sys.executable, "-m", "dad3dheads.cli.main", *argv],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines() == [
+        f"best checkpoint: {out / 'checkpoints' / 'best.ckpt'}"
+    ]
+    assert "Epoch 0" in run.stderr  # Lightning's bar, on stderr
+    assert "INFO" not in run.stderr and "GPU available" not in run.stderr  # quiet by default

@@ -82,9 +82,8 @@ def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str]) -> argparse
 def _configure_logging(verbose: int) -> None:
     level = logging.DEBUG if verbose >= 2 else logging.INFO if verbose == 1 else logging.WARNING
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    # Lightning attaches its own INFO handler ("GPU available: ..."): quiet by default
-    for name in ("lightning", "lightning.pytorch", "lightning.fabric"):
-        logging.getLogger(name).setLevel(level)
+    # (Lightning, imported later by the verbs that train or load checkpoints, is made
+    # to follow this level: dad3dheads.train)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

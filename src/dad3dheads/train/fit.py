@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import pickle
+import sys
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
@@ -203,6 +205,31 @@ def check_training_batches(cfg: ExperimentConfig, processes: int = 1) -> int:
     return n
 
 
+class StderrProgressBar(L.pytorch.callbacks.TQDMProgressBar):
+    """Lightning's progress bars on stderr (it writes them to stdout), so that stdout
+    holds only results: ``dad3d train ... > log`` keeps the bars on the terminal."""
+
+    def init_sanity_tqdm(self) -> Any:
+        with contextlib.redirect_stdout(sys.stderr):
+            return super().init_sanity_tqdm()
+
+    def init_train_tqdm(self) -> Any:
+        with contextlib.redirect_stdout(sys.stderr):
+            return super().init_train_tqdm()
+
+    def init_validation_tqdm(self) -> Any:
+        with contextlib.redirect_stdout(sys.stderr):
+            return super().init_validation_tqdm()
+
+    def init_predict_tqdm(self) -> Any:
+        with contextlib.redirect_stdout(sys.stderr):
+            return super().init_predict_tqdm()
+
+    def init_test_tqdm(self) -> Any:
+        with contextlib.redirect_stdout(sys.stderr):
+            return super().init_test_tqdm()
+
+
 def fit(cfg: ExperimentConfig, resume: str | Path | None = None, progress: bool = True) -> Path:
     """Train; returns the best checkpoint's path (else the last one's). The resolved config
     is saved beside it.
@@ -229,6 +256,8 @@ def fit(cfg: ExperimentConfig, resume: str | Path | None = None, progress: bool 
     callbacks: list[Any] = [ckpt, L.pytorch.callbacks.LearningRateMonitor()]
     if cfg.optim.ema_decay > 0:
         callbacks.append(NetEMA(cfg.optim.ema_decay))
+    if progress:
+        callbacks.append(StderrProgressBar())
     t = cfg.trainer
     trainer = L.Trainer(
         max_epochs=t.max_epochs,
