@@ -5,6 +5,7 @@ them, never writes one input's result over another's, and tells a bug from bad i
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -99,7 +100,7 @@ def test_output_names_are_unique_and_each_holds_its_own_input(tmp_path, capsys):
     jsons = [next(f for f in files if f.endswith(".json")) for files in by_input.values()]
     assert len(set(jsons)) == 3  # three different result files
     for inp, files in by_input.items():
-        result = json.loads(open(next(f for f in files if f.endswith(".json"))).read())
+        result = json.loads(Path(next(f for f in files if f.endswith(".json"))).read_text())
         assert result["image"] == inp  # each file holds its own input's result
     assert (out / "a-1.json").exists() and (out / "a.jpg.json").exists()
     assert (out / "a.png.json").exists() and (out / "a.png_overlay.png").exists()
