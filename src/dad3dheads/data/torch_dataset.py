@@ -35,6 +35,7 @@ from ..geometry.projection import MESH_OFFSET, model_view_to_vision_rotation, pr
 from ..geometry.view import intrinsics_from_projection
 from ..headmodel.assets import HeadAssets
 from .format import ATTRIBUTES, Record, read_annotation, read_split, resolve_root
+from .images import load_rgb
 
 __all__ = [
     "IMAGENET_MEAN",
@@ -154,6 +155,12 @@ class DAD3DHeadsDataset(Dataset):
         heatmap_stride, heatmap_sigma: heatmap targets (64 x 64 for S = 256).
         normalize: ImageNet-normalise ``image`` (otherwise RGB in [0, 1]).
         targets: read the annotations (``False``: images and boxes only, for prediction).
+
+    Images are read by :func:`~dad3dheads.data.images.load_rgb` in their stored
+    pixels (no EXIF orientation: the annotations are in those), 16-bit ones by
+    their range. An image that cannot be read (missing, truncated, corrupt, too
+    large) raises a ``ValueError`` naming the split, the sample's ``item_id`` and
+    the file.
         seed: base seed of the random extension (sample ``i`` of epoch ``e``
             uses ``seed + i + e * len``); ``None`` draws from numpy's global RNG.
     """
@@ -201,12 +208,13 @@ class DAD3DHeadsDataset(Dataset):
         return tuple(float(v) for v in 0.05 + 0.1 * u)  # type: ignore[return-value]
 
     def __getitem__(self, index: int) -> dict[str, Any]:
-        from PIL import Image
-
         rec = self.records[index]
         img_path = self.dataset_dir / rec.img_path
-        with Image.open(img_path) as im:
-            image = np.asarray(im.convert("RGB"))
+        try:
+            # the stored pixels (annotations are in them: no EXIF orientation); 16-bit by range
+            image = load_rgb(img_path, exif_orientation=False)
+        except ValueError as exc:  # names the file; add the sample
+            raise ValueError(f"{self.split} sample {rec.item_id!r}: {exc}") from None
         H, W = image.shape[:2]
         box = extend_bbox(rec.bbox, self._extension(index), (W, H))
         transform = head_crop_transform(box, self.image_size)

@@ -5,6 +5,12 @@
 >>> result = predictor.predict(image)       # (H, W, 3) uint8 RGB
 >>> result.heads[0].landmarks_68            # (68, 2) image pixels
 
+Detection runs on a reduced copy of an image above
+:data:`~dad3dheads.inference.detector.DETECT_MAX_PIXELS` pixels
+(:func:`~dad3dheads.inference.detector.detect_reduced`), its boxes scaled back;
+each head is then cropped from the image at full resolution, reading only the
+part its crop covers. Every coordinate is in the given image's pixels.
+
 The crop is the dataset's evaluation preprocessing
 (:class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset` with
 ``train=False``): the head box extended by 10 % per side, clamped to the
@@ -32,7 +38,13 @@ from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
 from ..model.dad3dnet import MESH_OFFSET
-from .detector import Detection, RetinaFaceDetector, face_to_head_box
+from .detector import (
+    DETECT_MAX_PIXELS,
+    Detection,
+    RetinaFaceDetector,
+    detect_reduced,
+    face_to_head_box,
+)
 
 __all__ = ["HeadPrediction", "ImagePrediction", "Predictor"]
 
@@ -152,6 +164,9 @@ class Predictor:
         module: a :class:`~dad3dheads.train.DAD3DLightning` (from a checkpoint).
         detector: a callable ``image -> list[Detection]`` (RetinaFace by default,
             created on first use).
+        detect_max_pixels: an image with more pixels is given to the detector
+            reduced by an integer factor, its detections scaled back
+            (:func:`~dad3dheads.inference.detector.detect_reduced`).
         batch_size: crops per network call.
         focal_length: the camera's focal length in image pixels when known
             (view-frame models estimate it otherwise); the principal point is
@@ -179,6 +194,7 @@ class Predictor:
         landmarks: str = "fused",
         zooms: Sequence[float] = (1.0,),
         shift: float | None = None,
+        detect_max_pixels: int = DETECT_MAX_PIXELS,
     ) -> None:
         if focal_length is not None and not focal_length > 0:
             raise ValueError(
@@ -194,6 +210,7 @@ class Predictor:
         self.module = module.eval()
         module.warn_if_focal_unused(focal_length)
         self._detector = detector
+        self.detect_max_pixels = detect_max_pixels
         self.batch_size = batch_size
         self.focal_length = focal_length
         self.flip = flip
@@ -220,7 +237,9 @@ class Predictor:
         return self._detector
 
     def detect(self, image: np.ndarray) -> list[Detection]:
-        return list(self.detector(image))
+        """The detector's faces of ``image``, in its pixels (found on a reduced copy of a
+        large image)."""
+        return detect_reduced(self.detector, image, self.detect_max_pixels)
 
     def predict(
         self,
@@ -257,7 +276,7 @@ class Predictor:
             if given is None:
                 dets = self.detect(image)
             else:
-                dets = [Detection(bbox=tuple(float(v) for v in b), score=1.0) for b in given]  # type: ignore[misc]
+                dets = [Detection(bbox=_box(b), score=1.0) for b in given]
             H, W = image.shape[:2]
             for d in dets:
                 head = face_to_head_box(d.bbox) if box_kind == "face" else d.bbox
@@ -349,6 +368,12 @@ class Predictor:
                 )
             )
         return heads
+
+
+def _box(b: Sequence[float]) -> tuple[float, float, float, float]:
+    """A given ``[x, y, w, h]`` box as four floats."""
+    x, y, w, h = (float(v) for v in b)
+    return (x, y, w, h)
 
 
 def _as_rgb_uint8(image: np.ndarray) -> np.ndarray:

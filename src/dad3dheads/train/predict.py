@@ -124,6 +124,13 @@ def predict_dataset(
     with the mirrored crop; ``zooms``, ``shift``: more test-time views
     (:meth:`DAD3DLightning.infer`); ``landmarks``: the source of ``68_landmarks_2d``
     (:meth:`DAD3DLightning.infer`; the 3D points always come from the mesh).
+
+    An unreadable image (missing, truncated, corrupt, too large) is fatal: a
+    benchmark submission must hold every sample of the split, so the first such
+    image raises a ``ValueError`` naming the split, the sample's ``item_id`` and
+    the file (:class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset`), and
+    nothing is returned to write: ``dad3d predict-dataset`` prints that one line
+    and writes no submission, partial or otherwise.
     """
     dataset_dir = resolve_root(root)
     read_split(dataset_dir, split)  # fail early, with the file named
