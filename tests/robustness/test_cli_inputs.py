@@ -189,3 +189,24 @@ def test_no_info_chatter_by_default(tmp_path):
     assert quiet.returncode == 0, quiet.stderr
     assert "INFO" not in quiet.stderr
     assert quiet.stdout.strip().splitlines()[-1].startswith("wrote 1 predictions")
+
+
+def test_predict_dataset_and_score_print_results_on_stdout_and_progress_on_stderr(tmp_path, capsys):
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    root = tmp_path / "d"
+    synthesize(root, {"test": 3}, SynthConfig(width=96, height=96, antialias=1), progress=False)
+    capsys.readouterr()
+    sub = tmp_path / "sub.json"
+    assert main(["predict-dataset", "--dataset", str(root), "--out", str(sub), "--no-flip"]) == 0
+    out, err = capsys.readouterr()
+    assert out.splitlines() == [f"wrote {sub} (3 predictions)"]
+    assert "predict: 100%" in err and "3/3" in err
+    argv = ["benchmark", "score", "--dataset", str(root), "--submission", str(sub)]
+    assert main([*argv, "--head-model", "open", "--workers", "1"]) == 0
+    out, err = capsys.readouterr()
+    assert "%|" not in out and "Traceback" not in err
+    assert (
+        main(["predict-dataset", "--dataset", str(root), "--out", str(sub), "--no-progress"]) == 0
+    )
+    assert "predict:" not in capsys.readouterr().err

@@ -114,7 +114,7 @@ class _Recorder:
 def test_large_image_is_detected_reduced_and_cropped_at_full_resolution(
     tiny_checkpoint, monkeypatch
 ):
-    H, W = 4100, 4200  # 17.2 MP: above DETECT_MAX_PIXELS (16.8 MP), so reduced by 2
+    H, W = 2100, 2200  # 4.6 MP: above DETECT_MAX_PIXELS (4.2 MP), so reduced by 2
     image = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
     fake = _Recorder((500.0, 400.0, 300.0, 350.0))
     predictor = Predictor.load(tiny_checkpoint, detector=fake, flip=False, shift=0)
@@ -226,3 +226,45 @@ def test_dataset_reads_stored_pixels_and_sixteen_bit_by_range(synth_root):
     assert got["image_height"] == want["image_height"]
     torch.testing.assert_close(got["image"], want["image"], rtol=0, atol=0)
     torch.testing.assert_close(got["crop"], want["crop"], rtol=0, atol=0)
+
+
+def test_overlay_draws_each_head_on_its_window_with_the_full_images_pixels(tiny_checkpoint):
+    """The overlay's memory follows the heads, not the photo, and its pixels are those of
+    drawing on the whole image."""
+    import skimage.data
+
+    from dad3dheads.inference.outputs import _BOX_EDGES, _box_points, overlay_image
+    from dad3dheads.render.overlay import draw_landmarks, draw_pose_axes, draw_wireframe
+
+    image = np.ascontiguousarray(np.asarray(skimage.data.astronaut())[:, 40:])
+    predictor = Predictor.load(tiny_checkpoint, flip=False, shift=0)
+    # one head inside the photo, one running over its left and top edges
+    res = predictor.predict(image, boxes=[(177.0, 56.0, 95.0, 120.0), (-30.0, -20.0, 90.0, 110.0)])
+    want = image.copy()
+    for h in res.heads:
+        size = max(h.head_box[2], h.head_box[3])
+        want = draw_wireframe(want, h.vertices[:, :2], predictor.faces, (90, 200, 255), 0.18)
+        want = draw_wireframe(want, _box_points(h.bbox), _BOX_EDGES, (255, 220, 0), 1.0)
+        want = draw_landmarks(want, h.landmarks_68, (0, 255, 0), max(1.5, size / 150))
+        want = draw_pose_axes(want, h.rotation_matrix, h.landmarks_68[30], 0.35 * size)
+    got = overlay_image(image, res, predictor.faces)
+    assert len(res.heads) == 2 and (got != image).any()
+    np.testing.assert_array_equal(got, want)
+
+
+def test_overlay_memory_follows_the_heads_not_the_photo(tiny_checkpoint):
+    import tracemalloc
+
+    from dad3dheads.inference.outputs import overlay_image
+
+    image = np.full((3000, 3000, 3), 90, np.uint8)  # 27 MB
+    predictor = Predictor.load(tiny_checkpoint, flip=False, shift=0)
+    res = predictor.predict(image, boxes=[(1400.0, 1400.0, 150.0, 180.0)])
+    tracemalloc.start()
+    out = overlay_image(image, res, predictor.faces)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert (out != image).any()
+    # its own copy of the photo and a little more (drawing on the whole photo in float64
+    # took 8 bytes per value: over 200 MB here)
+    assert peak < 1.5 * image.nbytes, f"overlay peak {peak / 1e6:.0f} MB"

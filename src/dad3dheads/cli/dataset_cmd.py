@@ -140,12 +140,11 @@ def run_sheet(args: argparse.Namespace) -> int:
 
 
 def run_import_landmarks(args: argparse.Namespace) -> int:
-    import numpy as np
-    from PIL import Image
     from tqdm import tqdm
 
     from ..data.boxes import landmarks_to_face_box
     from ..data.format import atomic_write_json
+    from ..data.images import load_rgb
     from ..data.landmarks2d import load_landmark_dataset, sample_to_json
     from ..inference.detector import RetinaFaceDetector, match_face
 
@@ -155,8 +154,8 @@ def run_import_landmarks(args: argparse.Namespace) -> int:
     detector = RetinaFaceDetector(score_threshold=args.score_threshold)
     missed = 0
     for s in tqdm(samples, desc="detect", unit="img", disable=args.no_progress):
-        with Image.open(s.image) as im:
-            image = np.asarray(im.convert("RGB"))
+        # the stored pixels: the landmarks' coordinates are in them (no EXIF turn)
+        image = load_rgb(s.image, exif_orientation=False)
         det = match_face(detector(image), s.landmarks)
         if det is None:
             missed += 1

@@ -136,11 +136,11 @@ def _jitter_boxes(box: tuple[float, ...], k: int, rng: np.random.Generator) -> l
 
 def run_landmarks(args: argparse.Namespace) -> int:
     import numpy as np
-    from PIL import Image
     from tqdm import tqdm
 
     from ..benchmark.landmarks import LandmarkPrediction, score_landmarks, write_landmark_report
     from ..data.boxes import landmarks_to_face_box
+    from ..data.images import load_rgb
     from ..data.landmarks2d import load_landmark_dataset
     from ..inference import Predictor
     from ..inference.detector import Detection, match_face
@@ -166,10 +166,8 @@ def run_landmarks(args: argparse.Namespace) -> int:
     chunks = range(0, len(samples), args.batch_size)
     for start in tqdm(chunks, desc="predict", unit="batch", disable=args.no_progress):
         batch = samples[start : start + args.batch_size]
-        images = []
-        for s in batch:
-            with Image.open(s.image) as im:
-                images.append(np.asarray(im.convert("RGB")))
+        # the stored pixels: the ground truth's coordinates are in them (no EXIF turn)
+        images = [load_rgb(s.image, exif_orientation=False) for s in batch]
         gt_boxes = [landmarks_to_face_box(s.landmarks) for s in batch]
         results = predictor.predict_many(
             images, [[b] for b in gt_boxes] if args.gt_box else None, [str(s.image) for s in batch]

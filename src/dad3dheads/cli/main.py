@@ -92,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _configure_logging(args.verbose)
     try:
         return int(args.func(args) or 0)
-    except (Dad3dError, ValueError, OSError) as exc:  # TODO(issue 24): ValueError goes
+    except (Dad3dError, OSError) as exc:
         # the project's errors name the file and what was expected; show them as one line
         _flush_quietly()
         print(f"dad3d {args.command}: error: {exc}", file=sys.stderr)

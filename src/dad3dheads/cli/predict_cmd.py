@@ -319,6 +319,7 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
         landmarks=args.landmarks,
         zooms=args.zoom,
         shift=args.shift,
+        progress=not args.no_progress,
     )
     write_submission(sub, args.out)
     print(f"wrote {args.out} ({len(sub)} predictions)")

@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..errors import InputError
+
 if TYPE_CHECKING:
     from PIL import Image
 
@@ -112,15 +114,15 @@ def _decode(im: Image.Image, exif_orientation: bool) -> np.ndarray:
     return out
 
 
-def _refusal(path: Path, exc: BaseException) -> ValueError:
-    """The ``ValueError`` for a file PIL could not open or decode."""
+def _refusal(path: Path, exc: BaseException) -> InputError:
+    """The ``InputError`` for a file PIL could not open or decode."""
     from PIL import Image
 
     if isinstance(exc, Image.DecompressionBombError):
-        return ValueError(f"{path}: refused as a possible decompression bomb ({exc})")
+        return InputError(f"{path}: refused as a possible decompression bomb ({exc})")
     if isinstance(exc, MemoryError):
-        return ValueError(f"{path}: not enough memory to decode the image")
-    return ValueError(f"{path}: cannot read as an image ({exc})")
+        return InputError(f"{path}: not enough memory to decode the image")
+    return InputError(f"{path}: cannot read as an image ({exc})")
 
 
 def load_rgb(
@@ -155,7 +157,7 @@ def load_rgb(
         with stored:
             width, height = stored.size
             if width * height > limit:
-                raise ValueError(
+                raise InputError(
                     f"{path}: {width} x {height} = {width * height:,} pixels, more than the "
                     f"{limit:,} an image may have (dad3dheads.data.images.MAX_PIXELS); not read"
                 )

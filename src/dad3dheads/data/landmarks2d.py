@@ -370,17 +370,14 @@ class Landmark2DDataset:
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         import torch
-        from PIL import Image
 
         from ..geometry.crop import extend_bbox, head_crop_transform
+        from .images import load_rgb
         from .torch_dataset import EVAL_EXTENSION, crop_image, crop_transform_to_tensor
 
         s = self.samples[index]
-        try:
-            with Image.open(s.image) as im:
-                image = np.asarray(im.convert("RGB"))
-        except OSError as exc:
-            raise LandmarkDataError(f"{s.image}: cannot read the image ({exc})") from None
+        # the stored pixels, in which the landmarks are given (no EXIF turn)
+        image = load_rgb(s.image, exif_orientation=False)
         H, W = image.shape[:2]
         head = self.head_box(s)
         box = extend_bbox(head, (EVAL_EXTENSION,) * 4, (W, H))

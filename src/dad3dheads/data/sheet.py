@@ -10,6 +10,7 @@ import torch
 from ..geometry.projection import model_view_to_vision_rotation, project_to_image
 from ..headmodel.assets import HeadAssets
 from .format import iter_samples, resolve_root
+from .images import load_rgb
 
 __all__ = ["dataset_sheet"]
 
@@ -24,7 +25,6 @@ def dataset_sheet(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from PIL import Image
 
     from ..render.overlay import draw_landmarks, draw_pose_axes
 
@@ -37,8 +37,7 @@ def dataset_sheet(
     for k, (rec, ann) in enumerate(iter_samples(dataset_dir, split, assets.num_vertices)):
         if k >= count:
             break
-        with Image.open(dataset_dir / rec.img_path) as im:
-            img = np.asarray(im.convert("RGB"))
+        img = load_rgb(dataset_dir / rec.img_path, exif_orientation=False)
         H = img.shape[0]
         ax = axes.ravel()[k]
         if ann is not None:

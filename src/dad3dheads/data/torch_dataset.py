@@ -30,6 +30,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from ..errors import InputError
 from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
 from ..geometry.projection import MESH_OFFSET, model_view_to_vision_rotation, project_to_image
 from ..geometry.view import intrinsics_from_projection
@@ -214,7 +215,7 @@ class DAD3DHeadsDataset(Dataset):
             # the stored pixels (annotations are in them: no EXIF orientation); 16-bit by range
             image = load_rgb(img_path, exif_orientation=False)
         except ValueError as exc:  # names the file; add the sample
-            raise ValueError(f"{self.split} sample {rec.item_id!r}: {exc}") from None
+            raise InputError(f"{self.split} sample {rec.item_id!r}: {exc}") from None
         H, W = image.shape[:2]
         box = extend_bbox(rec.bbox, self._extension(index), (W, H))
         transform = head_crop_transform(box, self.image_size)

@@ -9,12 +9,19 @@ The detector is RetinaFace (MobileNet-0.25) from the PyPI package
 
 RetinaFace runs on the image at its own resolution, with some 40 bytes of
 working memory per pixel (2.6 GB for a 64 MP photo), and its anchors (16 to
-512 pixels) find no larger face anyway. So an image of more than :data:`DETECT_MAX_PIXELS` pixels
-is detected on a copy box-filtered by the smallest integer factor that brings
-it under the limit (:func:`detect_reduced`; a 12000 x 12000 photo on
-4000 x 4000), and the boxes and keypoints are scaled back to the image's
-pixels. Photos up to the limit (16.8 MP: a 4000 x 3000 or 4608 x 3456 phone
-photo) are detected as they are.
+512 pixels) find no larger face. On photos of a face that fills a quarter of
+the frame or more, full resolution gives worse answers, not better: on the
+astronaut photo upscaled to 3000 x 3000, 4000 x 3000 and 4000 x 4000 it cut
+the face box short (527 x 642 px for a 550 x 720 face) and added false faces
+at scores 0.82 to 0.85, in about 1 s per photo; the same photos brought to
+2048 px found the one face with a whole box in 0.24 to 0.35 s. So an image of
+more than :data:`DETECT_MAX_PIXELS` pixels (2048 x 2048, 4.2 MP) is detected
+on a copy box-filtered by the smallest integer factor that brings it under the
+limit (:func:`detect_reduced`; a 4000 x 3000 phone photo on 2000 x 1500, a
+12000 x 12000 one on 2000 x 2000), and the boxes and keypoints are scaled back
+to the image's pixels. Smaller photos are detected as they are. A face smaller
+than about 16 px in the reduced copy (32 px in a 4000 x 3000 photo) is missed:
+pass ``max_pixels`` to detect at a higher resolution.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from ..data.boxes import (
     face_to_head_box,
     landmarks_to_face_box,
 )
+from ..errors import InputError
 
 __all__ = [
     "DETECT_MAX_PIXELS",
@@ -51,7 +59,7 @@ __all__ = [
 ]
 
 #: Images with more pixels are detected on a reduced copy (:func:`detect_reduced`).
-DETECT_MAX_PIXELS = 4096 * 4096
+DETECT_MAX_PIXELS = 2048 * 2048
 
 
 @dataclass(frozen=True)
@@ -67,7 +75,7 @@ def reduction_factor(width: int, height: int, max_pixels: int = DETECT_MAX_PIXEL
     """The smallest integer ``k`` with ``width * height <= k * k * max_pixels``: the image
     reduced ``k`` times has at most ``max_pixels`` pixels."""
     if max_pixels < 1:
-        raise ValueError(f"max_pixels must be at least 1, got {max_pixels}")
+        raise InputError(f"max_pixels must be at least 1, got {max_pixels}")
     k = max(1, math.isqrt(width * height // max_pixels))
     while k * k * max_pixels < width * height:
         k += 1
@@ -91,7 +99,7 @@ def reduce_for_detection(
     if k == 1:
         return image, 1
     if image.dtype != np.uint8 or image.ndim != 3:
-        raise ValueError(f"expected an (H, W, C) uint8 image, got {image.shape} {image.dtype}")
+        raise InputError(f"expected an (H, W, C) uint8 image, got {image.shape} {image.dtype}")
     h, w, C = H // k, W // k, image.shape[2]
     out = np.empty((h, w, C), np.uint8)
     area = k * k
@@ -184,7 +192,7 @@ class RetinaFaceDetector:
     def __call__(self, image: np.ndarray) -> list[Detection]:
         """Faces of an ``(H, W, 3)`` uint8 RGB image, most confident first."""
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-            raise ValueError(
+            raise InputError(
                 f"expected an (H, W, 3) uint8 RGB image, got {image.shape} {image.dtype}"
             )
         return sorted(detect_reduced(self._detect, image, self.max_pixels), key=lambda d: -d.score)

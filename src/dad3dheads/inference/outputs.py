@@ -22,15 +22,45 @@ def _box_points(xywh: tuple[float, float, float, float]) -> np.ndarray:
     return np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], np.float64)
 
 
+def _window(points: np.ndarray, margin: float, width: int, height: int) -> tuple[int, ...]:
+    """The pixel window ``(x0, y0, x1, y1)`` holding every finite point with ``margin``,
+    within the image."""
+    p = points[np.isfinite(points).all(axis=1)]
+    if len(p) == 0:
+        return (0, 0, 0, 0)
+    lo = np.floor(p.min(axis=0) - margin)
+    hi = np.ceil(p.max(axis=0) + margin)
+    x0, y0 = (int(np.clip(v, 0, n)) for v, n in zip(lo, (width, height), strict=True))
+    x1, y1 = (int(np.clip(v, 0, n)) for v, n in zip(hi, (width, height), strict=True))
+    return (x0, y0, x1, y1)
+
+
 def overlay_image(image: np.ndarray, result: ImagePrediction, faces: np.ndarray) -> np.ndarray:
-    """The image with each head's mesh wireframe, 68 landmarks, face box and pose axes."""
+    """The image with each head's mesh wireframe, 68 landmarks, face box and pose axes.
+
+    Each head is drawn on the window of the image its drawing covers (its mesh, box,
+    landmarks and axes, plus a margin), so the drawing's working memory follows the
+    head's size, not the photo's: a 144 MP photo costs its own copy and little more."""
     out = np.asarray(image)[..., :3].copy()
+    H, W = out.shape[:2]
     for h in result.heads:
-        out = draw_wireframe(out, h.vertices[:, :2], faces, color=(90, 200, 255), alpha=0.18)
-        out = draw_wireframe(out, _box_points(h.bbox), _BOX_EDGES, color=(255, 220, 0), alpha=1.0)
         size = max(h.head_box[2], h.head_box[3])
-        out = draw_landmarks(out, h.landmarks_68, color=(0, 255, 0), radius=max(1.5, size / 150))
-        out = draw_pose_axes(out, h.rotation_matrix, h.landmarks_68[30], length_px=0.35 * size)
+        radius = max(1.5, size / 150)
+        length = 0.35 * size
+        nose = np.asarray(h.landmarks_68[30], np.float64)
+        box = _box_points(h.bbox)
+        reach = np.stack([nose - length, nose + length])
+        points = np.concatenate([h.vertices[:, :2], box, h.landmarks_68[:, :2], reach])
+        x0, y0, x1, y1 = _window(points, radius + 4.0, W, H)
+        if x0 >= x1 or y0 >= y1:
+            continue  # nothing of this head falls in the picture
+        off = np.array([x0, y0], np.float64)
+        win = out[y0:y1, x0:x1]
+        win = draw_wireframe(win, h.vertices[:, :2] - off, faces, color=(90, 200, 255), alpha=0.18)
+        win = draw_wireframe(win, box - off, _BOX_EDGES, color=(255, 220, 0), alpha=1.0)
+        win = draw_landmarks(win, h.landmarks_68[:, :2] - off, color=(0, 255, 0), radius=radius)
+        win = draw_pose_axes(win, h.rotation_matrix, nose - off, length_px=length)
+        out[y0:y1, x0:x1] = win
     return out
 
 

@@ -34,6 +34,7 @@ from ..data.torch_dataset import (
     crop_transform_to_tensor,
     normalize_images,
 )
+from ..errors import InputError
 from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
@@ -197,7 +198,7 @@ class Predictor:
         detect_max_pixels: int = DETECT_MAX_PIXELS,
     ) -> None:
         if focal_length is not None and not focal_length > 0:
-            raise ValueError(
+            raise InputError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
             )
         from ..train.module import DEFAULT_SHIFT, LANDMARK_SOURCES, check_zooms, diagonal_shifts
@@ -206,7 +207,7 @@ class Predictor:
         self.shift = DEFAULT_SHIFT if shift is None else float(shift)
         self.shifts = diagonal_shifts(self.shift)
         if landmarks not in LANDMARK_SOURCES:
-            raise ValueError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
+            raise InputError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
         self.module = module.eval()
         module.warn_if_focal_unused(focal_length)
         self._detector = detector
@@ -267,7 +268,7 @@ class Predictor:
     ) -> list[ImagePrediction]:
         """Several images, their crops run through the network together in batches."""
         if box_kind not in ("face", "head"):
-            raise ValueError(f"box_kind must be 'face' or 'head', got {box_kind!r}")
+            raise InputError(f"box_kind must be 'face' or 'head', got {box_kind!r}")
         jobs: list[_Job] = []
         crops: list[np.ndarray] = []
         for i, image in enumerate(images):
@@ -381,7 +382,7 @@ def _as_rgb_uint8(image: np.ndarray) -> np.ndarray:
     if image.ndim == 2:
         image = np.repeat(image[..., None], 3, axis=2)
     if image.ndim != 3 or image.shape[2] not in (3, 4):
-        raise ValueError(f"expected an (H, W, 3) RGB image, got shape {image.shape}")
+        raise InputError(f"expected an (H, W, 3) RGB image, got shape {image.shape}")
     image = image[..., :3]
     if image.dtype != np.uint8:
         if np.issubdtype(image.dtype, np.floating) and image.max() <= 1.0:

@@ -9,6 +9,7 @@ import torch
 
 from ..data.format import atomic_write_bytes, read_split, resolve_root
 from ..data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
+from ..errors import InputError
 from .ema import EMA_KEY
 from .module import DEFAULT_SHIFT, DAD3DLightning, diagonal_shifts
 
@@ -21,7 +22,7 @@ def _net_state(ckpt: dict[str, Any], ema: bool | None) -> dict[str, Any]:
     meta = ckpt["dad3d"]
     averaged = meta.get(EMA_KEY)
     if ema and averaged is None and meta.get("weights") != "ema":  # a slim export holds one set
-        raise ValueError("the checkpoint has no EMA weights (optim.ema_decay was 0)")
+        raise InputError("the checkpoint has no EMA weights (optim.ema_decay was 0)")
     state = {k[4:]: v for k, v in ckpt["state_dict"].items() if k.startswith("net.")}
     if averaged is not None and ema is not False:
         # the EMA holds the floating-point tensors; BatchNorm's step counters come from the rest
@@ -36,7 +37,7 @@ def _load_tensors_only(path: Path) -> Any:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise ValueError(
+        raise InputError(
             f"{path}: not a readable dad3dheads checkpoint (loaded as tensors and plain "
             f"data only; anything else is refused so that no file runs code): {exc}"
         ) from exc
@@ -55,15 +56,15 @@ def load_checkpoint(path: str | Path, ema: bool | None = None) -> DAD3DLightning
     """
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"{path}: checkpoint not found")
+        raise InputError(f"{path}: checkpoint not found")
     ckpt = _load_tensors_only(path)
     if not isinstance(ckpt, dict) or "dad3d" not in ckpt:
-        raise ValueError(f"{path}: not a dad3dheads checkpoint (no 'dad3d' entry)")
+        raise InputError(f"{path}: not a dad3dheads checkpoint (no 'dad3d' entry)")
     meta = ckpt["dad3d"]
     module = DAD3DLightning(meta["config"], init_pretrained=False)
     want = meta.get("head_model_sha256") or ""
     if want and module.head_model_hash and want != module.head_model_hash:
-        raise ValueError(
+        raise InputError(
             f"{path}: trained with head model {meta.get('head_model')!r} of content hash "
             f"{want[:12]}..., but {module.cfg.model.head_model!r} now loads "
             f"{module.head_model_hash[:12]}..."
@@ -72,7 +73,7 @@ def load_checkpoint(path: str | Path, ema: bool | None = None) -> DAD3DLightning
     try:
         module.net.load_state_dict(state)
     except RuntimeError as exc:
-        raise ValueError(f"{path}: the weights do not fit the config's network ({exc})") from exc
+        raise InputError(f"{path}: the weights do not fit the config's network ({exc})") from exc
     module.checkpoint_label = str(meta.get("label", ""))
     return module.eval()
 
@@ -86,7 +87,7 @@ def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
     """
     ckpt = _load_tensors_only(Path(checkpoint))
     if not isinstance(ckpt, dict) or "dad3d" not in ckpt:
-        raise ValueError(f"{checkpoint}: not a dad3dheads checkpoint (no 'dad3d' entry)")
+        raise InputError(f"{checkpoint}: not a dad3dheads checkpoint (no 'dad3d' entry)")
     meta = {k: v for k, v in ckpt["dad3d"].items() if k != EMA_KEY}
     meta["weights"] = "ema" if EMA_KEY in ckpt["dad3d"] else meta.get("weights", "trained")
     slim = {
@@ -111,6 +112,7 @@ def predict_dataset(
     landmarks: str = "fused",
     zooms: tuple[float, ...] = (1.0,),
     shift: float = DEFAULT_SHIFT,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
@@ -124,6 +126,7 @@ def predict_dataset(
     with the mirrored crop; ``zooms``, ``shift``: more test-time views
     (:meth:`DAD3DLightning.infer`); ``landmarks``: the source of ``68_landmarks_2d``
     (:meth:`DAD3DLightning.infer`; the 3D points always come from the mesh).
+    ``progress``: a progress bar on stderr.
 
     An unreadable image (missing, truncated, corrupt, too large) is fatal: a
     benchmark submission must hold every sample of the split, so the first such
@@ -146,7 +149,11 @@ def predict_dataset(
     loader = torch.utils.data.DataLoader(ds, batch_size=batch_size)
     out: dict[str, Any] = {}
     kp7 = [36, 39, 42, 45, 33, 48, 54]
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(ds), desc="predict", unit="img", disable=not progress)
     for batch in loader:
+        bar.update(len(batch["item_id"]))
         res = module.infer(
             batch["image"],
             batch["crop"],
@@ -167,6 +174,7 @@ def predict_dataset(
                 "7_landmarks_3d": lmk[kp7].numpy().round(3).tolist(),
                 "rotation_matrix": res.rotation[b].double().numpy().round(7).tolist(),
             }
+    bar.close()
     return out
 
 
