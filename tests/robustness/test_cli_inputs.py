@@ -210,3 +210,48 @@ def test_predict_dataset_and_score_print_results_on_stdout_and_progress_on_stder
         main(["predict-dataset", "--dataset", str(root), "--out", str(sub), "--no-progress"]) == 0
     )
     assert "predict:" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, why",
+    [
+        (["benchmark", "score", "--gt", "g.json", "--submission", "s.json", "--head-model",
+          "open", "--out", "{file}"], "exists and is not a folder"),
+        (["benchmark", "make-gt", "--dataset", "d", "--split", "test", "--out", "{dir}"],
+         "is a folder"),
+        (["benchmark", "landmarks", "--gt", "g.json", "--out", "{file}"],
+         "exists and is not a folder"),
+        (["dataset", "import-landmarks", "--gt", "g.json", "--out", "{dir}"], "is a folder"),
+    ],
+)  # fmt: skip
+def test_out_is_checked_before_reading_anything(argv, why, tmp_path, capsys):
+    taken = tmp_path / "taken.json"
+    taken.write_text("keep me")
+    folder = tmp_path / "folder.json"
+    folder.mkdir()
+    argv = [a.format(file=taken, dir=folder) for a in argv]
+    assert main(argv) == 1  # the inputs (g.json, d) do not exist: --out is refused first
+    err = capsys.readouterr().err
+    assert why in err and "--out" in err
+    assert taken.read_text() == "keep me"
+
+
+def test_score_json_is_alone_on_stdout(tmp_path, capsys):
+    from dad3dheads.benchmark import Topology, save_ground_truth_npz
+    from dad3dheads.headmodel import assets_from_model, load_head_model
+    from tests.benchmark.test_benchmark import make_gt, perfect
+
+    data = load_head_model("open")
+    topo = Topology.from_assets(assets_from_model(data), data.name)
+    gt = make_gt(3, seed=1)
+    save_ground_truth_npz(gt, tmp_path / "gt.npz")
+    (tmp_path / "sub.json").write_text(json.dumps({g.id: perfect(g, topo) for g in gt}))
+    argv = ["benchmark", "score", "--gt", str(tmp_path / "gt.npz"), "--submission",
+            str(tmp_path / "sub.json"), "--head-model", "open", "--workers", "1"]  # fmt: skip
+    assert main([*argv, "--json", "--no-progress"]) == 0
+    res = json.loads(capsys.readouterr().out)  # stdout is one JSON document
+    assert set(res) >= {"overall", "subsets", "attributes", "counts"}
+    assert res["counts"]["scored"] == 3 and res["counts"]["nme_reprojection"] == 3
+    assert main([*argv, "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "{" not in out  # the summary alone, no JSON unless asked

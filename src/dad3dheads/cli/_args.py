@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from ..errors import InputError
 
 #: a comma-separated list of numbers, any of them negative (``-500,-500,100,100``)
 _NUMBER_LIST = re.compile(r"^-[\d.]+(e[-+]?\d+)?(,[-+]?[\d.]+(e[-+]?\d+)?)+$", re.IGNORECASE)
@@ -84,3 +88,30 @@ def join_number_lists(argv: Sequence[str], options: Sequence[str]) -> list[str]:
         out.append(token)
         i += 1
     return out
+
+
+def check_output_folder(out: Path) -> None:
+    """``out`` must be a folder, or a path where one can be made: checked before any work."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot make the folder ({exc.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise InputError(f"--out {out}: folder is not writable")
+
+
+def check_output_file(out: Path, suffixes: tuple[str, ...]) -> None:
+    """``out`` must be a file path with one of ``suffixes`` in a folder that exists or can be
+    made: checked before any work."""
+    if out.suffix.lower() not in suffixes:
+        raise InputError(f"--out {out}: expected a {' or '.join(suffixes)} file")
+    if out.is_dir():
+        raise InputError(f"--out {out}: is a folder; expected a {' or '.join(suffixes)} file")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {out}: cannot make its folder ({exc.strerror})") from None
+    if not os.access(out.parent, os.W_OK):
+        raise InputError(f"--out {out}: folder {out.parent} is not writable")

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..defaults import SPLITS
-from ._args import int_at_least
+from ._args import check_output_file, check_output_folder, int_at_least
 
 
 def register(sub: Any) -> None:
@@ -44,6 +44,12 @@ def register(sub: Any) -> None:
     topo.add_argument("--assets", help="the authors' FLAME index files")
     topo.add_argument("--head-model", help="open, or npz:PATH carrying its own vertex sets")
     s.add_argument("--out", type=Path, help="write results.json, per_sample.csv, tables.md, plots")
+    s.add_argument(
+        "--json",
+        action="store_true",
+        help="print the results (overall, subsets, attributes, counts) as JSON on stdout, "
+        "instead of the summary",
+    )
     s.add_argument(
         "--zn-mode",
         choices=["official", "knn", "both"],
@@ -87,6 +93,7 @@ def run_make_gt(args: argparse.Namespace) -> int:
     from ..benchmark import make_ground_truth, save_ground_truth_npz
     from ..data.format import atomic_write_json
 
+    check_output_file(args.out, (".json", ".npz"))
     entries = make_ground_truth(args.dataset, args.split, args.with_attributes)
     if args.out.suffix == ".npz":
         from ..benchmark.io import ground_truth_from_entries
@@ -112,6 +119,8 @@ def run_score(args: argparse.Namespace) -> int:
     from ..benchmark import load_ground_truth, load_submission, score
     from ..benchmark.report import summary, write_report
 
+    if args.out is not None:
+        check_output_folder(args.out)
     topo = _topology(args)
     if args.gt:
         gt = load_ground_truth(args.gt)
@@ -151,12 +160,13 @@ def run_score(args: argparse.Namespace) -> int:
         for r, r2 in zip(res.per_sample, results[1].per_sample, strict=True):
             r[f"{key}_knn"] = r2[key]
         res.settings["zn_mode"] = "official (knn alongside)"
-    print(summary(res))
-    if args.out:
-        for p in write_report(res, args.out):
-            print(f"wrote {p}")
+    paths = write_report(res, args.out) if args.out else []
+    if args.json:
+        print(json.dumps(res.to_json(), indent=2))
     else:
-        print(json.dumps({"overall": res.overall}, indent=None))
+        print(summary(res))
+        for p in paths:
+            print(f"wrote {p}")
     return 0
 
 

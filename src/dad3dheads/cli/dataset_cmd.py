@@ -9,7 +9,7 @@ from typing import Any
 
 from ..defaults import SPLITS
 from ..errors import InputError
-from ._args import int_at_least, probability
+from ._args import check_output_file, int_at_least, probability
 
 
 def register(sub: Any) -> None:
@@ -150,6 +150,7 @@ def run_import_landmarks(args: argparse.Namespace) -> int:
 
     if args.out.exists() and args.out.resolve() == args.gt.resolve():
         raise InputError(f"{args.out}: would overwrite the ground truth it reads")
+    check_output_file(args.out, (".json",))
     samples = load_landmark_dataset(args.protocol, args.gt, args.images)
     detector = RetinaFaceDetector(score_threshold=args.score_threshold)
     missed = 0

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..defaults import LANDMARK_SOURCES, SHIFT_RANGE
-from ._args import float_in, int_at_least
+from ._args import check_output_folder, float_in, int_at_least
 
 if TYPE_CHECKING:
     import numpy as np
@@ -145,6 +145,7 @@ def run_landmarks(args: argparse.Namespace) -> int:
     from ..inference import Predictor
     from ..inference.detector import Detection, match_face
 
+    check_output_folder(args.out)
     samples = load_landmark_dataset(args.protocol, args.gt, args.images)
     if args.limit:
         samples = samples[: args.limit]

@@ -14,7 +14,7 @@ from typing import Any
 
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, SPLITS, ZOOM_RANGE
 from ..errors import InputError
-from ._args import float_in, int_at_least, probability
+from ._args import check_output_file, check_output_folder, float_in, int_at_least, probability
 
 log = logging.getLogger(__name__)
 
@@ -209,33 +209,6 @@ def output_names(files: list[Path]) -> list[str]:
         if counts[name] > 1:
             names[i] = "__".join(resolved[i].relative_to(root).parts)
     return names
-
-
-def check_output_folder(out: Path) -> None:
-    """``out`` must be a folder, or a path where one can be made: checked before any work."""
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot make the folder ({exc.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise InputError(f"--out {out}: folder is not writable")
-
-
-def check_output_file(out: Path, suffixes: tuple[str, ...]) -> None:
-    """``out`` must be a file path with one of ``suffixes`` in a folder that exists or can be
-    made: checked before any work."""
-    if out.suffix.lower() not in suffixes:
-        raise InputError(f"--out {out}: expected a {' or '.join(suffixes)} file")
-    if out.is_dir():
-        raise InputError(f"--out {out}: is a folder; expected a {' or '.join(suffixes)} file")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {out}: cannot make its folder ({exc.strerror})") from None
-    if not os.access(out.parent, os.W_OK):
-        raise InputError(f"--out {out}: folder {out.parent} is not writable")
 
 
 def run_predict(args: argparse.Namespace) -> int:
