@@ -191,8 +191,12 @@ def test_no_info_chatter_by_default(tmp_path):
     assert quiet.stdout.strip().splitlines()[-1].startswith("wrote 1 predictions")
 
 
-def test_predict_dataset_and_score_print_results_on_stdout_and_progress_on_stderr(tmp_path, capsys):
+def test_predict_dataset_and_score_print_results_on_stdout_and_progress_on_stderr(
+    tmp_path, capsys, monkeypatch
+):
     from dad3dheads.synth import SynthConfig, synthesize
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # bars are for terminals
 
     root = tmp_path / "d"
     synthesize(root, {"test": 3}, SynthConfig(width=96, height=96, antialias=1), progress=False)

@@ -303,8 +303,11 @@ def test_the_cli_limits_are_the_configs():
         assert getattr(synth_cmd, name) == getattr(generate, name), name
 
 
-def test_the_progress_bar_goes_to_stderr(tmp_path, capfd):
+def test_the_progress_bar_goes_to_stderr(tmp_path, capfd, monkeypatch):
+    import sys
+
     out = tmp_path / "new"
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # bars are for terminals
     assert (
         main(["synth", "--out", str(out), "--train", "2", "--size", "64", "64", "--antialias", "1"])
         == 0
@@ -316,3 +319,8 @@ def test_the_progress_bar_goes_to_stderr(tmp_path, capfd):
     assert "synth" in captured.err and "2/2" in captured.err
     assert json.loads((out / "DAD-3DHeadsDataset/train/train.json").read_text())
     assert not os.path.lexists(out / "DAD-3DHeadsDataset" / PARTIAL_DIR)
+    # not a terminal (a log file): no bar, no carriage-return lines
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False)
+    argv = ["synth", "--out", str(tmp_path / "other"), "--val", "2", "--size", "64", "64"]
+    assert main([*argv, "--antialias", "1"]) == 0
+    assert "2/2" not in capfd.readouterr().err

@@ -154,7 +154,7 @@ def run_import_landmarks(args: argparse.Namespace) -> int:
     samples = load_landmark_dataset(args.protocol, args.gt, args.images)
     detector = RetinaFaceDetector(score_threshold=args.score_threshold)
     missed = 0
-    for s in tqdm(samples, desc="detect", unit="img", disable=args.no_progress):
+    for s in tqdm(samples, desc="detect", unit="img", disable=True if args.no_progress else None):
         # the stored pixels: the landmarks' coordinates are in them (no EXIF turn)
         image = load_rgb(s.image, exif_orientation=False)
         det = match_face(detector(image), s.landmarks)

@@ -165,7 +165,9 @@ def run_landmarks(args: argparse.Namespace) -> int:
     stab_rows: list[dict[str, float]] = []
     rng = np.random.default_rng(0)
     chunks = range(0, len(samples), args.batch_size)
-    for start in tqdm(chunks, desc="predict", unit="batch", disable=args.no_progress):
+    for start in tqdm(
+        chunks, desc="predict", unit="batch", disable=True if args.no_progress else None
+    ):
         batch = samples[start : start + args.batch_size]
         # the stored pixels: the ground truth's coordinates are in them (no EXIF turn)
         images = [load_rgb(s.image, exif_orientation=False) for s in batch]

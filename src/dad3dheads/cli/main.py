@@ -95,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (Dad3dError, OSError) as exc:
         # the project's errors name the file and what was expected; show them as one line
         _flush_quietly()
-        print(f"dad3d {args.command}: error: {exc}", file=sys.stderr)
+        print(f"dad3d {args.command}: error: {_message(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         _flush_quietly()
@@ -114,6 +114,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 70
+
+
+def _message(exc: BaseException) -> str:
+    """One line: the project's message, or ``PATH: what the system said`` for an OSError."""
+    if isinstance(exc, OSError) and not isinstance(exc, Dad3dError) and exc.strerror:
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror.lower()}"
+    return " ".join(str(exc).split())
 
 
 def _flush_quietly() -> None:

@@ -232,7 +232,9 @@ def run_predict(args: argparse.Namespace) -> int:
     )
     written: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
-    bar = tqdm(total=len(files), unit="img", disable=args.no_progress, desc="predict")
+    bar = tqdm(
+        total=len(files), unit="img", disable=True if args.no_progress else None, desc="predict"
+    )
 
     def say(text: str) -> None:
         # above the progress bar, on stderr, never cut into it

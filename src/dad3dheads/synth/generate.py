@@ -257,7 +257,8 @@ def synthesize(
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(jobs), desc="synth", unit="img", file=sys.stderr)
+            # on stderr, and only when it is a terminal (no \r lines in logs)
+            bar = tqdm(total=len(jobs), desc="synth", unit="img", file=sys.stderr, disable=None)
         try:
             if workers <= 1:
                 for rec in map(_make_one, jobs):

@@ -151,7 +151,8 @@ def predict_dataset(
     kp7 = [36, 39, 42, 45, 33, 48, 54]
     from tqdm import tqdm
 
-    bar = tqdm(total=len(ds), desc="predict", unit="img", disable=not progress)
+    # off with progress=False, and when stderr is not a terminal (no \r lines in logs)
+    bar = tqdm(total=len(ds), desc="predict", unit="img", disable=None if progress else True)
     for batch in loader:
         bar.update(len(batch["item_id"]))
         res = module.infer(
