@@ -33,7 +33,6 @@ def test_version_and_help(capsys):
     assert out.returncode == 0 and "assets" in out.stdout and "headmodel" in out.stdout
 
 
-@pytest.mark.assets
 def test_headmodel_export_matches_smplx(tmp_path, flame_pickle):
     path, arrays = flame_pickle
     rng = np.random.default_rng(7)
@@ -73,7 +72,6 @@ def test_headmodel_export_matches_smplx(tmp_path, flame_pickle):
     assert np.abs(v - ref[0].numpy()).max() < 1e-5
 
 
-@pytest.mark.assets
 def test_headmodel_export_defaults_and_ply(tmp_path, flame_pickle, capsys):
     path, _ = flame_pickle
     out = tmp_path / "mean.ply"
@@ -82,7 +80,6 @@ def test_headmodel_export_defaults_and_ply(tmp_path, flame_pickle, capsys):
     assert "wrote" in capsys.readouterr().out
 
 
-@pytest.mark.assets
 @pytest.mark.parametrize(
     "params,message",
     [

@@ -43,7 +43,6 @@ def random_params(B, S, E, dtype, seed=0):
     )
 
 
-@pytest.mark.assets
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-7), (torch.float32, 1e-5)])
 @pytest.mark.parametrize("S,E", [(300, 100), (100, 50)])
 def test_layer_matches_smplx_lbs(flame_pickle, dtype, tol, S, E):
@@ -59,7 +58,6 @@ def test_layer_matches_smplx_lbs(flame_pickle, dtype, tol, S, E):
     assert (out.joints - ref_j).abs().max() < tol
 
 
-@pytest.mark.assets
 def test_omitted_parameters_are_zero_and_short_vectors_pad(flame_pickle):
     path, arrays = flame_pickle
     layer = HeadModelLayer(load_flame_pickle(path), dtype=torch.float64)
@@ -78,7 +76,6 @@ def test_omitted_parameters_are_zero_and_short_vectors_pad(flame_pickle):
         layer(jaw_pose=torch.zeros(2, 4))
 
 
-@pytest.mark.assets
 def test_layer_is_stateless_differentiable_and_batch_consistent(flame_pickle):
     path, _ = flame_pickle
     layer = HeadModelLayer(load_flame_pickle(path), num_shape=20, num_expression=10)

@@ -74,10 +74,16 @@ def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, sy
         poses.append(
             float(rotation_frobenius_error(torch.from_numpy(head.rotation_matrix), R_gt.double()))
         )
-    # docs/results.md: the default model's NME and pose error on a synthetic test split;
-    # 8 images are a small sample, so the bounds leave room over those means
-    assert np.mean(nmes) < 6.0, nmes
-    assert np.mean(poses) < 0.25, poses
+    # Measured on these 8 images (seed 777) with the shipped default model: NME 2.1800,
+    # pose error 0.0658, printed by
+    #   pytest -s tests/inference/test_default_model.py -k benchmark_path
+    # The bounds are ~1.17x those, so a 20 % regression fails. (docs/results.md and
+    # docs/experiments.md give the model's figures on larger splits, e.g. NME 2.58.)
+    print(
+        f"default model on 8 synthetic images: NME {np.mean(nmes):.4f}, pose {np.mean(poses):.4f}"
+    )
+    assert np.mean(nmes) < 2.55, nmes
+    assert np.mean(poses) < 0.077, poses
 
 
 def _four_crops(predictor, synth_test):

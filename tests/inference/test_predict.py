@@ -57,55 +57,105 @@ def test_predictor_crop_is_the_datasets_and_points_map_back_exactly(tiny_checkpo
     assert set(out["heads"][0]["euler_deg"]) == {"yaw", "pitch", "roll"}
 
 
-def test_predict_cli_writes_json_obj_overlay_and_handles_bad_inputs(
-    tiny_checkpoint, synth_root, tmp_path, capsys
-):
+@pytest.fixture(scope="module")
+def good_image(synth_root):
+    return sorted((synth_root / "DAD-3DHeadsDataset" / "test" / "images").iterdir())[0]
+
+
+@pytest.fixture(scope="module")
+def predicted_folder(tiny_checkpoint, good_image, tmp_path_factory):
+    """``predict`` on a good photo and a folder holding a blank and a broken image
+    (shared by the tests below): the return code, stderr, and the paths."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
     from PIL import Image
 
-    src = synth_root / "DAD-3DHeadsDataset" / "test" / "images"
-    good = sorted(src.iterdir())[0]
-    blank = tmp_path / "in" / "blank.png"
+    tmp = tmp_path_factory.mktemp("predict_cli")
+    blank = tmp / "in" / "blank.png"
     blank.parent.mkdir()
     Image.fromarray(np.full((120, 160, 3), 128, np.uint8)).save(blank)
-    broken = tmp_path / "in" / "broken.jpg"
+    broken = tmp / "in" / "broken.jpg"
     broken.write_bytes(b"not an image")
-    out = tmp_path / "out"
+    out = tmp / "out"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = main(
+            ["predict", str(good_image), str(blank.parent), "--out", str(out), "--checkpoint",
+             str(tiny_checkpoint), "--no-progress"]
+        )  # fmt: skip
+    return SimpleNamespace(rc=rc, err=err.getvalue(), out=out, blank=blank, broken=broken)
+
+
+@pytest.fixture(scope="module")
+def predicted_with_bbox(tiny_checkpoint, good_image, tmp_path_factory):
+    """``predict --bbox`` on the good photo: (return code, output folder)."""
+    out = tmp_path_factory.mktemp("predict_bbox") / "o2"
     rc = main(
-        ["predict", str(good), str(blank.parent), "--out", str(out), "--checkpoint",
-         str(tiny_checkpoint), "--no-progress"]
+        ["predict", str(good_image), "--out", str(out), "--checkpoint",
+         str(tiny_checkpoint), "--bbox", "30,20,60,70", "--no-progress"]
     )  # fmt: skip
-    err = capsys.readouterr().err
-    assert rc == 1  # one input failed; the others were still processed
-    assert f"{broken}: cannot read as an image" in err
-    assert f"{blank}: no face found" in err
+    return rc, out
+
+
+def test_predict_cli_reports_each_bad_input_and_goes_on(predicted_folder):
+    run = predicted_folder
+    assert run.rc == 1  # one input failed; the others were still processed
+    assert f"{run.broken}: cannot read as an image" in run.err
+    assert f"{run.blank}: no face found" in run.err
+
+
+def test_predict_cli_writes_an_empty_result_and_an_overlay_without_a_face(predicted_folder):
+    out = predicted_folder.out
     blank_json = json.loads((out / "blank.json").read_text())
     assert blank_json["heads"] == [] and blank_json["size"] == [160, 120]
     assert (out / "blank_overlay.png").is_file()
-    stem = good.stem
+
+
+def test_predict_cli_writes_one_mesh_per_detected_head(predicted_folder, good_image):
+    out, stem = predicted_folder.out, good_image.stem
     res = json.loads((out / f"{stem}.json").read_text())
-    assert res["image"] == str(good) and len(res["heads"]) == len(list(out.glob(f"{stem}_*.obj")))
-    # --bbox skips detection: exactly that head
-    rc = main(
-        ["predict", str(good), "--out", str(tmp_path / "o2"), "--checkpoint",
-         str(tiny_checkpoint), "--bbox", "30,20,60,70", "--no-progress"]
-    )  # fmt: skip
+    assert res["image"] == str(good_image)
+    assert len(res["heads"]) == len(list(out.glob(f"{stem}_*.obj")))
+
+
+def test_predict_cli_bbox_skips_detection(predicted_with_bbox, good_image):
+    """--bbox skips detection: exactly that head."""
+    rc, out = predicted_with_bbox
     assert rc == 0
-    res = json.loads((tmp_path / "o2" / f"{stem}.json").read_text())
+    res = json.loads((out / f"{good_image.stem}.json").read_text())
     assert len(res["heads"]) == 1 and res["heads"][0]["bbox"] == [30.0, 20.0, 60.0, 70.0]
-    # two given boxes, then one: the stale second mesh goes with the old JSON
-    two = ["predict", str(good), "--out", str(tmp_path / "o3"), "--checkpoint",
+
+
+def test_predict_cli_writes_the_mesh_and_an_overlay_of_the_image_size(
+    predicted_with_bbox, good_image
+):
+    from PIL import Image
+
+    _, out = predicted_with_bbox
+    stem = good_image.stem
+    obj = (out / f"{stem}_0.obj").read_text().splitlines()
+    assert sum(line.startswith("v ") for line in obj) == 4570
+    overlay = np.asarray(Image.open(out / f"{stem}_overlay.png"))
+    assert overlay.shape == (112, 128, 3)
+
+
+def test_predict_cli_removes_stale_meshes_of_a_rerun(tiny_checkpoint, good_image, tmp_path):
+    """Two given boxes, then one: the stale second mesh goes with the old JSON."""
+    stem = good_image.stem
+    two = ["predict", str(good_image), "--out", str(tmp_path / "o3"), "--checkpoint",
            str(tiny_checkpoint), "--no-progress", "--bbox", "30,20,60,70"]  # fmt: skip
     assert main([*two, "--bbox", "10,10,40,40"]) == 0
     assert (tmp_path / "o3" / f"{stem}_1.obj").is_file()
     assert main(two) == 0
     assert not (tmp_path / "o3" / f"{stem}_1.obj").exists()
     assert (tmp_path / "o3" / f"{stem}_0.obj").is_file()
-    obj = (tmp_path / "o2" / f"{stem}_0.obj").read_text().splitlines()
-    assert sum(line.startswith("v ") for line in obj) == 4570
-    overlay = np.asarray(Image.open(tmp_path / "o2" / f"{stem}_overlay.png"))
-    assert overlay.shape == (112, 128, 3)
+
+
+def test_predict_cli_refuses_a_bad_bbox_before_any_work(good_image, tmp_path, capsys):
     with pytest.raises(SystemExit):
-        main(["predict", str(good), "--out", str(tmp_path), "--bbox"])
+        main(["predict", str(good_image), "--out", str(tmp_path), "--bbox"])
     with pytest.raises(SystemExit):  # refused by the parser, before any work
-        main(["predict", str(good), "--out", str(tmp_path), "--bbox", "1,2,3"])
+        main(["predict", str(good_image), "--out", str(tmp_path), "--bbox", "1,2,3"])
     assert "expected X,Y,W,H" in capsys.readouterr().err

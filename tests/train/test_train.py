@@ -59,17 +59,23 @@ def test_configured_learning_rate_is_applied():
     assert n_params == sum(p.numel() for p in module.net.parameters())
 
 
-def test_train_predict_score_end_to_end(tmp_path):
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """One small training run through the CLI (shared by the end-to-end tests below):
+    the synthetic dataset, the CLI's return code and the run folder."""
+    from types import SimpleNamespace
+
     from dad3dheads.cli.main import main
     from dad3dheads.synth import SynthConfig, synthesize
 
+    tmp = tmp_path_factory.mktemp("train_e2e")
     synthesize(
-        tmp_path / "d",
+        tmp / "d",
         {"train": 8, "val": 4},
         SynthConfig(width=96, height=96, antialias=1),
         progress=False,
     )
-    out = tmp_path / "run"
+    out = tmp / "run"
     # the mobile preset's options
     view = ["model.rotation_frame=view", "model.heatmap_prior=0.01", "loss.mesh_landmarks=0.1"]
     # the wall-clock schedule needs Lightning's timer (trainer.max_time_minutes)
@@ -81,68 +87,115 @@ def test_train_predict_score_end_to_end(tmp_path):
             "train",
             *SMALL,
             *view,
-            f"data.root={tmp_path / 'd'}",
+            f"data.root={tmp / 'd'}",
             f"trainer.out_dir={out}",
             "--no-progress",
         ]
     )
-    assert rc == 0
-    ckpt = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)
+    return SimpleNamespace(rc=rc, data=tmp / "d", out=out, last=out / "checkpoints" / "last.ckpt")
+
+
+@pytest.fixture(scope="module")
+def submission(trained_run, tmp_path_factory):
+    """``predict-dataset`` of the trained run on the validation split: (return code, path)."""
+    from dad3dheads.cli.main import main
+
+    sub = tmp_path_factory.mktemp("train_sub") / "sub.json"
+    rc = main(
+        [
+            "predict-dataset",
+            "--checkpoint",
+            str(trained_run.last),
+            "--dataset",
+            str(trained_run.data),
+            "--split",
+            "val",
+            "--out",
+            str(sub),
+        ]
+    )
+    return rc, sub
+
+
+@pytest.fixture(scope="module")
+def checkpoint(trained_run):
+    """The run's ``last.ckpt``, loaded once."""
+    return torch.load(trained_run.last, weights_only=False)
+
+
+#: a weight of the parameter head, compared between the trained and averaged nets
+HEAD_WEIGHT = "params_head.3.weight"
+
+
+def test_train_cli_exits_zero(trained_run):
+    assert trained_run.rc == 0
+
+
+def test_checkpoint_records_head_model_config_and_view_heads(checkpoint):
+    ckpt = checkpoint
     assert ckpt["dad3d"]["head_model"] == "open" and ckpt["dad3d"]["head_model_sha256"]
     assert ckpt["dad3d"]["config"]["model"]["encoder"] == "resnet18"
     assert ckpt["dad3d"]["config"]["model"]["rotation_frame"] == "view"
     assert any(k.startswith("net.focal_head.") for k in ckpt["state_dict"])
-    from dad3dheads.train.predict import export_model, load_checkpoint
 
+
+def test_checkpoint_loads_the_averaged_weights_unless_told_not_to(trained_run, checkpoint):
+    from dad3dheads.train.predict import load_checkpoint
+
+    ckpt = checkpoint
     ema = ckpt["dad3d"]["ema_state_dict"]
     assert ckpt["dad3d"]["ema"]["updates"] == 2  # 8 images, batch 4, one epoch
-    averaged = load_checkpoint(out / "checkpoints" / "last.ckpt").net.state_dict()
-    trained = load_checkpoint(out / "checkpoints" / "last.ckpt", ema=False).net.state_dict()
-    w = "params_head.3.weight"
+    averaged = load_checkpoint(trained_run.last).net.state_dict()
+    trained = load_checkpoint(trained_run.last, ema=False).net.state_dict()
+    w = HEAD_WEIGHT
     assert torch.equal(averaged[w], ema[w]) and torch.equal(
         trained[w], ckpt["state_dict"]["net." + w]
     )
     assert not torch.equal(averaged[w], trained[w])
-    slim = export_model(out / "checkpoints" / "last.ckpt", tmp_path / "slim.pt", "test")
+
+
+def test_exported_model_keeps_the_averaged_weights_and_its_label(trained_run, checkpoint, tmp_path):
+    from dad3dheads.train.predict import export_model, load_checkpoint
+
+    ema = checkpoint["dad3d"]["ema_state_dict"]
+    w = HEAD_WEIGHT
+    slim = export_model(trained_run.last, tmp_path / "slim.pt", "test")
     slim_ckpt = torch.load(slim, weights_only=False)
     assert slim_ckpt["dad3d"]["weights"] == "ema" and "ema_state_dict" not in slim_ckpt["dad3d"]
     assert torch.equal(load_checkpoint(slim).net.state_dict()[w], ema[w])
     assert torch.equal(load_checkpoint(slim, ema=True).net.state_dict()[w], ema[w])
     again = export_model(slim, tmp_path / "slim2.pt", "test")  # a slim copy stays labelled
     assert torch.load(again, weights_only=False)["dad3d"]["weights"] == "ema"
-    (log,) = out.glob("logs/*/metrics.csv")
+
+
+def test_training_logs_the_view_terms_and_saves_its_config(trained_run):
+    (log,) = trained_run.out.glob("logs/*/metrics.csv")
     header = log.read_text().splitlines()[0].split(",")
     for term in ("train/focal", "train/mesh_landmarks", "val/pose_error_view", "val/pose_error"):
         assert term in header
-    assert json.loads((out / "config.json").read_text())["model"]["image_size"] == 64
-    sub = tmp_path / "sub.json"
-    assert (
-        main(
-            [
-                "predict-dataset",
-                "--checkpoint",
-                str(out / "checkpoints" / "last.ckpt"),
-                "--dataset",
-                str(tmp_path / "d"),
-                "--split",
-                "val",
-                "--out",
-                str(sub),
-            ]
-        )
-        == 0
-    )
+    assert json.loads((trained_run.out / "config.json").read_text())["model"]["image_size"] == 64
+
+
+def test_predict_dataset_writes_one_entry_per_sample(submission):
+    rc, sub = submission
+    assert rc == 0
     entries = json.loads(sub.read_text())
     assert len(entries) == 4
     e = next(iter(entries.values()))
     assert len(e["68_landmarks_2d"]) == 68 and len(e["7_landmarks_3d"]) == 7
+
+
+def test_benchmark_scores_the_submission_strictly(trained_run, submission):
+    from dad3dheads.cli.main import main
+
+    _, sub = submission
     assert (
         main(
             [
                 "benchmark",
                 "score",
                 "--dataset",
-                str(tmp_path / "d"),
+                str(trained_run.data),
                 "--split",
                 "val",
                 "--submission",

@@ -220,6 +220,29 @@ def _vertex_mask_values(
     return acc / np.maximum(cnt, 1)
 
 
+#: subject's-right landmark -> its mirror image on the subject's left (iBUG numbering)
+MIRROR_PAIRS: dict[int, int] = {
+    **{k: 16 - k for k in range(8)},
+    **{17 + k: 26 - k for k in range(5)},
+    31: 35,
+    32: 34,
+    36: 45,
+    37: 44,
+    38: 43,
+    39: 42,
+    41: 46,
+    40: 47,
+    48: 54,
+    49: 53,
+    50: 52,
+    59: 55,
+    58: 56,
+    60: 64,
+    61: 63,
+    67: 65,
+}
+
+
 def choose_landmarks(tools: SurfaceTools, info: dict[str, Any]) -> list[Point]:
     """The 68 landmarks (see the module docstring) on the template.
 
@@ -233,33 +256,82 @@ def choose_landmarks(tools: SurfaceTools, info: dict[str, Any]) -> list[Point]:
     def loop_near(point: np.ndarray) -> list[int]:
         return min(loops, key=lambda lp: np.linalg.norm(v[lp].mean(0) - point))
 
+    curves = info.setdefault("curves", {})
     L: dict[int, Point] = {}
-    # -- right eye (x < 0): 36 outer (min x), 37, 38 upper, 39 inner, 40, 41 lower
-    eye = loop_near(centres["right_eye"])
-    c0, c1, up, low = _opening_arcs(tools, eye)
+    right_eye = loop_near(centres["right_eye"])
+    left_eye = loop_near(centres["right_eye"] * np.array([-1.0, 1.0, 1.0]))
+    points, eye, eye_y = _eye_landmarks(tools, right_eye, left_eye, curves)
+    L.update(points)
+    points, y_mouth = _inner_lip_landmarks(tools, loop_near(centres["mouth"]), curves)
+    L.update(points)
+    points, half = _outer_lip_landmarks(tools, info["lips_vertices"], y_mouth)
+    L.update(points)
+    y_upper_lip = tools.position(L[51])[1]
+    points, nose = _nose_landmarks(tools, eye["top_y"], y_upper_lip, eye["inner_x"])
+    L.update(points)
+    L.update(_brow_landmarks(tools, eye))
+    L.update(_contour_landmarks(tools, info, eye_y, y_mouth, curves))
+    # the subject's-right points mirrored onto the left
+    for right, left in MIRROR_PAIRS.items():
+        if left not in L:
+            L[left] = tools.mirrored(L[right])
+    info["lip_half_width"] = half
+    info["mouth_y"] = y_mouth
+    info["nose"] = nose
+    info["eye"] = eye
+    missing = sorted(set(range(68)) - set(L))
+    if missing:
+        raise RuntimeError(f"landmarks not placed: {missing}")
+    return [L[i] for i in range(68)]
+
+
+def _eye_landmarks(
+    tools: SurfaceTools, right_loop: list[int], left_loop: list[int], curves: dict[str, Any]
+) -> tuple[dict[int, Point], dict[str, Any], float]:
+    """Right eye (x < 0): 36 outer (min x), 37, 38 upper, 39 inner, 40, 41 lower.
+
+    Returns the points, the eye's ``outer_x``, ``inner_x`` and ``top_y``, and the
+    height of the outer corner; both lids' curves go to ``curves``.
+    """
+    v = tools.v
+    c0, c1, up, low = _opening_arcs(tools, right_loop)
+    L: dict[int, Point] = {}
     L[36], L[39] = tools.at_vertex(c0), tools.at_vertex(c1)
     L[37], L[38] = _sample_polyline(tools, up, np.array([1 / 3, 2 / 3]))
     L[41], L[40] = _sample_polyline(tools, low, np.array([1 / 3, 2 / 3]))
-    curves = info.setdefault("curves", {})
     curves["right_eye_top"], curves["right_eye_bottom"] = up, low
-    left_eye = loop_near(centres["right_eye"] * np.array([-1.0, 1.0, 1.0]))
-    _, _, lup, llow = _opening_arcs(tools, left_eye)
+    _, _, lup, llow = _opening_arcs(tools, left_loop)
     curves["left_eye_top"], curves["left_eye_bottom"] = lup, llow
-    eye_top_y = v[up, 1].max()
-    eye_outer_x, eye_inner_x = v[c0, 0], v[c1, 0]
-    # -- mouth opening: 60 (min x), 61-63 upper inner, 64 (max x), 65-67 lower inner
-    mouth = loop_near(centres["mouth"])
-    m0, m1, mup, mlow = _opening_arcs(tools, mouth)
+    eye = {"outer_x": v[c0, 0], "inner_x": v[c1, 0], "top_y": v[up, 1].max()}
+    return L, eye, v[c0, 1]
+
+
+def _inner_lip_landmarks(
+    tools: SurfaceTools, mouth_loop: list[int], curves: dict[str, Any]
+) -> tuple[dict[int, Point], float]:
+    """Mouth opening: 60 (min x), 61-63 upper inner, 64 (max x), 65-67 lower inner.
+
+    Returns the points and the height of the mouth corners.
+    """
+    v = tools.v
+    m0, m1, mup, mlow = _opening_arcs(tools, mouth_loop)
+    L: dict[int, Point] = {}
     L[60], L[64] = tools.at_vertex(m0), tools.at_vertex(m1)
     L[61], L[62], L[63] = _sample_polyline(tools, mup, np.array([0.25, 0.5, 0.75]))
     L[67], L[66], L[65] = _sample_polyline(tools, mlow, np.array([0.25, 0.5, 0.75]))
     curves["upper_lip_in"], curves["lower_lip_in"] = mup, mlow
-    # -- outer lips from the lips mask: border of the region with mask > 0.5
-    lips = info["lips_vertices"]
+    return L, 0.5 * (v[m0, 1] + v[m1, 1])
+
+
+def _outer_lip_landmarks(
+    tools: SurfaceTools, lips: np.ndarray, y_mouth: float
+) -> tuple[dict[int, Point], float]:
+    """Outer lips 48-51, 57-59 from the lips mask: the border of the region with
+    mask > 0.5. Returns the points and the lips' half-width."""
+    v = tools.v
     corner_r = lips[np.argmin(v[lips, 0])]
-    L[48] = tools.at_vertex(int(corner_r))
+    L: dict[int, Point] = {48: tools.at_vertex(int(corner_r))}
     half = -v[corner_r, 0]
-    y_mouth = 0.5 * (v[m0, 1] + v[m1, 1])
     for idx, fx, upper in (
         (49, -0.62, True),
         (50, -0.28, True),
@@ -273,14 +345,19 @@ def choose_landmarks(tools: SurfaceTools, info: dict[str, Any]) -> list[Point]:
         side = band[v[band, 1] > y_mouth] if upper else band[v[band, 1] < y_mouth]
         yb = v[side, 1].max() if upper else v[side, 1].min()
         L[idx] = tools.ray_front(x, yb)
-    # -- nose: midline profile from nasion to below the tip
-    y_nasion = eye_top_y
-    y_upper_lip = tools.position(L[51])[1]
+    return L, half
+
+
+def _nose_landmarks(
+    tools: SurfaceTools, y_nasion: float, y_upper_lip: float, eye_inner_x: float
+) -> tuple[dict[int, Point], dict[str, Any]]:
+    """Nose 27-33 from the midline profile, nasion to upper lip; returns the points
+    and the heights and alar half-width found."""
     ys = np.linspace(y_nasion, y_upper_lip, 200)
     profile = [tools.ray_front(0.0, y) for y in ys]
     zs = np.array([tools.position(p)[2] for p in profile])
     tip = int(np.argmax(zs))
-    L[27], L[30] = profile[0], profile[tip]
+    L: dict[int, Point] = {27: profile[0], 30: profile[tip]}
     y_tip = ys[tip]
     L[28] = tools.ray_front(0.0, y_nasion + (y_tip - y_nasion) / 3)
     L[29] = tools.ray_front(0.0, y_nasion + 2 * (y_tip - y_nasion) / 3)
@@ -292,56 +369,42 @@ def choose_landmarks(tools: SurfaceTools, info: dict[str, Any]) -> list[Point]:
     alar = 0.5 * abs(eye_inner_x) * 2 * 0.5  # alar half-width ~ half the intercanthal width
     L[31] = tools.ray_front(-alar, y_sub + 0.25 * (y_tip - y_sub))
     L[32] = tools.ray_front(-0.5 * alar, y_sub + 0.08 * (y_tip - y_sub))
-    # -- right brow: 17 (lateral) .. 21 (medial), an arch above the eye
-    eye_w = eye_inner_x - eye_outer_x
-    for k, t in enumerate(np.linspace(0.0, 1.0, 5)):
-        x = eye_outer_x - 0.15 * eye_w + t * (1.1 * eye_w)
-        lift = 0.50 * eye_w * (0.80 + 0.25 * np.sin(np.pi * (0.15 + 0.75 * (1 - t))))
-        L[17 + k] = tools.ray_front(x, eye_top_y + lift)
-    # -- jaw contour: right half 0..8 along the frontal silhouette
-    contour = frontal_silhouette(tools, info, eye_y=v[c0, 1], mouth_y=y_mouth)
-    curves["right_contour"] = contour
-    curves["left_contour"] = [int(tools.mirror[i]) for i in contour]
-    for k, p in enumerate(_sample_polyline(tools, contour, np.linspace(0.0, 1.0, 9))):
-        L[k] = p
-    # -- mirror the subject's-right points onto the left
-    pairs = {
-        **{k: 16 - k for k in range(8)},
-        **{17 + k: 26 - k for k in range(5)},
-        31: 35,
-        32: 34,
-        36: 45,
-        37: 44,
-        38: 43,
-        39: 42,
-        41: 46,
-        40: 47,
-        48: 54,
-        49: 53,
-        50: 52,
-        59: 55,
-        58: 56,
-        60: 64,
-        61: 63,
-        67: 65,
-    }
-    for right, left in pairs.items():
-        if left not in L:
-            L[left] = tools.mirrored(L[right])
-    info["lip_half_width"] = half
-    info["mouth_y"] = y_mouth
-    info["nose"] = {
+    nose = {
         "y_nasion": y_nasion,
         "y_tip": y_tip,
         "y_sub": y_sub,
         "alar": alar,
         "y_upper_lip": y_upper_lip,
     }
-    info["eye"] = {"outer_x": eye_outer_x, "inner_x": eye_inner_x, "top_y": eye_top_y}
-    missing = sorted(set(range(68)) - set(L))
-    if missing:
-        raise RuntimeError(f"landmarks not placed: {missing}")
-    return [L[i] for i in range(68)]
+    return L, nose
+
+
+def _brow_landmarks(tools: SurfaceTools, eye: dict[str, Any]) -> dict[int, Point]:
+    """Right brow: 17 (lateral) .. 21 (medial), an arch above the eye."""
+    eye_outer_x, eye_inner_x, eye_top_y = eye["outer_x"], eye["inner_x"], eye["top_y"]
+    eye_w = eye_inner_x - eye_outer_x
+    L: dict[int, Point] = {}
+    for k, t in enumerate(np.linspace(0.0, 1.0, 5)):
+        x = eye_outer_x - 0.15 * eye_w + t * (1.1 * eye_w)
+        lift = 0.50 * eye_w * (0.80 + 0.25 * np.sin(np.pi * (0.15 + 0.75 * (1 - t))))
+        L[17 + k] = tools.ray_front(x, eye_top_y + lift)
+    return L
+
+
+def _contour_landmarks(
+    tools: SurfaceTools,
+    info: dict[str, Any],
+    eye_y: float,
+    mouth_y: float,
+    curves: dict[str, Any],
+) -> dict[int, Point]:
+    """Jaw contour, right half 0..8, evenly along the frontal silhouette; both
+    halves' curves go to ``curves``."""
+    contour = frontal_silhouette(tools, info, eye_y=eye_y, mouth_y=mouth_y)
+    curves["right_contour"] = contour
+    curves["left_contour"] = [int(tools.mirror[i]) for i in contour]
+    points = _sample_polyline(tools, contour, np.linspace(0.0, 1.0, 9))
+    return dict(enumerate(points))
 
 
 def frontal_silhouette(
