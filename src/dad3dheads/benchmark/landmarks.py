@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from ..data.format import atomic_write_bytes, atomic_write_json
 from ..data.landmarks2d import LandmarkSample
 from ..errors import InputError
+from ..io import atomic_write_bytes, atomic_write_json
 
 __all__ = [
     "INTEROCULAR",

@@ -5,12 +5,14 @@ from __future__ import annotations
 import csv
 import io
 import json
+from dataclasses import dataclass
+from html import escape as html_escape
 from pathlib import Path
 
-from ..data.format import atomic_write_bytes
+from ..io import atomic_write_bytes
 from .score import BenchmarkResult
 
-__all__ = ["summary", "write_report"]
+__all__ = ["html", "markdown", "report_blocks", "summary", "write_report"]
 
 _LABEL = {
     "nme_reprojection": "NME",
@@ -34,67 +36,149 @@ def _fmt(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.4f}"
 
 
-def markdown(res: BenchmarkResult) -> str:
+@dataclass(frozen=True)
+class Heading:
+    """A section title; ``level`` 1 is the report's own."""
+
+    level: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Text:
+    """A paragraph: ``runs`` alternate prose and code (odd positions are code)."""
+
+    runs: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table of strings; ``spaced``: a blank line follows it in Markdown."""
+
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    spaced: bool = True
+
+
+@dataclass(frozen=True)
+class Items:
+    """A bulleted list."""
+
+    items: tuple[str, ...]
+
+
+Block = Heading | Text | Table | Items
+
+
+def report_blocks(res: BenchmarkResult) -> list[Block]:
+    """The report's content, once: :func:`markdown` (``tables.md``) and :func:`html`
+    write it out."""
     ms = _metrics(res)
-    lines = ["# DAD-3DHeads benchmark", ""]
-    s = res.settings
-    lines.append(
-        f"Topology `{s.get('topology')}`, Z_n mode `{s.get('zn_mode')}`; {res.counts['scored']} of "
-        f"{res.counts['ground_truth']} samples scored, {res.counts['missing']} missing, "
-        f"{res.counts['malformed']} malformed, {len(res.unknown)} predictions for ids not in "
-        "the ground truth."
-    )
-    lines += ["", "## Overall and the paper's subsets (Table 4 layout)", ""]
-    lines.append("| metric | overall | pose (atypical) | expression | occlusions |")
-    lines.append("|---|---|---|---|---|")
-    for m in ms:
-        row = [_fmt(res.overall[m])] + [
-            _fmt(res.subsets[k].get(m)) for k in ("pose", "expression", "occlusions")
-        ]
-        lines.append(f"| {_label(m)} | " + " | ".join(row) + " |")
-    counts = [str(res.counts["scored"])] + [
-        str(res.subsets[k]["samples"]) for k in ("pose", "expression", "occlusions")
+    s, c = res.settings, res.counts
+    blocks: list[Block] = [
+        Heading(1, "DAD-3DHeads benchmark"),
+        Text(
+            (
+                "Topology ",
+                str(s.get("topology")),
+                ", Z_n mode ",
+                str(s.get("zn_mode")),
+                f"; {c['scored']} of {c['ground_truth']} samples scored, {c['missing']} "
+                f"missing, {c['malformed']} malformed, {len(res.unknown)} predictions for "
+                "ids not in the ground truth.",
+            )
+        ),
+        Heading(2, "Overall and the paper's subsets (Table 4 layout)"),
     ]
-    lines.append("| samples | " + " | ".join(counts) + " |")
+    subsets = ("pose", "expression", "occlusions")
+    rows = [
+        (_label(m), _fmt(res.overall[m]), *(_fmt(res.subsets[k].get(m)) for k in subsets))
+        for m in ms
+    ]
+    rows.append(("samples", str(c["scored"]), *(str(res.subsets[k]["samples"]) for k in subsets)))
+    header = ("metric", "overall", "pose (atypical)", "expression", "occlusions")
+    # (tables.md has always had no blank line here when no attribute table follows)
+    blocks.append(Table(header, tuple(rows), spaced=bool(res.attributes)))
     if res.attributes:
-        lines += ["", "## Per attribute value", ""]
+        blocks.append(Heading(2, "Per attribute value"))
         for attr, values in res.attributes.items():
-            lines += [
-                f"### {attr}",
-                "",
-                "| value | samples | " + " | ".join(_label(m) for m in ms) + " |",
-                "|---|---|" + "---|" * len(ms),
-            ]
-            for value, row in values.items():
-                lines.append(
-                    f"| {value} | {row['samples']} | "
-                    + " | ".join(_fmt(row.get(m)) for m in ms)
-                    + " |"
+            blocks.append(Heading(3, attr))
+            blocks.append(
+                Table(
+                    ("value", "samples", *(_label(m) for m in ms)),
+                    tuple(
+                        (str(value), str(row["samples"]), *(_fmt(row.get(m)) for m in ms))
+                        for value, row in values.items()
+                    ),
                 )
-            lines.append("")
+            )
     if res.zn_curve:
-        lines += [
-            "## Z_n accuracy versus n",
-            "",
-            "| n | " + " | ".join(res.zn_curve) + " |",
-            "|---|" + "---|" * len(res.zn_curve),
-            "| Z_n | " + " | ".join(_fmt(v) for v in res.zn_curve.values()) + " |",
-            "",
-        ]
-    if res.missing:
-        lines += ["## Missing predictions", "", ", ".join(res.missing), ""]
-    if res.malformed:
-        lines += (
-            ["## Malformed predictions", ""] + [f"- {m['error']}" for m in res.malformed] + [""]
+        blocks.append(Heading(2, "Z_n accuracy versus n"))
+        blocks.append(
+            Table(
+                ("n", *res.zn_curve),
+                (("Z_n", *(_fmt(v) for v in res.zn_curve.values())),),
+            )
         )
-    if res.unknown:
-        lines += [
-            "## Predictions for ids not in the ground truth (not scored)",
-            "",
-            ", ".join(res.unknown),
-            "",
+    if res.missing:
+        blocks += [Heading(2, "Missing predictions"), Text((", ".join(res.missing),))]
+    if res.malformed:
+        blocks += [
+            Heading(2, "Malformed predictions"),
+            Items(tuple(m["error"] for m in res.malformed)),
         ]
+    if res.unknown:
+        blocks += [
+            Heading(2, "Predictions for ids not in the ground truth (not scored)"),
+            Text((", ".join(res.unknown),)),
+        ]
+    return blocks
+
+
+def _md_row(cells: tuple[str, ...]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def markdown(res: BenchmarkResult) -> str:
+    """``tables.md``: the report as Markdown."""
+    lines: list[str] = []
+    for b in report_blocks(res):
+        if isinstance(b, Heading):
+            lines += ["#" * b.level + " " + b.text, ""]
+        elif isinstance(b, Text):
+            lines += ["".join(f"`{r}`" if i % 2 else r for i, r in enumerate(b.runs)), ""]
+        elif isinstance(b, Table):
+            lines += [_md_row(b.header), "|" + "---|" * len(b.header)]
+            lines += [_md_row(r) for r in b.rows]
+            if b.spaced:
+                lines.append("")
+        else:
+            lines += [f"- {item}" for item in b.items] + [""]
     return "\n".join(lines) + "\n"
+
+
+def html(res: BenchmarkResult, top_level: int = 1) -> str:
+    """The report as an HTML fragment (headings from ``<h{top_level}>``, at most ``<h4>``)."""
+    esc = html_escape
+    parts: list[str] = []
+    for b in report_blocks(res):
+        if isinstance(b, Heading):
+            level = min(b.level + top_level - 1, 4)
+            parts.append(f"<h{level}>{esc(b.text)}</h{level}>")
+        elif isinstance(b, Text):
+            text = "".join(
+                f"<code>{esc(r)}</code>" if i % 2 else esc(r) for i, r in enumerate(b.runs)
+            )
+            parts.append(f"<p>{text}</p>")
+        elif isinstance(b, Table):
+            head = "".join(f"<th>{esc(cell)}</th>" for cell in b.header)
+            body = "".join(
+                "<tr>" + "".join(f"<td>{esc(cell)}</td>" for cell in r) + "</tr>" for r in b.rows
+            )
+            parts.append(f"<table><tr>{head}</tr>{body}</table>")
+        else:
+            parts.append("<ul>" + "".join(f"<li>{esc(i)}</li>" for i in b.items) + "</ul>")
+    return "\n".join(parts)
 
 
 def _plots(res: BenchmarkResult, out: Path) -> list[Path]:

@@ -91,7 +91,7 @@ def register(sub: Any) -> None:
 
 def run_make_gt(args: argparse.Namespace) -> int:
     from ..benchmark import make_ground_truth, save_ground_truth_npz
-    from ..data.format import atomic_write_json
+    from ..io import atomic_write_json
 
     check_output_file(args.out, (".json", ".npz"))
     entries = make_ground_truth(args.dataset, args.split, args.with_attributes)

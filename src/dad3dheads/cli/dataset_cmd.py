@@ -127,8 +127,8 @@ def run_stats(args: argparse.Namespace) -> int:
 
 
 def run_sheet(args: argparse.Namespace) -> int:
-    from ..data.sheet import dataset_sheet
     from ..headmodel import HeadAssets, assets_from_model, load_head_model
+    from ..render.dataset_sheet import dataset_sheet
 
     if args.assets:
         assets = HeadAssets.from_directory(args.assets)
@@ -143,10 +143,10 @@ def run_import_landmarks(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..data.boxes import landmarks_to_face_box
-    from ..data.format import atomic_write_json
     from ..data.images import load_rgb
     from ..data.landmarks2d import load_landmark_dataset, sample_to_json
     from ..inference.detector import RetinaFaceDetector, match_face
+    from ..io import atomic_write_json
 
     if args.out.exists() and args.out.resolve() == args.gt.resolve():
         raise InputError(f"{args.out}: would overwrite the ground truth it reads")

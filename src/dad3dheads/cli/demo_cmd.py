@@ -1,12 +1,17 @@
 """``dad3d demo --out DIR``: the whole toolkit on its built-in defaults, in one command.
 
-1. ``dad3d synth``: a small synthetic dataset (test split) with the open head model;
+1. ``dad3d synth``: a small synthetic dataset (test split) with the open head model
+   (and ``dad3d dataset sheet``: a contact sheet of it);
 2. ``dad3d predict-dataset``: the shipped default model (or ``--checkpoint``) on it;
 3. ``dad3d benchmark score``: the published metrics, per subset and attribute;
 4. ``dad3d predict``: the public-domain photos that installed packages ship
    (scikit-image's ``astronaut.png``, matplotlib's ``grace_hopper.jpg``);
 5. ``DIR/report.html``: the tables, the plots, a sample sheet and the overlays
    (``DIR/demo.json``: the same in machine-readable form).
+
+Each step calls the library as the command it names would, with that command's
+defaults (the step's line shows the equivalent command); the report is written
+from the results themselves.
 """
 
 from __future__ import annotations
@@ -16,11 +21,13 @@ import html
 import json
 import shutil
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from ._args import int_at_least
+from ._args import check_output_folder, int_at_least
 
 
 def register(sub: Any) -> None:
@@ -59,16 +66,71 @@ def sample_photos(out: Path) -> list[Path]:
     return paths
 
 
-def _step(title: str, argv: list[str], log: list[dict[str, Any]]) -> None:
-    from .main import main
+class _Steps:
+    """Times the demo's steps; each is logged with the ``dad3d`` command that does the same."""
 
-    print(f"\n== {title}: dad3d {' '.join(argv)}")
-    t = time.perf_counter()
-    rc = main(argv)
-    seconds = time.perf_counter() - t
-    log.append({"step": title, "command": "dad3d " + " ".join(argv), "seconds": seconds, "rc": rc})
-    if rc != 0:
-        raise InputError(f"demo step {title!r} failed (exit code {rc}): dad3d {' '.join(argv)}")
+    def __init__(self) -> None:
+        self.log: list[dict[str, Any]] = []
+
+    @contextmanager
+    def __call__(self, title: str, argv: list[str]) -> Iterator[None]:
+        command = "dad3d " + " ".join(argv)
+        print(f"\n== {title}: {command}", flush=True)
+        t = time.perf_counter()
+        yield
+        self.log.append(
+            {"step": title, "command": command, "seconds": time.perf_counter() - t, "rc": 0}
+        )
+
+
+def _score(
+    data: Path, sub: Path, bench: Path, workers: int, assets: Any, name: str
+) -> tuple[Any, list[Path]]:
+    """Score ``sub`` on the test split with the topology of ``assets`` (the open model's,
+    ``name``), as ``dad3d benchmark score --strict`` does; write the report files into
+    ``bench``. Returns the result and the files written."""
+    from ..benchmark import Topology, load_submission, make_ground_truth, score
+    from ..benchmark.io import ground_truth_from_entries
+    from ..benchmark.report import summary, write_report
+
+    check_output_folder(bench)
+    topo = Topology.from_assets(assets, name)
+    entries = make_ground_truth(data, "test", with_attributes=True)
+    gt = ground_truth_from_entries(entries, data)
+    res = score(
+        gt,
+        load_submission(sub),
+        topo,
+        strict=True,
+        zn_curve=True,
+        workers=workers,
+        source=str(sub),
+        progress=True,
+    )
+    paths = write_report(res, bench)
+    print(summary(res))
+    for p in paths:
+        print(f"wrote {p}")
+    return res, paths
+
+
+def _predict_photos(predictor: Any, photos: list[Path], out: Path) -> dict[str, Any]:
+    """Each photo's prediction written into ``out`` (JSON, meshes, overlay), as
+    ``dad3d predict`` does; returns their JSON by file name."""
+    from ..data.images import load_rgb
+    from ..inference.outputs import write_prediction
+
+    check_output_folder(out)
+    images = [load_rgb(p) for p in photos]
+    results = predictor.predict_many(images, None, [str(p) for p in photos])
+    found = {}
+    for photo, image, res in zip(photos, images, results, strict=True):
+        write_prediction(res, image, out, photo.stem, predictor.faces)
+        found[photo.name] = res.to_json()
+        if not res.heads:
+            print(f"{photo}: no face found (empty 'heads' written)")
+    print(f"wrote {len(photos)} predictions to {out}")
+    return found
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,115 +139,109 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"{out}: holds an earlier demo (report.html); use --overwrite or another --out"
         )
+    from ..headmodel import assets_from_model, load_head_model
+    from ..inference import Predictor, RetinaFaceDetector, resolve_checkpoint
+    from ..render.dataset_sheet import dataset_sheet
+    from ..synth import SynthConfig, synthesize
+    from ..train.predict import load_checkpoint, predict_dataset, write_submission
+
     out.mkdir(parents=True, exist_ok=True)
     data, sub = out / "data", out / "submission.json"
-    bench, pred = out / "benchmark", out / "photos_out"
+    bench, pred, sheet = out / "benchmark", out / "photos_out", out / "sample_sheet.png"
     ckpt = ["--checkpoint", args.checkpoint] if args.checkpoint else []
-    log: list[dict[str, Any]] = []
+    step = _Steps()
     t0 = time.perf_counter()
-    _step(
+    with step(
         "synthesise",
         ["synth", "--out", str(data), "--test", str(args.test), "--seed", str(args.seed),
          "--workers", str(args.workers), "--overwrite", "--no-progress"],
-        log,
-    )  # fmt: skip
-    _step(
+    ):  # fmt: skip
+        # the defaults of dad3d synth: portrait style, 384 x 384, antialias 2, open model
+        cfg = SynthConfig(seed=args.seed, style="portrait")
+        files = synthesize(
+            data, {"test": args.test}, cfg, workers=args.workers, overwrite=True, progress=False
+        )
+        for path in files.values():
+            print(f"wrote {path} ({args.test} samples)")
+    with step(
         "sample sheet",
-        ["dataset", "sheet", str(data), "--split", "test", "--out",
-         str(out / "sample_sheet.png")],
-        log,
-    )  # fmt: skip
-    _step(
+        ["dataset", "sheet", str(data), "--split", "test", "--out", str(sheet)],
+    ):
+        head = load_head_model("open")
+        assets = assets_from_model(head)
+        print(f"wrote {dataset_sheet(data, 'test', assets, sheet)}")
+    with step(
         "predict the test split",
         ["predict-dataset", *ckpt, "--dataset", str(data), "--split", "test", "--out", str(sub)],
-        log,
-    )  # fmt: skip
-    _step(
+    ):  # fmt: skip
+        module = load_checkpoint(resolve_checkpoint(args.checkpoint))
+        predictions = predict_dataset(module, data, "test", progress=True)
+        write_submission(predictions, sub)
+        print(f"wrote {sub} ({len(predictions)} predictions)")
+    with step(
         "score",
         ["benchmark", "score", "--dataset", str(data), "--split", "test", "--submission",
          str(sub), "--head-model", "open", "--strict", "--out", str(bench),
          "--workers", str(args.workers)],
-        log,
-    )  # fmt: skip
+    ):  # fmt: skip
+        res, bench_files = _score(data, sub, bench, args.workers, assets, head.name)
     photos = sample_photos(out / "photos")
-    _step(
+    with step(
         "predict on photos",
         ["predict", *map(str, photos), *ckpt, "--out", str(pred), "--no-progress"],
-        log,
-    )  # fmt: skip
+    ):  # fmt: skip
+        # the same module as the test split: dad3d predict's defaults otherwise
+        predictor = Predictor(module, detector=RetinaFaceDetector(score_threshold=0.8))
+        found = _predict_photos(predictor, photos, pred)
     total = time.perf_counter() - t0
-    report = write_html(out, bench, pred, photos, log, total, args)
+    plots = sorted(p for p in bench_files if p.suffix == ".png")
+    report = write_html(out, res, plots, pred, photos, found, step.log, total, args)
     summary = {
         "model": args.checkpoint or "default",
         "test_images": args.test,
         "seed": args.seed,
         "seconds": total,
-        "steps": log,
-        "benchmark": json.loads((bench / "results.json").read_text()).get("overall"),
-        "photos": {p.name: json.loads((pred / f"{p.stem}.json").read_text()) for p in photos},
+        "steps": step.log,
+        "benchmark": res.to_json()["overall"],
+        "photos": found,
     }
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
     print(f"\nwrote {report} and {out / 'demo.json'} ({total:.0f} s in all)")
     return 0
 
 
-def _md_table_to_html(md: str) -> str:
-    """The benchmark's tables.md (headings, paragraphs, pipe tables) as HTML."""
-    parts, rows = [], []
-
-    def flush() -> None:
-        if rows:
-            head, *body = rows
-            cells = "".join(f"<th>{html.escape(c)}</th>" for c in head)
-            trs = "".join(
-                "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body
-            )
-            parts.append(f"<table><tr>{cells}</tr>{trs}</table>")
-            rows.clear()
-
-    for line in md.splitlines():
-        s = line.strip()
-        if s.startswith("|"):
-            cells = [c.strip() for c in s.strip("|").split("|")]
-            if not all(set(c) <= set("-: ") for c in cells):
-                rows.append(cells)
-            continue
-        flush()
-        if s.startswith("#"):
-            level = min(len(s) - len(s.lstrip("#")) + 1, 4)
-            parts.append(f"<h{level}>{html.escape(s.lstrip('#').strip())}</h{level}>")
-        elif s:
-            parts.append(f"<p>{html.escape(s)}</p>")
-    flush()
-    return "\n".join(parts)
-
-
 def write_html(
     out: Path,
-    bench: Path,
+    res: Any,
+    plots: list[Path],
     pred: Path,
     photos: list[Path],
+    found: dict[str, Any],
     log: list[dict[str, Any]],
     total: float,
     args: argparse.Namespace,
 ) -> Path:
+    """``out/report.html`` from the benchmark result ``res`` and its ``plots``, the
+    photos' predictions ``found`` (their JSON by file name, overlays in ``pred``) and
+    the steps' ``log``; the sample sheet is ``out/sample_sheet.png``."""
     from .. import __version__
+    from ..benchmark.report import html as report_html
     from ..inference import DEFAULT_MODEL_LABEL
 
     def rel(p: Path) -> str:
         return html.escape(str(p.relative_to(out)))
 
     model = args.checkpoint or f"the shipped default model ({DEFAULT_MODEL_LABEL})"
-    tables = _md_table_to_html((bench / "tables.md").read_text())
-    plots = "".join(
+    tables = report_html(res, top_level=2)
+    figures = "".join(
         f'<figure><img src="{rel(p)}"><figcaption>{html.escape(p.stem)}</figcaption></figure>'
-        for p in sorted(bench.glob("*.png"))
+        for p in plots
     )
     photo_parts = []
     for ph in photos:
-        res = json.loads((pred / f"{ph.stem}.json").read_text())
-        lines = [f"{len(res['heads'])} head(s)"]
-        for k, h in enumerate(res["heads"]):
+        heads = found[ph.name]["heads"]
+        lines = [f"{len(heads)} head(s)"]
+        for k, h in enumerate(heads):
             e = h["euler_deg"]
             lines.append(
                 f"head {k}: score {h['score']:.3f}, yaw {e['yaw']:.1f}, pitch {e['pitch']:.1f}, "
@@ -220,7 +276,7 @@ model does on real photos.</p>
 <h2>Benchmark on the synthetic test split</h2>
 {tables}
 <h2>Plots</h2>
-{plots}
+{figures}
 <h2>Synthetic test samples (ground truth)</h2>
 <figure><img src="sample_sheet.png"></figure>
 <h2>Photos (public domain, shipped by scikit-image and matplotlib)</h2>

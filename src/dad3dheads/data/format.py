@@ -21,7 +21,6 @@ key has a space). The reader also accepts the strings ``"true"`` /
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath, PureWindowsPath
@@ -31,6 +30,9 @@ import numpy as np
 
 from ..defaults import DATASET_DIR, SPLITS
 from ..errors import InputError
+
+# the atomic writers live in dad3dheads.io; re-exported here for older imports
+from ..io import atomic_write_bytes, atomic_write_json
 
 __all__ = [
     "ATTRIBUTES",
@@ -262,28 +264,3 @@ def iter_samples(
         if record.annotation_path is not None:
             ann = read_annotation(dataset_dir / record.annotation_path, num_vertices)
         yield record, ann
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside ``path`` and rename: never a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with tmp.open("wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    def default(o: Any) -> Any:
-        if isinstance(o, np.generic):
-            return o.item()
-        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-    text = json.dumps(obj, default=default, allow_nan=False, separators=(",", ":"))
-    atomic_write_bytes(path, text.encode())

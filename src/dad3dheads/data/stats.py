@@ -6,7 +6,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from .format import ATTRIBUTES, SPLITS, atomic_write_json, read_split, resolve_root, split_file
+from ..io import atomic_write_json
+from .format import ATTRIBUTES, SPLITS, read_split, resolve_root, split_file
 
 __all__ = ["dataset_stats", "plot_stats"]
 

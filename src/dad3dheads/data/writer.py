@@ -19,14 +19,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..io import atomic_write_bytes, atomic_write_json
 from .format import (
     DATASET_DIR,
     SPLITS,
     Annotation,
     DatasetFormatError,
     Record,
-    atomic_write_bytes,
-    atomic_write_json,
     normalise_attributes,
     split_file,
 )

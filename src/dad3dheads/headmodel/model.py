@@ -12,15 +12,28 @@ Sources:
   ``flame2023.pkl`` / ``flame2023_Open.pkl``), read through the restricted
   unpickler (chumpy is never needed);
 * the project's own ``.npz`` format (:func:`save_npz` / :func:`load_npz`),
-  which the built-in open head model uses.
+  which the built-in open head model uses;
+* a head model known by name (``open``): a package registers a loader with
+  :func:`register_head_model_loader`. The built-in names are listed in
+  :data:`BUILTIN_HEAD_MODELS` with the module that registers each, imported
+  (by its dotted name) the first time the name is asked for: this package
+  never imports the packages above it.
+
+A model's identity is :func:`content_hash`, stored as
+``metadata["content_sha256"]`` (computed at build time for the open model,
+at load time for a FLAME pickle): a checkpoint records it and refuses a head
+model with another.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import json
 import os
 import zipfile
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,15 +46,19 @@ from .errors import HeadModelFileError
 from .safe_pickle import safe_load_pickle
 
 __all__ = [
+    "BUILTIN_HEAD_MODELS",
     "FLAME_ENV",
     "FLAME_JOINT_NAMES",
     "FLAME_SHAPE_COMPONENTS",
     "MODEL_ARRAYS",
     "NPZ_FORMAT_VERSION",
     "HeadModelData",
+    "content_hash",
+    "head_model_names",
     "load_flame_pickle",
     "load_head_model",
     "load_npz",
+    "register_head_model_loader",
     "save_npz",
 ]
 
@@ -60,6 +77,11 @@ MODEL_ARRAYS = (
     "parents",
     "faces",
 )
+#: the built-in named head models and the module (dotted name) that registers each
+#: one's loader when imported; ``load_head_model(name)`` imports it on first use
+BUILTIN_HEAD_MODELS: dict[str, str] = {"open": "dad3dheads.openhead"}
+#: the spec kinds :func:`load_head_model` reads itself: no loader may take these names
+_RESERVED_NAMES = ("flame", "npz")
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +192,25 @@ class HeadModelData:
                 fail(f"{key} contains non-finite values")
 
 
+def content_hash(data: HeadModelData) -> str:
+    """SHA-256 over the model's arrays (float32-rounded) and extras, in a fixed order.
+
+    The arrays: ``v_template``, ``shapedirs``, ``exprdirs``, ``posedirs``,
+    ``j_regressor``, ``lbs_weights`` (as float32), then ``parents`` and ``faces``
+    (as int64), then each extra array by sorted name (name, then bytes as stored).
+    Rounding to float32 makes a model and its float32 ``.npz`` copy one identity.
+    """
+    h = hashlib.sha256()
+    for key in ("v_template", "shapedirs", "exprdirs", "posedirs", "j_regressor", "lbs_weights"):
+        h.update(np.ascontiguousarray(getattr(data, key), dtype=np.float32).tobytes())
+    h.update(np.ascontiguousarray(data.parents, dtype=np.int64).tobytes())
+    h.update(np.ascontiguousarray(data.faces, dtype=np.int64).tobytes())
+    for key in sorted(data.extras):
+        h.update(key.encode())
+        h.update(np.ascontiguousarray(data.extras[key]).tobytes())
+    return h.hexdigest()
+
+
 def _array(raw: dict[str, Any], key: str, path: Path, dtype: Any = np.float64) -> np.ndarray:
     if key not in raw:
         raise HeadModelFileError(path, f"missing key {key!r} (found: {', '.join(sorted(raw))})")
@@ -193,7 +234,9 @@ def load_flame_pickle(
             identity; the rest are expression (300 for every FLAME release).
 
     Returns:
-        Validated :class:`HeadModelData`.
+        Validated :class:`HeadModelData`, with ``metadata["content_sha256"]``
+        (:func:`content_hash`): a checkpoint trained on one FLAME file refuses
+        another, or the same file read with another ``num_shape_components``.
     """
     path = Path(path)
     if not path.is_file():
@@ -241,7 +284,7 @@ def load_flame_pickle(
         source=str(path),
     )
     data.validate()
-    return data
+    return replace(data, metadata={"content_sha256": content_hash(data)})
 
 
 def save_npz(
@@ -319,18 +362,64 @@ def load_npz(path: str | Path) -> HeadModelData:
     return data
 
 
+#: named head models: name -> a function that loads it (:func:`register_head_model_loader`)
+_LOADERS: dict[str, Callable[[], HeadModelData]] = {}
+
+
+def register_head_model_loader(name: str, loader: Callable[[], HeadModelData]) -> None:
+    """Make ``load_head_model(name)`` return ``loader()``.
+
+    The hook for packages that ship a head model (``dad3dheads.openhead``
+    registers ``open`` when imported). ``name`` is a plain word: no ``:`` or
+    path separator, not ``flame`` or ``npz``. A later registration of the same
+    name replaces the earlier one.
+    """
+    if (
+        not isinstance(name, str)
+        or not name
+        or name != name.strip()
+        or any(c in name for c in ":/\\")
+        or name in _RESERVED_NAMES
+        or name.endswith((".pkl", ".npz"))
+    ):
+        raise InputError(
+            f"head model name {name!r}: expected a plain word (no ':' or path "
+            f"separator, not {' or '.join(_RESERVED_NAMES)}, no .pkl / .npz ending)"
+        )
+    if not callable(loader):
+        raise InputError(f"head model {name!r}: the loader must be callable, got {loader!r}")
+    _LOADERS[name] = loader
+
+
+def head_model_names() -> list[str]:
+    """The names :func:`load_head_model` accepts alone: the built-in and registered ones."""
+    return sorted(set(BUILTIN_HEAD_MODELS) | set(_LOADERS))
+
+
+def _named_loader(name: str) -> Callable[[], HeadModelData] | None:
+    """The loader registered for ``name``, importing its built-in module first if needed."""
+    if name not in _LOADERS and name in BUILTIN_HEAD_MODELS:
+        importlib.import_module(BUILTIN_HEAD_MODELS[name])
+        if name not in _LOADERS:
+            raise RuntimeError(
+                f"{BUILTIN_HEAD_MODELS[name]} was imported for the head model {name!r} "
+                "but registered no loader for it"
+            )
+    return _LOADERS.get(name)
+
+
 def load_head_model(spec: str | Path) -> HeadModelData:
     """Load a head model: ``open``, ``flame:PATH``, ``npz:PATH``, ``flame`` or a path.
 
-    ``open`` is the built-in open head model shipped with the package.
+    ``open`` is the built-in open head model shipped with the package; other
+    names are those registered with :func:`register_head_model_loader`.
     ``flame`` alone reads the path from the ``DAD3D_FLAME`` environment
     variable. A bare path is read by its extension (``.pkl`` FLAME, ``.npz``).
     """
     text = str(spec)
-    if text == "open":
-        from ..openhead import load_open_model
-
-        return load_open_model()
+    loader = _named_loader(text)
+    if loader is not None:
+        return loader()
     kind, _, rest = text.partition(":")
     if kind == "flame" and not rest:
         env = os.environ.get(FLAME_ENV)
@@ -349,6 +438,6 @@ def load_head_model(spec: str | Path) -> HeadModelData:
     if path.suffix == ".npz":
         return load_npz(path)
     raise InputError(
-        f"unknown head model {text!r}: expected open, flame:PATH, npz:PATH, "
-        f"'flame' (with {FLAME_ENV} set) or a .pkl / .npz path"
+        f"unknown head model {text!r}: expected {', '.join(head_model_names())}, "
+        f"flame:PATH, npz:PATH, 'flame' (with {FLAME_ENV} set) or a .pkl / .npz path"
     )

@@ -9,6 +9,11 @@ Identity coefficients: the cell means of the (age group, gender) cells the
 model was built from are stored as coefficient vectors; residual components
 are N(0, 1) within a cell. :func:`sample_identity` draws heads of a given age
 group and gender that way.
+
+Importing this package registers the model as ``open`` with
+:func:`dad3dheads.headmodel.model.register_head_model_loader`, so that
+``load_head_model("open")`` reads it (headmodel imports this package by name,
+from its table of built-in head models, the first time ``open`` is asked for).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..headmodel.model import HeadModelData, load_npz
+from ..headmodel.model import HeadModelData, load_npz, register_head_model_loader
 
 __all__ = [
     "AGE_GROUPS",
@@ -44,6 +49,9 @@ OPEN_MODEL_FILE = _model_path()
 def load_open_model() -> HeadModelData:
     """The shipped open head model."""
     return load_npz(OPEN_MODEL_FILE)
+
+
+register_head_model_loader("open", load_open_model)
 
 
 def identity_cells(data: HeadModelData) -> list[str]:

@@ -23,13 +23,16 @@ seed). The steps, each documented where it happens:
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..headmodel.model import FLAME_JOINT_NAMES, HeadModelData
+
+# the model's identity is computed by headmodel (as for FLAME); re-exported here for
+# tools/build_openhead.py, which stores it as metadata["content_sha256"]
+from ..headmodel.model import content_hash as content_hash
 from .anny_source import AnnySource
 
 log = logging.getLogger(__name__)
@@ -320,16 +323,3 @@ def build_model(src: AnnySource, settings: BuildSettings) -> tuple[HeadModelData
     }
     data = add_topology(data, src, labels, extras, metadata)
     return data, {"joint_regressor_error_m": errors, "jaw_open_angle_rad": jaw_angle}
-
-
-def content_hash(data: HeadModelData) -> str:
-    """SHA-256 over the model's arrays (float32-rounded) and extras, in a fixed order."""
-    h = hashlib.sha256()
-    for key in ("v_template", "shapedirs", "exprdirs", "posedirs", "j_regressor", "lbs_weights"):
-        h.update(np.ascontiguousarray(getattr(data, key), dtype=np.float32).tobytes())
-    h.update(np.ascontiguousarray(data.parents, dtype=np.int64).tobytes())
-    h.update(np.ascontiguousarray(data.faces, dtype=np.int64).tobytes())
-    for key in sorted(data.extras):
-        h.update(key.encode())
-        h.update(np.ascontiguousarray(data.extras[key]).tobytes())
-    return h.hexdigest()

@@ -1,4 +1,8 @@
-"""A contact sheet of dataset samples: image, projected 68 landmarks, head box, attributes."""
+"""A contact sheet of dataset samples: image, projected 68 landmarks, head box, attributes.
+
+``dad3d dataset sheet``. Drawn here, above the dataset layer it reads
+(:mod:`dad3dheads.data`), with :mod:`.overlay` and matplotlib.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +11,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..data.format import iter_samples, resolve_root
+from ..data.images import load_rgb
 from ..geometry.projection import model_view_to_vision_rotation, project_to_image
 from ..headmodel.assets import HeadAssets
-from .format import iter_samples, resolve_root
-from .images import load_rgb
+from .overlay import draw_landmarks, draw_pose_axes
 
 __all__ = ["dataset_sheet"]
 
@@ -25,8 +30,6 @@ def dataset_sheet(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..render.overlay import draw_landmarks, draw_pose_axes
 
     dataset_dir = resolve_root(root)
     rows = (count + cols - 1) // cols
