@@ -274,16 +274,15 @@ def save_submission_npz(submission: dict[str, Any], path: str | Path) -> None:
     sizes = {p.vertices.shape[0] for p in preds}
     if len(sizes) > 1:
         raise SubmissionError(f"N_landmarks_3d sizes differ between entries: {sorted(sizes)}")
-    np.savez(
-        path,
-        id=np.array(ids),
-        **{
-            "68_landmarks_2d": np.stack([p.landmarks_2d for p in preds]).astype(np.float32),
-            "N_landmarks_3d": np.stack([p.vertices for p in preds]).astype(np.float32),
-            "7_landmarks_3d": np.stack([p.keypoints_7 for p in preds]).astype(np.float32),
-            "rotation_matrix": np.stack([p.rotation for p in preds]).astype(np.float32),
-        },
-    )
+    # Any: a ``**`` argument must also fit savez's ``allow_pickle: bool``
+    arrays: dict[str, Any] = {
+        "id": np.array(ids),
+        "68_landmarks_2d": np.stack([p.landmarks_2d for p in preds]).astype(np.float32),
+        "N_landmarks_3d": np.stack([p.vertices for p in preds]).astype(np.float32),
+        "7_landmarks_3d": np.stack([p.keypoints_7 for p in preds]).astype(np.float32),
+        "rotation_matrix": np.stack([p.rotation for p in preds]).astype(np.float32),
+    }
+    np.savez(path, **arrays)
 
 
 def _check_gt(g: GroundTruth, where: str) -> GroundTruth:
@@ -401,17 +400,15 @@ def load_ground_truth(path: str | Path) -> list[GroundTruth]:
 
 def save_ground_truth_npz(gt: list[GroundTruth], path: str | Path) -> None:
     attrs = [g.attributes for g in gt]
-    np.savez(
-        path,
-        id=np.array([g.id for g in gt]),
-        bbox=np.stack([g.bbox for g in gt]),
-        vertices=np.stack([g.vertices for g in gt]).astype(np.float32),
-        model_view_matrix=np.stack([g.model_view for g in gt]),
-        projection_matrix=np.stack([g.projection for g in gt]),
-        image_height=np.array([g.image_height for g in gt]),
-        **(
-            {"attributes_json": np.array(json.dumps(attrs))}
-            if any(a is not None for a in attrs)
-            else {}
-        ),
-    )
+    # Any: a ``**`` argument must also fit savez's ``allow_pickle: bool``
+    arrays: dict[str, Any] = {
+        "id": np.array([g.id for g in gt]),
+        "bbox": np.stack([g.bbox for g in gt]),
+        "vertices": np.stack([g.vertices for g in gt]).astype(np.float32),
+        "model_view_matrix": np.stack([g.model_view for g in gt]),
+        "projection_matrix": np.stack([g.projection for g in gt]),
+        "image_height": np.array([g.image_height for g in gt]),
+    }
+    if any(a is not None for a in attrs):
+        arrays["attributes_json"] = np.array(json.dumps(attrs))
+    np.savez(path, **arrays)

@@ -24,6 +24,8 @@ Definitions (``../shared/docs/dad3dheads-reference.md`` §4; frames in
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -148,7 +150,7 @@ def chamfer(
     gt_mv: np.ndarray,
     pred_vertices: np.ndarray,
     pred_kp7: np.ndarray,
-    gt_kp7_fn,  # type: ignore[no-untyped-def]
+    gt_kp7_fn: Callable[[np.ndarray], np.ndarray],
     face_indices: np.ndarray,
 ) -> float:
     """The benchmark's one-sided squared Chamfer distance (see the module docstring).

@@ -333,8 +333,8 @@ def score(
         attributes[attr][value]["samples"] = len(sel)
     curve = {}
     if zn_curve:
-        for k in ZN_CURVE_N:
-            curve[str(k)] = _mean(r.get(f"z{k}_accuracy") for r in rows)[0]
+        for n in ZN_CURVE_N:
+            curve[str(n)] = _mean(r.get(f"z{n}_accuracy") for r in rows)[0]
     counts["unknown_ids"] = len(unknown)
     return BenchmarkResult(
         overall=overall,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -176,10 +177,10 @@ def run_landmarks(args: argparse.Namespace) -> int:
             images, [[b] for b in gt_boxes] if args.gt_box else None, [str(s.image) for s in batch]
         )
         heads = []
-        for s, res in zip(batch, results, strict=True):
-            dets = [Detection(h.bbox, h.score) for h in res.heads]
+        for s, found in zip(batch, results, strict=True):
+            dets = [Detection(h.bbox, h.score) for h in found.heads]
             det = match_face(dets, s.landmarks)
-            head = None if det is None else res.heads[dets.index(det)]
+            head = None if det is None else found.heads[dets.index(det)]
             heads.append(head)
             predictions.append(
                 None
@@ -188,6 +189,7 @@ def run_landmarks(args: argparse.Namespace) -> int:
             )
         if args.stability:
             stab_rows += _stability(predictor, images, heads, args.stability, rng, rotation_of)
+    refs: Sequence[dict[str, float] | None]
     if args.protocol == "aflw2000-3d" or all(s.pose_deg is not None for s in samples):
         refs, source = [s.pose_deg for s in samples], "dataset"
     else:

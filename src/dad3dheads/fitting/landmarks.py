@@ -86,6 +86,17 @@ class LandmarkModel(nn.Module):
         num_shape, num_expression: the coefficients used (default: all).
     """
 
+    # buffers (registered in __init__), declared for the type checker
+    P0: Tensor
+    Q0: Tensor
+    Pd: Tensor
+    Qd: Tensor
+    Pj: Tensor
+    Qj: Tensor
+    omega: Tensor
+    jaw_joint_template: Tensor
+    jaw_joint_dirs: Tensor
+
     def __init__(
         self,
         data: HeadModelData,

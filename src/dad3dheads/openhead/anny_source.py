@@ -19,6 +19,7 @@ import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -96,7 +97,8 @@ class AnnySource:
     versions: dict[str, str] = field(default_factory=dict)
 
     def save(self, path: Path) -> None:
-        arrays = {
+        # Any: a ``**`` argument must also fit savez's ``allow_pickle: bool``
+        arrays: dict[str, Any] = {
             "faces": self.faces,
             "uv": self.uv,
             "faces_uv": self.faces_uv,
@@ -206,7 +208,10 @@ def extract(samples_per_group: int, seed: int, cache_dir: Path | None = None) ->
             )["rest_vertices"][0]
             offsets.append((v - base).cpu().numpy())
 
-        groups, verts, heads, group_idx = [], [], [], []
+        groups: list[str] = []
+        verts: list[np.ndarray] = []
+        heads: list[np.ndarray] = []
+        group_idx: list[np.ndarray] = []
         for age_name, (lo, hi) in AGE_GROUP_YEARS.items():
             for gender_name, (glo, ghi) in GENDER_RANGES.items():
                 g = len(groups)

@@ -9,8 +9,12 @@ in ``dad3dheads.render``.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 __all__ = ["draw_mesh", "render_sheet"]
 
@@ -21,7 +25,7 @@ def _rot_y(a: float) -> np.ndarray:
 
 
 def draw_mesh(
-    ax,  # type: ignore[no-untyped-def]
+    ax: Axes,
     vertices: np.ndarray,
     faces: np.ndarray,
     *,

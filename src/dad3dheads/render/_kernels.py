@@ -16,7 +16,9 @@ __all__ = ["rasterize", "shade"]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _edge_setup(ax, ay, bx, by):  # pragma: no cover - compiled
+def _edge_setup(
+    ax: float, ay: float, bx: float, by: float
+) -> tuple[float, float, float, float, float, bool]:  # pragma: no cover - compiled
     """Canonical form of the directed edge a -> b.
 
     The edge function is evaluated from the lexicographically smaller endpoint
@@ -37,20 +39,20 @@ def _edge_setup(ax, ay, bx, by):  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def rasterize(
-    px,
-    py,
-    pz,
-    pw,
-    valid,
-    faces,
-    cull,
-    front_sign,
-    zmin,
-    zmax,
-    depth,
-    face_index,
-    weights,
-):  # pragma: no cover - compiled
+    px: np.ndarray,
+    py: np.ndarray,
+    pz: np.ndarray,
+    pw: np.ndarray,
+    valid: np.ndarray,
+    faces: np.ndarray,
+    cull: bool,
+    front_sign: float,
+    zmin: float,
+    zmax: float,
+    depth: np.ndarray,
+    face_index: np.ndarray,
+    weights: np.ndarray,
+) -> None:  # pragma: no cover - compiled
     """Scan-convert triangles into depth, face-index and weight buffers.
 
     Args:
@@ -155,7 +157,9 @@ def rasterize(
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _sample_bilinear(texture, u, v, out):  # pragma: no cover - compiled
+def _sample_bilinear(
+    texture: np.ndarray, u: float, v: float, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
     """Bilinear texture lookup; ``v`` points UP (texture row ``(1 - v) * Ht``).
 
     Texel ``(c, r)`` is centred at ``((c + 0.5) / Wt, 1 - (r + 0.5) / Ht)``;
@@ -185,7 +189,7 @@ def _sample_bilinear(texture, u, v, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _ipow(x, n):  # pragma: no cover - compiled
+def _ipow(x: float, n: int) -> float:  # pragma: no cover - compiled
     """``x ** n`` for an integer ``n >= 0`` by repeated squaring (faster than pow)."""
     result = 1.0
     while n > 0:
@@ -196,38 +200,179 @@ def _ipow(x, n):  # pragma: no cover - compiled
     return result
 
 
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _interpolate(
+    values: np.ndarray, a: int, b: int, c: int, w: tuple[float, float, float]
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Rows ``a, b, c`` of the ``(N, 3)`` ``values`` blended with the weights ``w``."""
+    wa, wb, wc = w
+    return (
+        wa * values[a, 0] + wb * values[b, 0] + wc * values[c, 0],
+        wa * values[a, 1] + wb * values[b, 1] + wc * values[c, 1],
+        wa * values[a, 2] + wb * values[b, 2] + wc * values[c, 2],
+    )
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _view_direction(
+    perspective: bool,
+    depth: np.ndarray,
+    j: int,
+    i: int,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Unit vector from the surface seen at pixel ``(i, j)`` toward the camera centre.
+
+    ``(0, 0, -1)`` for an orthographic camera, or where the ray has no length.
+    """
+    if not perspective:
+        return 0.0, 0.0, -1.0
+    z = depth[j, i]
+    vx = -((i + 0.5 - cx) / fx) * z
+    vy = -((j + 0.5 - cy) / fy) * z
+    vz = -z
+    vn = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if vn > 0.0:
+        return vx / vn, vy / vn, vz / vn
+    return 0.0, 0.0, -1.0
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _surface_normal(
+    normals: np.ndarray,
+    a: int,
+    b: int,
+    c: int,
+    w: tuple[float, float, float],
+    v: tuple[float, float, float],
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """The normals of corners ``a, b, c`` blended with the weights ``w``, made unit.
+
+    Flipped toward the view vector ``v`` when it faces away (two-sided
+    lighting); ``v`` itself where the interpolated normal vanishes.
+    """
+    vx, vy, vz = v
+    nx, ny, nz = _interpolate(normals, a, b, c, w)
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn > 0.0:
+        nx /= nn
+        ny /= nn
+        nz /= nn
+    else:
+        nx, ny, nz = vx, vy, vz
+    if nx * vx + ny * vy + nz * vz < 0.0:
+        return -nx, -ny, -nz
+    return nx, ny, nz
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _texture_color(
+    texture: np.ndarray,
+    uv: np.ndarray,
+    faces_uv: np.ndarray,
+    f: int,
+    w: tuple[float, float, float],
+    tex: np.ndarray,
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Texture colour of face ``f`` at the barycentric weights ``w`` (:func:`_sample_bilinear`).
+
+    ``tex`` is a ``(3,)`` float64 scratch buffer for the lookup.
+    """
+    wa, wb, wc = w
+    ta = faces_uv[f, 0]
+    tb = faces_uv[f, 1]
+    tc = faces_uv[f, 2]
+    u = wa * uv[ta, 0] + wb * uv[tb, 0] + wc * uv[tc, 0]
+    v = wa * uv[ta, 1] + wb * uv[tb, 1] + wc * uv[tc, 1]
+    _sample_bilinear(texture, u, v, tex)
+    return tex[0], tex[1], tex[2]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _blinn_phong(
+    albedo: tuple[float, float, float],
+    n: tuple[float, float, float],
+    v: tuple[float, float, float],
+    light_dirs: np.ndarray,
+    light_colors: np.ndarray,
+    ambient: float,
+    specular: float,
+    shininess: float,
+    int_shininess: int,
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Unclipped RGB of ``albedo`` with unit normal ``n``, seen along the unit vector ``v``.
+
+    ``albedo * ambient + sum_l c_l (albedo * max(0, n.l) + specular * max(0, n.h)^shininess)``
+    with the specular term only where ``n.l > 0`` and ``h = normalise(l + v)``;
+    the power by repeated squaring where ``int_shininess >= 0`` (it then
+    equals ``shininess``).
+    """
+    br, bg, bb = albedo
+    nx, ny, nz = n
+    vx, vy, vz = v
+    r = br * ambient
+    g = bg * ambient
+    bl = bb * ambient
+    for k in range(light_dirs.shape[0]):
+        lx = light_dirs[k, 0]
+        ly = light_dirs[k, 1]
+        lz = light_dirs[k, 2]
+        ndl = nx * lx + ny * ly + nz * lz
+        if ndl <= 0.0:
+            continue
+        spec = 0.0
+        if specular != 0.0:
+            hx = lx + vx
+            hy = ly + vy
+            hz = lz + vz
+            hn = math.sqrt(hx * hx + hy * hy + hz * hz)
+            if hn > 0.0:
+                ndh = (nx * hx + ny * hy + nz * hz) / hn
+                if ndh > 0.0:
+                    if int_shininess >= 0:
+                        spec = specular * _ipow(ndh, int_shininess)
+                    else:
+                        spec = specular * ndh**shininess
+        r += light_colors[k, 0] * (br * ndl + spec)
+        g += light_colors[k, 1] * (bg * ndl + spec)
+        bl += light_colors[k, 2] * (bb * ndl + spec)
+    return r, g, bl
+
+
 @njit(cache=True, fastmath=False, error_model="numpy")
 def shade(
-    face_index,
-    weights,
-    depth,
-    faces,
-    normals,
-    color_mode,
-    const_color,
-    vertex_colors,
-    uv,
-    faces_uv,
-    texture,
-    perspective,
-    fx,
-    fy,
-    cx,
-    cy,
-    light_dirs,
-    light_colors,
-    ambient,
-    specular,
-    shininess,
-    image,
-    mask,
-):  # pragma: no cover - compiled
-    """Deferred shading of the covered pixels.
+    face_index: np.ndarray,
+    weights: np.ndarray,
+    depth: np.ndarray,
+    faces: np.ndarray,
+    normals: np.ndarray,
+    color_mode: int,
+    const_color: np.ndarray,
+    vertex_colors: np.ndarray,
+    uv: np.ndarray,
+    faces_uv: np.ndarray,
+    texture: np.ndarray,
+    perspective: bool,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    light_dirs: np.ndarray,
+    light_colors: np.ndarray,
+    ambient: float,
+    specular: float,
+    shininess: float,
+    image: np.ndarray,
+    mask: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Deferred shading of the covered pixels: :func:`_blinn_phong`, clipped to [0, 1].
 
-    ``colour = base * ambient + sum_l c_l (base * max(0, n.l) + specular * max(0, n.h)^shininess)``
-    with the specular term only where ``n.l > 0``, ``h = normalise(l + v)``,
-    ``v`` the unit vector toward the camera centre and ``n`` the interpolated
-    vertex normal, flipped toward the camera when it faces away (two-sided).
+    ``v`` is the unit vector toward the camera centre (:func:`_view_direction`)
+    and ``n`` the interpolated vertex normal, flipped toward the camera when it
+    faces away (two-sided, :func:`_surface_normal`).
 
     Args:
         face_index, weights, depth: outputs of :func:`rasterize`.
@@ -250,9 +395,7 @@ def shade(
     int_shininess = -1
     if shininess == math.floor(shininess) and 0.0 <= shininess <= 256.0:
         int_shininess = int(shininess)
-    base = np.empty(3)
     tex = np.empty(3)
-    n_lights = light_dirs.shape[0]
     for j in range(H):
         for i in range(W):
             f = face_index[j, i]
@@ -261,81 +404,18 @@ def shade(
             a = faces[f, 0]
             b = faces[f, 1]
             c = faces[f, 2]
-            wa = weights[j, i, 0]
-            wb = weights[j, i, 1]
-            wc = weights[j, i, 2]
-            # view direction: from the surface toward the camera centre
-            if perspective:
-                z = depth[j, i]
-                vx = -((i + 0.5 - cx) / fx) * z
-                vy = -((j + 0.5 - cy) / fy) * z
-                vz = -z
-                vn = math.sqrt(vx * vx + vy * vy + vz * vz)
-                if vn > 0.0:
-                    vx /= vn
-                    vy /= vn
-                    vz /= vn
-                else:
-                    vx, vy, vz = 0.0, 0.0, -1.0
-            else:
-                vx, vy, vz = 0.0, 0.0, -1.0
-            nx = wa * normals[a, 0] + wb * normals[b, 0] + wc * normals[c, 0]
-            ny = wa * normals[a, 1] + wb * normals[b, 1] + wc * normals[c, 1]
-            nz = wa * normals[a, 2] + wb * normals[b, 2] + wc * normals[c, 2]
-            nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-            if nn > 0.0:
-                nx /= nn
-                ny /= nn
-                nz /= nn
-            else:
-                nx, ny, nz = vx, vy, vz
-            if nx * vx + ny * vy + nz * vz < 0.0:
-                nx, ny, nz = -nx, -ny, -nz
+            w = (weights[j, i, 0], weights[j, i, 1], weights[j, i, 2])
+            v = _view_direction(perspective, depth, j, i, fx, fy, cx, cy)
+            n = _surface_normal(normals, a, b, c, w, v)
             if color_mode == 1:
-                for ch in range(3):
-                    base[ch] = (
-                        wa * vertex_colors[a, ch]
-                        + wb * vertex_colors[b, ch]
-                        + wc * vertex_colors[c, ch]
-                    )
+                albedo = _interpolate(vertex_colors, a, b, c, w)
             elif color_mode == 2:
-                ta = faces_uv[f, 0]
-                tb = faces_uv[f, 1]
-                tc = faces_uv[f, 2]
-                u = wa * uv[ta, 0] + wb * uv[tb, 0] + wc * uv[tc, 0]
-                v = wa * uv[ta, 1] + wb * uv[tb, 1] + wc * uv[tc, 1]
-                _sample_bilinear(texture, u, v, tex)
-                for ch in range(3):
-                    base[ch] = tex[ch]
+                albedo = _texture_color(texture, uv, faces_uv, f, w, tex)
             else:
-                for ch in range(3):
-                    base[ch] = const_color[ch]
-            r = base[0] * ambient
-            g = base[1] * ambient
-            bl = base[2] * ambient
-            for k in range(n_lights):
-                lx = light_dirs[k, 0]
-                ly = light_dirs[k, 1]
-                lz = light_dirs[k, 2]
-                ndl = nx * lx + ny * ly + nz * lz
-                if ndl <= 0.0:
-                    continue
-                spec = 0.0
-                if specular != 0.0:
-                    hx = lx + vx
-                    hy = ly + vy
-                    hz = lz + vz
-                    hn = math.sqrt(hx * hx + hy * hy + hz * hz)
-                    if hn > 0.0:
-                        ndh = (nx * hx + ny * hy + nz * hz) / hn
-                        if ndh > 0.0:
-                            if int_shininess >= 0:
-                                spec = specular * _ipow(ndh, int_shininess)
-                            else:
-                                spec = specular * ndh**shininess
-                r += light_colors[k, 0] * (base[0] * ndl + spec)
-                g += light_colors[k, 1] * (base[1] * ndl + spec)
-                bl += light_colors[k, 2] * (base[2] * ndl + spec)
+                albedo = (const_color[0], const_color[1], const_color[2])
+            r, g, bl = _blinn_phong(
+                albedo, n, v, light_dirs, light_colors, ambient, specular, shininess, int_shininess
+            )
             image[j, i, 0] = min(max(r, 0.0), 1.0)
             image[j, i, 1] = min(max(g, 0.0), 1.0)
             image[j, i, 2] = min(max(bl, 0.0), 1.0)
@@ -344,8 +424,16 @@ def shade(
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def resolve(
-    k, image, mask, depth, face_index, out_image, out_mask, out_depth, out_face
-):  # pragma: no cover - compiled
+    k: int,
+    image: np.ndarray,
+    mask: np.ndarray,
+    depth: np.ndarray,
+    face_index: np.ndarray,
+    out_image: np.ndarray,
+    out_mask: np.ndarray,
+    out_depth: np.ndarray,
+    out_face: np.ndarray,
+) -> None:  # pragma: no cover - compiled
     """Reduce ``k x k`` supersampled buffers to one pixel each.
 
     Image and mask are box-filtered (averaged); depth and face index are those

@@ -41,7 +41,12 @@ def _finish(work: np.ndarray, image: np.ndarray) -> np.ndarray:
     return work.astype(dtype)
 
 
-def _color(color, scale: float, default: tuple[float, ...], n: int | None = None) -> np.ndarray:
+def _color(
+    color: tuple[float, float, float] | np.ndarray | None,
+    scale: float,
+    default: tuple[float, ...],
+    n: int | None = None,
+) -> np.ndarray:
     """``(3,)`` (or ``(n, 3)`` when allowed) float64 colour in the image's range."""
     if color is None:
         return np.asarray(default, dtype=np.float64) * scale
@@ -127,7 +132,9 @@ def _edges(edges_or_faces: np.ndarray, n_points: int) -> np.ndarray:
     return np.unique(e, axis=0) if len(e) else e
 
 
-def _clip_segments(p0: np.ndarray, p1: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+def _clip_segments(
+    p0: np.ndarray, p1: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Liang-Barsky: clip segments ``p0 -> p1`` (``(E, 2)``) to the box ``[lo, hi]``.
 
     Returns the clipped endpoints and a mask of the segments that intersect it.

@@ -167,7 +167,9 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n
 
 
-def _background(background, H: int, W: int) -> np.ndarray | None:
+def _background(
+    background: np.ndarray | tuple[float, float, float] | None, H: int, W: int
+) -> np.ndarray | None:
     """``(H, W, 3)`` or ``(3,)`` float32 in [0, 1], or None for black."""
     if background is None:
         return None
@@ -201,6 +203,229 @@ def _lights(lights: Sequence[Light]) -> tuple[np.ndarray, np.ndarray]:
         dirs[k] = d / np.linalg.norm(d)
         cols[k] = np.asarray(light.color, dtype=np.float64) * light.intensity
     return dirs, cols
+
+
+def _check_parameters(
+    camera: PerspectiveCamera | OrthographicCamera,
+    antialias: int,
+    ambient: float,
+    specular: float,
+    shininess: float,
+) -> None:
+    """Type and range checks of :func:`render_mesh`'s camera and scalar arguments."""
+    if not isinstance(camera, PerspectiveCamera | OrthographicCamera):
+        raise InputError(
+            f"camera must be a PerspectiveCamera or OrthographicCamera, got {type(camera).__name__}"
+        )
+    if isinstance(antialias, bool) or not isinstance(antialias, int | np.integer) or antialias < 1:
+        raise InputError(f"antialias must be an integer >= 1, got {antialias!r}")
+    for name, value in (("ambient", ambient), ("specular", specular), ("shininess", shininess)):
+        if not np.isfinite(value):
+            raise InputError(f"{name} must be finite, got {value!r}")
+
+
+@dataclass(frozen=True)
+class _Albedo:
+    """The colour source, as :func:`._kernels.shade` takes it.
+
+    ``mode`` 0: ``const`` (``(3,)`` float64); 1: ``vertex_colors`` (``(V, 3)``
+    float64); 2: ``texture`` (``(Ht, Wt, 3)`` float32) at ``uv`` (``(T, 2)``
+    float64) indexed by ``faces_uv`` (``(F, 3)`` int64). Unused arrays are
+    small placeholders of the right dtype.
+    """
+
+    mode: int
+    const: np.ndarray
+    vertex_colors: np.ndarray
+    uv: np.ndarray
+    faces_uv: np.ndarray
+    texture: np.ndarray
+
+
+def _albedo(
+    f: np.ndarray,
+    V: int,
+    vertex_colors: np.ndarray | None,
+    uv: np.ndarray | None,
+    faces_uv: np.ndarray | None,
+    texture: np.ndarray | None,
+) -> _Albedo:
+    """Validate the colour arguments of :func:`render_mesh` for faces ``f`` on ``V`` vertices."""
+    const_color = np.asarray(DEFAULT_COLOR, dtype=np.float64)
+    vcol = np.zeros((1, 3))
+    uv_a = np.zeros((1, 2))
+    fuv = np.zeros((1, 3), dtype=np.int64)
+    tex = np.zeros((1, 1, 3), dtype=np.float32)
+    color_mode = 0
+    if texture is not None:
+        if vertex_colors is not None:
+            raise InputError("give either vertex_colors or texture, not both")
+        if uv is None:
+            raise InputError("texture needs uv (T, 2) texture coordinates")
+        t = _as_colors(texture, "texture", None)
+        if t.ndim != 3 or t.shape[2] != 3 or t.shape[0] == 0 or t.shape[1] == 0:
+            raise InputError(f"texture must have shape (Ht, Wt, 3), got {t.shape}")
+        tex = np.ascontiguousarray(t, dtype=np.float32)
+        uv_a = np.asarray(uv)
+        if uv_a.ndim != 2 or uv_a.shape[1] != 2:
+            raise InputError(f"uv must have shape (T, 2), got {uv_a.shape}")
+        uv_a = np.ascontiguousarray(uv_a, dtype=np.float64)
+        if faces_uv is None:
+            if len(uv_a) != V:
+                raise InputError(
+                    f"faces_uv is required when uv has {len(uv_a)} rows but there are {V} vertices"
+                )
+            fuv = f
+        else:
+            fuv = _as_index(faces_uv, "faces_uv", len(f), len(uv_a), "uv")
+        color_mode = 2
+    elif uv is not None or faces_uv is not None:
+        raise InputError("uv / faces_uv given without a texture")
+    elif vertex_colors is not None:
+        c = _as_colors(vertex_colors, "vertex_colors", (V, 3))
+        vcol = np.ascontiguousarray(c, dtype=np.float64)
+        color_mode = 1
+    return _Albedo(color_mode, const_color, vcol, uv_a, fuv, tex)
+
+
+@dataclass(frozen=True)
+class _Projection:
+    """Vertices projected for the kernels (see :func:`._kernels.rasterize`).
+
+    ``proj``: ``(V, 3)`` pixel x, y and depth; ``pw``: ``(V,)`` interpolation
+    weights (``1 / z`` perspective, 1 orthographic); ``valid``: ``(V,)`` bool;
+    ``zmin, zmax``: depth range kept; ``front_sign``: sign of the pixel-space
+    area of a front-facing triangle; ``perspective`` and the intrinsics
+    ``fx, fy, cx, cy`` rebuild the view rays in :func:`._kernels.shade`.
+    """
+
+    proj: np.ndarray
+    pw: np.ndarray
+    valid: np.ndarray
+    zmin: float
+    zmax: float
+    front_sign: float
+    perspective: bool
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+def _project(cam: PerspectiveCamera | OrthographicCamera, v: np.ndarray) -> _Projection:
+    proj = cam.project(v)
+    if isinstance(cam, PerspectiveCamera):
+        z = proj[:, 2]
+        valid = np.isfinite(proj).all(axis=1) & (z >= cam.near)
+        with np.errstate(divide="ignore"):
+            pw = 1.0 / z
+        return _Projection(
+            proj,
+            pw,
+            valid,
+            float(cam.near),
+            float(cam.far),
+            -1.0 if cam.fx * cam.fy > 0 else 1.0,
+            True,
+            float(cam.fx),
+            float(cam.fy),
+            float(cam.cx),
+            float(cam.cy),
+        )
+    valid = np.isfinite(proj).all(axis=1)
+    pw = np.ones(len(v))
+    return _Projection(proj, pw, valid, -np.inf, np.inf, -1.0, False, 1.0, 1.0, 0.0, 0.0)
+
+
+def _rasterize(
+    p: _Projection, f: np.ndarray, cull_backfaces: bool, Hk: int, Wk: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depth (float64, inf where empty), face index (int32, -1) and weight buffers."""
+    depth = np.full((Hk, Wk), np.inf)
+    face_index = np.full((Hk, Wk), -1, dtype=np.int32)
+    weights = np.zeros((Hk, Wk, 3), dtype=np.float32)
+    if len(f):
+        _kernels.rasterize(
+            np.ascontiguousarray(p.proj[:, 0]),
+            np.ascontiguousarray(p.proj[:, 1]),
+            np.ascontiguousarray(p.proj[:, 2]),
+            p.pw,
+            p.valid,
+            f,
+            bool(cull_backfaces),
+            p.front_sign,
+            p.zmin,
+            p.zmax,
+            depth,
+            face_index,
+            weights,
+        )
+    return depth, face_index, weights
+
+
+def _shade(
+    p: _Projection,
+    f: np.ndarray,
+    normals: np.ndarray,
+    albedo: _Albedo,
+    light_dirs: np.ndarray,
+    light_cols: np.ndarray,
+    ambient: float,
+    specular: float,
+    shininess: float,
+    depth: np.ndarray,
+    face_index: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Premultiplied image and coverage mask of the buffers of :func:`_rasterize`."""
+    Hk, Wk = depth.shape
+    image = np.zeros((Hk, Wk, 3), dtype=np.float32)
+    mask = np.zeros((Hk, Wk), dtype=np.float32)
+    if len(f):
+        _kernels.shade(
+            face_index,
+            weights,
+            depth,
+            f,
+            normals,
+            albedo.mode,
+            albedo.const,
+            albedo.vertex_colors,
+            albedo.uv,
+            albedo.faces_uv,
+            albedo.texture,
+            p.perspective,
+            p.fx,
+            p.fy,
+            p.cx,
+            p.cy,
+            light_dirs,
+            light_cols,
+            float(ambient),
+            float(specular),
+            float(shininess),
+            image,
+            mask,
+        )
+    return image, mask
+
+
+def _resolve(
+    k: int,
+    H: int,
+    W: int,
+    image: np.ndarray,
+    mask: np.ndarray,
+    depth: np.ndarray,
+    face_index: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ``k x k`` supersampled buffers reduced to ``(H, W)`` (:func:`._kernels.resolve`)."""
+    out_image = np.empty((H, W, 3), dtype=np.float32)
+    out_mask = np.empty((H, W), dtype=np.float32)
+    out_depth = np.empty((H, W), dtype=np.float32)
+    out_face = np.empty((H, W), dtype=np.int32)
+    _kernels.resolve(k, image, mask, depth, face_index, out_image, out_mask, out_depth, out_face)
+    return out_image, out_mask, out_depth, out_face
 
 
 def render_mesh(
@@ -280,140 +505,35 @@ def render_mesh(
         ValueError: on wrong shapes, dtypes, out-of-range indices or
             parameters, with a message naming the argument.
     """
-    if not isinstance(camera, PerspectiveCamera | OrthographicCamera):
-        raise InputError(
-            f"camera must be a PerspectiveCamera or OrthographicCamera, got {type(camera).__name__}"
-        )
-    if isinstance(antialias, bool) or not isinstance(antialias, int | np.integer) or antialias < 1:
-        raise InputError(f"antialias must be an integer >= 1, got {antialias!r}")
-    for name, value in (("ambient", ambient), ("specular", specular), ("shininess", shininess)):
-        if not np.isfinite(value):
-            raise InputError(f"{name} must be finite, got {value!r}")
+    _check_parameters(camera, antialias, ambient, specular, shininess)
     v = _as_vertices(vertices)
-    V = len(v)
-    f = _as_index(faces, "faces", None, V, "vertex")
-    F = len(f)
+    f = _as_index(faces, "faces", None, len(v), "vertex")
     H, W = camera.height, camera.width
-
-    # colour source
-    const_color = np.asarray(DEFAULT_COLOR, dtype=np.float64)
-    vcol = np.zeros((1, 3))
-    uv_a = np.zeros((1, 2))
-    fuv = np.zeros((1, 3), dtype=np.int64)
-    tex = np.zeros((1, 1, 3), dtype=np.float32)
-    color_mode = 0
-    if texture is not None:
-        if vertex_colors is not None:
-            raise InputError("give either vertex_colors or texture, not both")
-        if uv is None:
-            raise InputError("texture needs uv (T, 2) texture coordinates")
-        t = _as_colors(texture, "texture", None)
-        if t.ndim != 3 or t.shape[2] != 3 or t.shape[0] == 0 or t.shape[1] == 0:
-            raise InputError(f"texture must have shape (Ht, Wt, 3), got {t.shape}")
-        tex = np.ascontiguousarray(t, dtype=np.float32)
-        uv_a = np.asarray(uv)
-        if uv_a.ndim != 2 or uv_a.shape[1] != 2:
-            raise InputError(f"uv must have shape (T, 2), got {uv_a.shape}")
-        uv_a = np.ascontiguousarray(uv_a, dtype=np.float64)
-        if faces_uv is None:
-            if len(uv_a) != V:
-                raise InputError(
-                    f"faces_uv is required when uv has {len(uv_a)} rows but there are {V} vertices"
-                )
-            fuv = f
-        else:
-            fuv = _as_index(faces_uv, "faces_uv", F, len(uv_a), "uv")
-        color_mode = 2
-    elif uv is not None or faces_uv is not None:
-        raise InputError("uv / faces_uv given without a texture")
-    elif vertex_colors is not None:
-        c = _as_colors(vertex_colors, "vertex_colors", (V, 3))
-        vcol = np.ascontiguousarray(c, dtype=np.float64)
-        color_mode = 1
-
+    albedo = _albedo(f, len(v), vertex_colors, uv, faces_uv, texture)
     bg = _background(background, H, W)
     light_dirs, light_cols = _lights(lights)
 
     k = int(antialias)
     cam = camera.scaled(k) if k > 1 else camera
-    Hk, Wk = cam.height, cam.width
-
-    # per-vertex work
-    proj = cam.project(v)
-    perspective = cam.is_perspective
-    if perspective:
-        z = proj[:, 2]
-        valid = np.isfinite(proj).all(axis=1) & (z >= cam.near)
-        with np.errstate(divide="ignore"):
-            pw = 1.0 / z
-        zmin, zmax = float(cam.near), float(cam.far)
-        front_sign = -1.0 if cam.fx * cam.fy > 0 else 1.0
-        fx, fy, cx, cy = float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)
-    else:
-        valid = np.isfinite(proj).all(axis=1)
-        pw = np.ones(V)
-        zmin, zmax = -np.inf, np.inf
-        front_sign = -1.0
-        fx, fy, cx, cy = 1.0, 1.0, 0.0, 0.0
+    p = _project(cam, v)
     normals = vertex_normals(v, f)
-
-    depth = np.full((Hk, Wk), np.inf)
-    face_index = np.full((Hk, Wk), -1, dtype=np.int32)
-    weights = np.zeros((Hk, Wk, 3), dtype=np.float32)
-    if F:
-        _kernels.rasterize(
-            np.ascontiguousarray(proj[:, 0]),
-            np.ascontiguousarray(proj[:, 1]),
-            np.ascontiguousarray(proj[:, 2]),
-            pw,
-            valid,
-            f,
-            bool(cull_backfaces),
-            front_sign,
-            zmin,
-            zmax,
-            depth,
-            face_index,
-            weights,
-        )
-    image = np.zeros((Hk, Wk, 3), dtype=np.float32)
-    mask = np.zeros((Hk, Wk), dtype=np.float32)
-    if F:
-        _kernels.shade(
-            face_index,
-            weights,
-            depth,
-            f,
-            normals,
-            color_mode,
-            const_color,
-            vcol,
-            uv_a,
-            fuv,
-            tex,
-            perspective,
-            fx,
-            fy,
-            cx,
-            cy,
-            light_dirs,
-            light_cols,
-            float(ambient),
-            float(specular),
-            float(shininess),
-            image,
-            mask,
-        )
-
+    depth, face_index, weights = _rasterize(p, f, cull_backfaces, cam.height, cam.width)
+    image, mask = _shade(
+        p,
+        f,
+        normals,
+        albedo,
+        light_dirs,
+        light_cols,
+        ambient,
+        specular,
+        shininess,
+        depth,
+        face_index,
+        weights,
+    )
     if k > 1:
-        out_image = np.empty((H, W, 3), dtype=np.float32)
-        out_mask = np.empty((H, W), dtype=np.float32)
-        out_depth = np.empty((H, W), dtype=np.float32)
-        out_face = np.empty((H, W), dtype=np.int32)
-        _kernels.resolve(
-            k, image, mask, depth, face_index, out_image, out_mask, out_depth, out_face
-        )
-        image, mask, depth, face_index = out_image, out_mask, out_depth, out_face
+        image, mask, depth, face_index = _resolve(k, H, W, image, mask, depth, face_index)
     if bg is not None:
         image += bg * (1.0 - mask)[..., None]
         np.clip(image, 0.0, 1.0, out=image)

@@ -90,8 +90,8 @@ def _photo(name: str) -> np.ndarray:
         dem = (dem - dem.min()) / max(float(np.ptp(dem)), 1e-6)
         cmap = matplotlib.colormaps["gist_earth" if "topo" in name else "terrain"]
         return cmap(dem)[..., :3].astype(np.float32)
-    with matplotlib.cbook.get_sample_data(name) as f:
-        return np.asarray(Image.open(f).convert("RGB"), np.float32) / 255.0
+    with Image.open(matplotlib.cbook.get_sample_data(name, asfileobj=False)) as im:
+        return np.asarray(im.convert("RGB"), np.float32) / 255.0
 
 
 PHOTOS = ("Minduka_Present_Blue_Pack.png", "topobathy.npz", "jacksboro_fault_dem.npz")
@@ -328,7 +328,7 @@ def compose(
         final = (np.clip(image, 0, 1) * 255 + 0.5).astype(np.uint8)
     attributes = dict(scene.attributes)
     attributes["occlusions"] = bool(occ_frac >= OCCLUSION_THRESHOLD)
-    ordered = {
+    ordered: dict[str, Any] = {
         k: attributes[k]
         for k in ("quality", "gender", "expression", "age", "occlusions", "pose", "standard light")
         if k in attributes

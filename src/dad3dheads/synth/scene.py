@@ -228,7 +228,7 @@ def _sample_degradation(rng: np.random.Generator) -> dict[str, float]:
         elif k == "noise":
             out["noise_std"] = rng.uniform(LQ_MIN["noise_std"], 18.0 / 255.0)
         elif k == "jpeg":
-            out["jpeg_quality"] = float(rng.integers(6, LQ_MIN["jpeg_quality"] + 1))
+            out["jpeg_quality"] = float(rng.integers(6, int(LQ_MIN["jpeg_quality"]) + 1))
         else:
             out["downscale"] = rng.uniform(LQ_MIN["downscale"], 5.0)
     return out
