@@ -289,8 +289,8 @@ def _plots(res: LandmarkBenchmarkResult, out: Path) -> list[Path]:
     names = list(res.bands)
     x = np.arange(len(names))
     for i, (key, label) in enumerate((("nme51", "NME inner 51"), ("pose_mae", "pose MAE (deg)"))):
-        vals = [res.bands[k][key] or 0.0 for k in names]
-        ax.bar(x + (i - 0.5) * 0.38, vals, 0.38, label=label)
+        heights = [res.bands[k][key] or 0.0 for k in names]
+        ax.bar(x + (i - 0.5) * 0.38, heights, 0.38, label=label)
     ax.set_xticks(x, [f"|yaw| {k}\n({int(res.bands[k]['samples'] or 0)})" for k in names])
     ax.legend()
     ax.grid(axis="y", alpha=0.3)

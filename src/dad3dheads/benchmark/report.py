@@ -269,8 +269,8 @@ def summary(res: BenchmarkResult) -> str:
         lines.append(
             f"  missing: {', '.join(res.missing[:10])}{' ...' if len(res.missing) > 10 else ''}"
         )
-    for m in res.malformed[:5]:
-        lines.append(f"  malformed: {m['error']}")
+    for bad in res.malformed[:5]:
+        lines.append(f"  malformed: {bad['error']}")
     if len(res.malformed) > 5:
         lines.append(f"  ... and {len(res.malformed) - 5} more malformed")
     if res.unknown:
