@@ -74,7 +74,7 @@ def main() -> None:
     h = predictor.predict(image).heads[0]
     jobs = [_Job(0, Detection(h.bbox, h.score), h.head_box, h.crop)] * args.images
     sizes = [(image.shape[1], image.shape[0])] * args.images
-    from dad3dheads.train.module import diagonal_shifts
+    from dad3dheads.inference.tta import diagonal_shifts
 
     flip, shifts = predictor.flip, predictor.shifts
     nets = {}
@@ -91,7 +91,7 @@ def main() -> None:
         ("flip", True, 0.0),
         ("flip + shifts", True, TTA_SHIFT),
     ]:
-        p = Predictor(predictor.module, detector=predictor.detector, flip=f, shift=s)
+        p = Predictor(predictor.model, detector=predictor.detector, flip=f, shift=s)
         p.predict(image)
         per_mode[name] = 1000.0 / _median_rate(lambda p=p: [p.predict(im) for im in images[:8]], 8)
     predictor.flip, predictor.shifts = flip, shifts

@@ -37,8 +37,8 @@ def main() -> None:
     args = ap.parse_args()
     samples = load_landmark_dataset(args.protocol, args.gt)[: args.limit]
     pred = Predictor.load(args.checkpoint)
-    layer = pred.module.layer
-    data = load_head_model(pred.module.cfg.model.head_model)
+    layer = pred.model.layer
+    data = load_head_model(pred.model.cfg.head_model)
     b = coefficient_bounds(data, layer.num_shape, layer.num_expression)
     names = list(data.metadata.get("expression_names") or [])[: layer.num_expression]
     template = torch.as_tensor(data.v_template)

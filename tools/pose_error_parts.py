@@ -29,11 +29,12 @@ from scipy.spatial.transform import Rotation
 
 from dad3dheads.data.format import resolve_root
 from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
+from dad3dheads.defaults import DEFAULT_SHIFT
 from dad3dheads.geometry.rotations import rotation_frobenius_error
 from dad3dheads.geometry.view import to_camera_frame
 from dad3dheads.inference.default_model import default_checkpoint
-from dad3dheads.train.module import DEFAULT_SHIFT, diagonal_shifts
-from dad3dheads.train.predict import load_checkpoint
+from dad3dheads.inference.tta import diagonal_shifts, infer
+from dad3dheads.model.checkpoint import load_model as load_checkpoint
 
 
 def main() -> None:
@@ -48,7 +49,7 @@ def main() -> None:
     module = load_checkpoint(args.checkpoint or default_checkpoint())
     if not module.view_frame:
         raise SystemExit(f"{args.checkpoint}: a camera-frame model has no focal estimate to test")
-    S = module.cfg.model.image_size
+    S = module.image_size
     ds = DAD3DHeadsDataset(
         resolve_root(args.dataset), args.split, module.assets, image_size=S, train=False
     )
@@ -57,7 +58,8 @@ def main() -> None:
     axes, log_f, anchor_px = [], [], []
     for batch in torch.utils.data.DataLoader(ds, batch_size=args.batch_size):
         with torch.no_grad():
-            res = module.infer(
+            res = infer(
+                module,
                 batch["image"],
                 batch["crop"],
                 batch["image_size"],

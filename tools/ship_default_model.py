@@ -15,7 +15,8 @@ import argparse
 from pathlib import Path
 
 from dad3dheads.inference.default_model import MODELS
-from dad3dheads.train.predict import export_model, load_checkpoint
+from dad3dheads.model.checkpoint import export_model
+from dad3dheads.model.checkpoint import load_model as load_checkpoint
 
 DATA = Path(__file__).resolve().parents[1] / "src/dad3dheads/inference/data"
 
@@ -31,7 +32,7 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     path = export_model(args.checkpoint, out, label)
     module = load_checkpoint(path)  # loads back, head-model hash checked
-    print(f"wrote {path}: {path.stat().st_size / 2**20:.2f} MiB; label {module.checkpoint_label!r}")
+    print(f"wrote {path}: {path.stat().st_size / 2**20:.2f} MiB; label {module.label!r}")
 
 
 if __name__ == "__main__":

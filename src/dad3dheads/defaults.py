@@ -2,7 +2,7 @@
 
 Standard library only, so that ``dad3d --help`` and every subcommand's ``--help``
 build their parsers without importing numpy, torch or Lightning. The modules
-that own these values (``data.format``, ``headmodel``, ``train.module``) import
+that own these values (``data.format``, ``headmodel``, ``inference.tta``) import
 them from here, so there is one home for each.
 """
 

@@ -1,6 +1,6 @@
 """A head model's identity (``metadata["content_sha256"]``): FLAME pickles get one at
 load time, as the open model has from its build, so that a checkpoint trained on one
-FLAME file refuses another (train/predict.py ``load_checkpoint``)."""
+FLAME file refuses another (model/checkpoint.py ``load_model``)."""
 
 import numpy as np
 

@@ -14,7 +14,8 @@ from dad3dheads.inference import (
     model_checkpoint,
     resolve_checkpoint,
 )
-from dad3dheads.train.predict import predict_dataset
+from dad3dheads.inference.dataset import predict_dataset
+from dad3dheads.inference.tta import infer
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_both_models_are_shipped_and_labelled_with_their_terms():
 def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, synth_test):
     from PIL import Image
 
-    m = predictor.module
+    m = predictor.model
     sub = predict_dataset(m, synth_test, "test")
     ds_dir = synth_test / "DAD-3DHeadsDataset"
     nmes, poses = [], []
@@ -91,11 +92,11 @@ def _four_crops(predictor, synth_test):
     prediction: the reference the test-time-augmentation tests map back to."""
     from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
 
-    m = predictor.module
-    S = m.cfg.model.image_size
+    m = predictor.model
+    S = m.image_size
     ds = DAD3DHeadsDataset(synth_test, "test", m.assets, image_size=S, targets=False)
     b = torch.utils.data.default_collate([ds[i] for i in range(4)])
-    return m, S, b, m.infer(b["image"], b["crop"], b["image_size"])
+    return m, S, b, infer(m, b["image"], b["crop"], b["image_size"])
 
 
 def test_zoom_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
@@ -103,14 +104,14 @@ def test_zoom_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
     crop again (resampled twice): its prediction, in its own crop, is the
     original's moved by ``q' = 0.5 (q - S/2) + S/2``, and the camera-frame
     rotation (which places the crop in the image) is the same."""
-    from dad3dheads.train.cache import zoom_crops
+    from dad3dheads.inference.tta import zoom_crops
 
     m, S, b, base = _four_crops(predictor, synth_test)
     size = b["image_size"]
     crop = b["crop"].clone()
     crop[:, 2] *= 0.5
     crop[:, 3:5] = crop[:, 3:5] * 0.5 + 0.25 * S
-    back = m.infer(zoom_crops(b["image"], 0.5), crop, size, zooms=(2.0,))
+    back = infer(m, zoom_crops(b["image"], 0.5), crop, size, zooms=(2.0,))
     expect = 0.5 * (base.crop_points[..., :2] - S / 2) + S / 2
     err = (back.crop_points[..., :2] - expect).norm(dim=-1).mean()
     # the mapping is exact; what differs is the network on a twice-resampled crop
@@ -127,14 +128,14 @@ def test_shift_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
     """A crop shifted by d and read with a test-time shift of -d sees the original
     crop again (less a border strip): its prediction, in its own crop, is the
     original's moved by d, and the camera-frame rotation is the same."""
-    from dad3dheads.train.cache import zoom_crops
+    from dad3dheads.inference.tta import zoom_crops
 
     m, S, b, base = _four_crops(predictor, synth_test)
     size = b["image_size"]
     d = (5.0, -3.0)
     crop = b["crop"].clone()
     crop[:, 3:5] += torch.tensor(d, dtype=crop.dtype)
-    back = m.infer(zoom_crops(b["image"], 1.0, d), crop, size, shifts=((-d[0], -d[1]),))
+    back = infer(m, zoom_crops(b["image"], 1.0, d), crop, size, shifts=((-d[0], -d[1]),))
     expect = base.crop_points[..., :2] + torch.tensor(d)
     err = (back.crop_points[..., :2] - expect).norm(dim=-1).mean()
     assert err < 0.01 * S, err

@@ -30,7 +30,7 @@ def test_predictor_crop_is_the_datasets_and_points_map_back_exactly(tiny_checkpo
     from PIL import Image
 
     predictor = Predictor.load(tiny_checkpoint, flip=False, shift=0)  # one pass, as the net
-    ds = DAD3DHeadsDataset(synth_root, "test", predictor.module.assets, image_size=64)
+    ds = DAD3DHeadsDataset(synth_root, "test", predictor.model.assets, image_size=64)
     rec = ds.records[1]
     image = np.asarray(Image.open(ds.dataset_dir / rec.img_path).convert("RGB"))
     res = predictor.predict(image, boxes=[rec.bbox], box_kind="head")
@@ -41,7 +41,7 @@ def test_predictor_crop_is_the_datasets_and_points_map_back_exactly(tiny_checkpo
     assert head.crop.pad == ref.pad
     # the network's crop pixels, mapped to the image and back, within 0.5 px (float32 net)
     back = head.crop.apply(torch.from_numpy(head.vertices))[:, :2].numpy()
-    m = predictor.module
+    m = predictor.model
     with torch.no_grad():
         x = ds[1]["image"][None]
         from dad3dheads.model import decode

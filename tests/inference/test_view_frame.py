@@ -11,7 +11,8 @@ from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
 from dad3dheads.geometry.rotations import rotation_frobenius_error
 from dad3dheads.geometry.view import ray_rotation, to_view_frame
 from dad3dheads.inference import Predictor
-from dad3dheads.train.predict import load_checkpoint
+from dad3dheads.inference.tta import infer
+from dad3dheads.model.checkpoint import load_model as load_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +29,10 @@ def test_camera_rotation_of_gt_view_outputs_is_the_gt_rotation(tiny_view_checkpo
     module's camera rotation must then be the dataset's rotation (up to the principal
     point, which the module takes at the image centre: checked against GT intrinsics)."""
     m = load_checkpoint(tiny_view_checkpoint)
-    S = m.cfg.model.image_size
+    S = m.image_size
     ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
     b = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
-    Rv = m._rotation_target(b)
+    Rv = to_view_frame(b["rotation"].double(), b["anchor"].double(), b["intrinsics"].double())
     crop = b["crop"]
     anchor_crop = (b["anchor"] - crop[:, 0:2]) * crop[:, 2:3] + crop[:, 3:5]
     f = b["intrinsics"][:, 0]
@@ -105,14 +106,14 @@ def test_flip_averaging_is_exact_for_a_mirror_symmetric_network(tiny_view_checkp
     """The mirror map and the un-flipping: on a crop and its mirror image, the
     flip-averaged prediction of one is the mirror of the other's."""
     m = load_checkpoint(tiny_view_checkpoint)
-    S = m.cfg.model.image_size
+    S = m.image_size
     ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
     b = torch.utils.data.default_collate([ds[0]])
     mirrored = b["image"].flip(-1)
     crop = b["crop"]
     size = b["image_size"]
-    one = m.infer(b["image"], crop, size, flip=True)
-    two = m.infer(mirrored, crop, size, flip=True)
+    one = infer(m, b["image"], crop, size, flip=True)
+    two = infer(m, mirrored, crop, size, flip=True)
     mm, _ = m.flip_maps()
     back = two.crop_points[:, mm]
     back[..., 0] = S - back[..., 0]
@@ -124,51 +125,51 @@ def test_flip_averaging_is_exact_for_a_mirror_symmetric_network(tiny_view_checkp
     t = m.layer.v_template.T
     torch.testing.assert_close(t[mm] * torch.tensor([-1.0, 1.0, 1.0]), t, atol=1e-3, rtol=0)
     # without flip, the network's own output
-    plain = m.infer(b["image"], crop, size)
+    plain = infer(m, b["image"], crop, size)
     assert not torch.allclose(plain.crop_points, one.crop_points)
 
 
 def test_landmark_sources_and_their_mirror_map(tiny_view_checkpoint, synth_root):
     m = load_checkpoint(tiny_view_checkpoint)
-    S = m.cfg.model.image_size
+    S = m.image_size
     ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
     b = torch.utils.data.default_collate([ds[0], ds[1]])
     args = (b["image"], b["crop"], b["image_size"])
-    mesh, head, fused = (m.infer(*args, landmarks=k).landmarks for k in ("mesh", "head", "fused"))
+    mesh, head, fused = (infer(m, *args, landmarks=k).landmarks for k in ("mesh", "head", "fused"))
     torch.testing.assert_close(fused, (mesh + head) / 2)
-    torch.testing.assert_close(mesh, m.landmarks68(m.infer(*args).crop_points[..., :2]))
+    torch.testing.assert_close(mesh, m.landmarks68(infer(m, *args).crop_points[..., :2]))
     # the iBUG 68 left/right pairs: jaw 0<->16, brows 17<->26, eyes 36<->45, mouth 48<->54
     lm = m.flip_maps()[1].tolist()
     assert lm[0] == 16 and lm[17] == 26 and lm[36] == 45 and lm[48] == 54 and lm[30] == 30
     with pytest.raises(ValueError, match="landmarks must be one of"):
-        m.infer(*args, landmarks="heatmap")
+        infer(m, *args, landmarks="heatmap")
 
 
 def test_flip_falls_back_to_one_pass_for_an_asymmetric_template(
     tiny_view_checkpoint, synth_root, caplog
 ):
     m = load_checkpoint(tiny_view_checkpoint)
-    S = m.cfg.model.image_size
+    S = m.image_size
     ds = DAD3DHeadsDataset(synth_root, "test", m.assets, image_size=S)
     b = torch.utils.data.default_collate([ds[0]])
     with torch.no_grad():
         m.layer.v_template[0, :50] += 0.02  # 2 cm: no longer left/right symmetric
     with caplog.at_level("WARNING"):
-        flipped = m.infer(b["image"], b["crop"], b["image_size"], flip=True)
+        flipped = infer(m, b["image"], b["crop"], b["image_size"], flip=True)
     assert "flip averaging is off" in caplog.text and m.flip_maps() is None
-    plain = m.infer(b["image"], b["crop"], b["image_size"], flip=False)
+    plain = infer(m, b["image"], b["crop"], b["image_size"], flip=False)
     torch.testing.assert_close(flipped.crop_points, plain.crop_points)
 
 
 def test_a_focal_length_for_a_camera_frame_model_is_reported_unused(tiny_checkpoint, caplog):
     with caplog.at_level("WARNING"):
         p = Predictor.load(tiny_checkpoint, focal_length=500.0)
-    assert "focal_length is unused" in caplog.text and not p.module.view_frame
+    assert "focal_length is unused" in caplog.text and not p.model.view_frame
 
 
 def test_zoom_crops_moves_pixels_about_the_centre_with_black_borders():
     from dad3dheads.data.torch_dataset import normalize_images
-    from dad3dheads.train.cache import zoom_crops
+    from dad3dheads.inference.tta import zoom_crops
 
     S = 32
     img = torch.zeros(1, 3, S, S)
@@ -185,35 +186,35 @@ def test_zoom_crops_moves_pixels_about_the_centre_with_black_borders():
 def _one_crop(checkpoint, root):
     """The module, the inputs of ``infer`` for one test crop, and its one-pass result."""
     m = load_checkpoint(checkpoint)
-    ds = DAD3DHeadsDataset(root, "test", m.assets, image_size=m.cfg.model.image_size)
+    ds = DAD3DHeadsDataset(root, "test", m.assets, image_size=m.image_size)
     b = torch.utils.data.default_collate([ds[0]])
     args = (b["image"], b["crop"], b["image_size"])
-    return m, args, m.infer(*args)
+    return m, args, infer(m, *args)
 
 
 def test_identical_zoom_passes_average_to_one_pass(tiny_view_checkpoint, synth_root):
     m, args, base = _one_crop(tiny_view_checkpoint, synth_root)
-    twice = m.infer(*args, zooms=(1.0, 1.0))
+    twice = infer(m, *args, zooms=(1.0, 1.0))
     torch.testing.assert_close(twice.crop_points, base.crop_points, atol=1e-3, rtol=0)
     torch.testing.assert_close(twice.rotation, base.rotation, atol=1e-5, rtol=0)
-    assert not torch.allclose(m.infer(*args, zooms=(0.9, 1.1)).crop_points, base.crop_points)
+    assert not torch.allclose(infer(m, *args, zooms=(0.9, 1.1)).crop_points, base.crop_points)
     with pytest.raises(ValueError, match="zooms"):
-        m.infer(*args, zooms=(3.0,))
+        infer(m, *args, zooms=(3.0,))
 
 
 def test_shift_views_average_and_are_checked(tiny_view_checkpoint, synth_root):
-    from dad3dheads.train.module import diagonal_shifts
+    from dad3dheads.inference.tta import diagonal_shifts
 
     m, args, base = _one_crop(tiny_view_checkpoint, synth_root)
-    same = m.infer(*args, shifts=((0, 0), (0, 0)))
+    same = infer(m, *args, shifts=((0, 0), (0, 0)))
     torch.testing.assert_close(same.crop_points, base.crop_points, atol=1e-3, rtol=0)
     torch.testing.assert_close(same.rotation, base.rotation, atol=1e-5, rtol=0)
-    shifted = m.infer(*args, shifts=diagonal_shifts(3))
+    shifted = infer(m, *args, shifts=diagonal_shifts(3))
     assert not torch.allclose(shifted.crop_points, base.crop_points)
     assert diagonal_shifts(0) == ((0.0, 0.0),)
     assert diagonal_shifts(2) == ((0, 0), (2, 2), (-2, -2), (2, -2), (-2, 2))
     for bad in ((), ((1.0,),), ((0.0, 99.0),)):
         with pytest.raises(ValueError, match="shifts"):
-            m.infer(*args, shifts=bad)
+            infer(m, *args, shifts=bad)
     with pytest.raises(ValueError, match="shift"):
         diagonal_shifts(-1)

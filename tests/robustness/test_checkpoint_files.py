@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from dad3dheads.cli.main import main
-from dad3dheads.train.predict import export_model, load_checkpoint
+from dad3dheads.model.checkpoint import export_model
+from dad3dheads.model.checkpoint import load_model as load_checkpoint
 
 
 class _Touch:

@@ -127,9 +127,9 @@ def test_out_that_is_a_file_fails_before_any_work(tmp_path, monkeypatch, capsys)
     assert "exists and is not a folder" in capsys.readouterr().err
     assert taken.read_text() == "keep me"
 
-    import dad3dheads.train.predict as tp
+    import dad3dheads.model.checkpoint as checkpoint
 
-    monkeypatch.setattr(tp, "load_checkpoint", no_model)
+    monkeypatch.setattr(checkpoint, "load_model", no_model)
     folder = tmp_path / "dir.json"
     folder.mkdir()
     for out, why in [(folder, "is a folder"), (tmp_path / "sub.txt", "expected a .json or .npz")]:

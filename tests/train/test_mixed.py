@@ -197,7 +197,7 @@ def test_bounded_coefficients_on_out_of_distribution_images():
     from dad3dheads.inference import Predictor
 
     pred = Predictor.load(flip=False, shift=0)
-    module = pred.module
+    module = pred.model
     cat = skdata.chelsea()
     rng = np.random.default_rng(0)
     noise = rng.integers(0, 256, (200, 240, 3), dtype=np.uint8)

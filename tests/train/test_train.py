@@ -5,6 +5,7 @@ import json
 import pytest
 import torch
 
+from dad3dheads.inference.tta import infer
 from dad3dheads.train import DAD3DLightning, load_config
 from tests.helpers import SMALL_MODEL
 
@@ -136,11 +137,11 @@ def test_checkpoint_records_head_model_config_and_view_heads(checkpoint):
     assert ckpt["dad3d"]["head_model"] == "open" and ckpt["dad3d"]["head_model_sha256"]
     assert ckpt["dad3d"]["config"]["model"]["encoder"] == "resnet18"
     assert ckpt["dad3d"]["config"]["model"]["rotation_frame"] == "view"
-    assert any(k.startswith("net.focal_head.") for k in ckpt["state_dict"])
+    assert any(k.startswith("model.net.focal_head.") for k in ckpt["state_dict"])
 
 
 def test_checkpoint_loads_the_averaged_weights_unless_told_not_to(trained_run, checkpoint):
-    from dad3dheads.train.predict import load_checkpoint
+    from dad3dheads.model.checkpoint import load_model as load_checkpoint
 
     ckpt = checkpoint
     ema = ckpt["dad3d"]["ema_state_dict"]
@@ -149,13 +150,14 @@ def test_checkpoint_loads_the_averaged_weights_unless_told_not_to(trained_run, c
     trained = load_checkpoint(trained_run.last, ema=False).net.state_dict()
     w = HEAD_WEIGHT
     assert torch.equal(averaged[w], ema[w]) and torch.equal(
-        trained[w], ckpt["state_dict"]["net." + w]
+        trained[w], ckpt["state_dict"]["model.net." + w]
     )
     assert not torch.equal(averaged[w], trained[w])
 
 
 def test_exported_model_keeps_the_averaged_weights_and_its_label(trained_run, checkpoint, tmp_path):
-    from dad3dheads.train.predict import export_model, load_checkpoint
+    from dad3dheads.model.checkpoint import export_model
+    from dad3dheads.model.checkpoint import load_model as load_checkpoint
 
     ema = checkpoint["dad3d"]["ema_state_dict"]
     w = HEAD_WEIGHT
@@ -359,7 +361,7 @@ def test_anchor_loss_targets_the_projected_rotation_centre_and_leaves_the_transl
     assert m.net.anchor_head[-1].weight.grad.abs().sum() > 0
     # at inference the viewing ray runs through the anchor, not the translation
     m.eval()
-    res = m.infer(b["image"], b["crop"], b["image_size"])
+    res = infer(m.model, b["image"], b["crop"], b["image_size"])
     assert not torch.allclose(res.anchor, res.translation)
     R, _ = m.camera_rotation(
         res.rotation_net,
@@ -467,7 +469,7 @@ def test_low_res_batches_train_the_same_objective_in_model_pixels(tmp_path):
                 out, heatmaps=torch.nn.functional.avg_pool2d(out.heatmaps, S // 32)
             )
 
-    m.net = Fixed()
+    m.model.net = Fixed()
     t_low, *_ = m._losses(low)
     assert set(t_full) >= {
         "reprojection",

@@ -141,9 +141,10 @@ def run(args: argparse.Namespace) -> int:
         )
     from ..headmodel import assets_from_model, load_head_model
     from ..inference import Predictor, RetinaFaceDetector, resolve_checkpoint
+    from ..inference.dataset import predict_dataset, write_submission
+    from ..model.checkpoint import load_model as load_checkpoint
     from ..render.dataset_sheet import dataset_sheet
     from ..synth import SynthConfig, synthesize
-    from ..train.predict import load_checkpoint, predict_dataset, write_submission
 
     out.mkdir(parents=True, exist_ok=True)
     data, sub = out / "data", out / "submission.json"

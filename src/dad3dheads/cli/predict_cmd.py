@@ -279,13 +279,14 @@ def run_predict(args: argparse.Namespace) -> int:
 
 
 def run_predict_dataset(args: argparse.Namespace) -> int:
+    from ..inference.dataset import predict_dataset, write_submission
     from ..inference.default_model import resolve_checkpoint
-    from ..train.predict import load_checkpoint, predict_dataset, write_submission
+    from ..model.checkpoint import load_model
 
     check_output_file(args.out, (".json", ".npz"))
-    module = load_checkpoint(resolve_checkpoint(args.checkpoint))
+    model = load_model(resolve_checkpoint(args.checkpoint))
     sub = predict_dataset(
-        module,
+        model,
         args.dataset,
         args.split,
         args.batch_size,

@@ -34,11 +34,13 @@ from ..data.torch_dataset import (
     crop_transform_to_tensor,
     normalize_images,
 )
+from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES
 from ..errors import InputError
 from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
 from ..model.dad3dnet import MESH_OFFSET
+from ..model.regressor import HeadRegressor
 from .detector import (
     DETECT_MAX_PIXELS,
     Detection,
@@ -46,6 +48,7 @@ from .detector import (
     detect_reduced,
     face_to_head_box,
 )
+from .tta import check_zooms, diagonal_shifts, infer
 
 __all__ = ["HeadPrediction", "ImagePrediction", "Predictor"]
 
@@ -162,7 +165,8 @@ class Predictor:
     """A trained DAD-3DNet plus a face detector.
 
     Args:
-        module: a :class:`~dad3dheads.train.DAD3DLightning` (from a checkpoint).
+        model: a :class:`~dad3dheads.model.regressor.HeadRegressor` (from a checkpoint:
+            :func:`~dad3dheads.model.checkpoint.load_model`).
         detector: a callable ``image -> list[Detection]`` (RetinaFace by default,
             created on first use).
         detect_max_pixels: an image with more pixels is given to the detector
@@ -175,19 +179,19 @@ class Predictor:
         flip: average each crop's prediction with its mirror image's
             (test-time augmentation, twice the network time; default on).
         landmarks: the 68 landmarks' source, ``fused`` (default), ``mesh`` or
-            ``head`` (:meth:`~dad3dheads.train.DAD3DLightning.infer`).
+            ``head`` (:func:`~dad3dheads.inference.tta.infer`).
         zooms: test-time zooms of each crop about its centre, averaged with
             the flip (default ``(1.0,)``: one scale; ``(0.9, 1.0, 1.1)``
             triples the network time).
         shift: test-time shifts, crop pixels: each crop is also run shifted by
             ``(+-shift, +-shift)`` and the five views averaged (default
-            :data:`~dad3dheads.train.module.DEFAULT_SHIFT`; 0: one view, a
+            :data:`~dad3dheads.defaults.DEFAULT_SHIFT`; 0: one view, a
             fifth of the network time).
     """
 
     def __init__(
         self,
-        module: Any,
+        model: HeadRegressor,
         detector: Any = None,
         batch_size: int = 16,
         focal_length: float | None = None,
@@ -201,23 +205,21 @@ class Predictor:
             raise InputError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
             )
-        from ..train.module import DEFAULT_SHIFT, LANDMARK_SOURCES, check_zooms, diagonal_shifts
-
         self.zooms = check_zooms(zooms)
         self.shift = DEFAULT_SHIFT if shift is None else float(shift)
         self.shifts = diagonal_shifts(self.shift)
         if landmarks not in LANDMARK_SOURCES:
             raise InputError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
-        self.module = module.eval()
-        module.warn_if_focal_unused(focal_length)
+        self.model = model.eval()
+        model.warn_if_focal_unused(focal_length)
         self._detector = detector
         self.detect_max_pixels = detect_max_pixels
         self.batch_size = batch_size
         self.focal_length = focal_length
         self.flip = flip
         self.landmarks = landmarks
-        self.size = int(module.cfg.model.image_size)
-        a = module.assets
+        self.size = int(model.image_size)
+        a = model.assets
         faces = np.asarray(a.faces)
         self.faces = faces
         self._sets = {"191": a.keypoints_191, "445": a.keypoints_445}
@@ -226,10 +228,10 @@ class Predictor:
     def load(cls, checkpoint: str | Path | None = None, **kwargs: Any) -> Predictor:
         """From a checkpoint, a shipped model's name (``"synthetic"``), or the shipped
         default model when ``checkpoint`` is ``None``."""
-        from ..train.predict import load_checkpoint
+        from ..model.checkpoint import load_model
         from .default_model import resolve_checkpoint
 
-        return cls(load_checkpoint(resolve_checkpoint(checkpoint)), **kwargs)
+        return cls(load_model(resolve_checkpoint(checkpoint)), **kwargs)
 
     @property
     def detector(self) -> Any:
@@ -306,11 +308,11 @@ class Predictor:
         self, crops: np.ndarray, jobs: Sequence[_Job], sizes: Sequence[tuple[int, int]]
     ) -> list[HeadPrediction]:
         """``(B, S, S, 3)`` crops in [0, 1], their jobs and image sizes -> one prediction each."""
-        m = self.module
         x = normalize_images(torch.from_numpy(crops).permute(0, 3, 1, 2))
         crop_t = torch.stack([crop_transform_to_tensor(j.transform) for j in jobs])
         size_t = torch.tensor(sizes, dtype=torch.float64)
-        res = m.infer(
+        res = infer(
+            self.model,
             x,
             crop_t,
             size_t,

@@ -40,7 +40,6 @@ __all__ = [
     "flip_batch",
     "normalize_batch",
     "resize_batch",
-    "zoom_crops",
 ]
 
 _KEYS = (
@@ -261,24 +260,6 @@ def normalize_batch(image_u8: Tensor) -> Tensor:
     """uint8 ``(B, 3, S, S)`` -> ImageNet-normalised float (channels-last memory)."""
     x = normalize_images(image_u8.float() / 255.0)
     return x.contiguous(memory_format=torch.channels_last)
-
-
-def zoom_crops(images: Tensor, factor: float, shift: tuple[float, float] = (0.0, 0.0)) -> Tensor:
-    """ImageNet-normalised crops ``(B, 3, S, S)`` zoomed about their centre by ``factor``,
-    then shifted by ``shift`` ``(dx, dy)`` crop pixels (crop pixels move as
-    ``q = factor (p - S/2) + S/2 + shift``), borders black as in
-    :func:`augment_batch`; channels-last memory."""
-    black = normalize_images(torch.zeros(1, 3, 1, 1, device=images.device))
-    B, _, S, _ = images.shape
-    theta = torch.zeros(B, 2, 3, device=images.device)
-    theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / factor
-    theta[:, 0, 2] = -2.0 * shift[0] / (S * factor)
-    theta[:, 1, 2] = -2.0 * shift[1] / (S * factor)
-    grid = torch.nn.functional.affine_grid(theta, (B, 3, S, S), align_corners=False)
-    x = torch.nn.functional.grid_sample(
-        images.float() - black, grid, mode="bilinear", padding_mode="zeros", align_corners=False
-    )
-    return (x + black).contiguous(memory_format=torch.channels_last)
 
 
 #: diag(-1, 1, 1, 1): mirrors x of homogeneous points (model space, or either camera's)

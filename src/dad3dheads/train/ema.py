@@ -6,7 +6,7 @@ at step ``n`` so that the first steps do not leave the initial weights in it.
 Validation runs on the average (so ``val_loss`` and ``best.ckpt`` rank it),
 and every checkpoint carries it as ``checkpoint["dad3d"]["ema_state_dict"]``
 beside the trained weights in ``state_dict`` (which resume uses).
-:func:`dad3dheads.train.predict.load_checkpoint` loads the average when it is
+:func:`dad3dheads.model.checkpoint.load_model` loads the average when it is
 there.
 
 Only floating-point tensors of ``pl_module.net`` are averaged: BatchNorm's

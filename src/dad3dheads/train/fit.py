@@ -34,7 +34,7 @@ def init_weights(module: DAD3DLightning, path: str | Path) -> None:
     """Start ``module``'s network from the weights of the dad3d checkpoint ``path`` (its
     moving average when it kept one): ``model.init_from``. An ``InputError`` names the
     file when its head model or network differs from the config's."""
-    from .predict import load_checkpoint
+    from ..model.checkpoint import load_model as load_checkpoint
 
     source = load_checkpoint(path)
     if source.head_model_hash != module.head_model_hash or source.spec != module.spec:
@@ -117,7 +117,10 @@ def check_resume_fits(path: str | Path, ckpt: dict[str, Any], module: DAD3DLight
             f"{want[:12]}..., this config's {module.cfg.model.head_model!r} has "
             f"{module.head_model_hash[:12]}..."
         )
-    theirs = ckpt["state_dict"]
+    # (checkpoints from before the network moved into module.model keep it under "net.")
+    theirs = {
+        ("model." + k if k.startswith("net.") else k): v for k, v in ckpt["state_dict"].items()
+    }
     ours = module.state_dict()
     problems = [f"missing {k}" for k in ours if k not in theirs]
     problems += [f"unexpected {k}" for k in theirs if k not in ours]

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,22 +22,15 @@ from torch import Tensor
 from ..benchmark.metrics import zn_accuracy
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
-from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, ZOOM_RANGE
 from ..errors import InputError
-from ..geometry.crop import CropTransform
-from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
 from ..geometry.rotations import (
-    nearest_rotation,
     rotation_6d_to_matrix,
     rotation_frobenius_error,
 )
-from ..geometry.view import to_camera_frame, to_view_frame
+from ..geometry.view import to_view_frame
 from ..headmodel import (
     HeadAssets,
     HeadModelLayer,
-    assets_from_model,
-    coefficient_bounds,
-    load_head_model,
 )
 from ..headmodel.symmetry import mirror_maps
 from ..losses import (
@@ -51,7 +43,9 @@ from ..losses import (
     weighted_mean,
 )
 from ..model import DAD3DNet, ParameterSpec, decode
+from ..model.checkpoint import checkpoint_meta, head_model_and_assets
 from ..model.pretrained import load_pretrained_encoder
+from ..model.regressor import HeadRegressor
 from .cache import (
     CachedSplit,
     MixedBatchSampler,
@@ -59,106 +53,22 @@ from .cache import (
     flip_batch,
     normalize_batch,
     resize_batch,
-    zoom_crops,
 )
 from .config import ExperimentConfig
 
 log = logging.getLogger(__name__)
 
 
-def diagonal_shifts(shift: float) -> tuple[tuple[float, float], ...]:
-    """The test-time shifts of ``dad3d predict`` / ``predict-dataset`` (crop pixels):
-    the crop itself for ``shift`` 0, else it and its four diagonal shifts by
-    ``shift`` (a ``ValueError`` outside :data:`SHIFT_RANGE`)."""
-    lo, hi = SHIFT_RANGE
-    if not lo <= shift <= hi:
-        raise InputError(f"shift must be in [{lo:g}, {hi:g}] crop pixels, got {shift}")
-    if shift == 0:
-        return ((0.0, 0.0),)
-    s = float(shift)
-    return ((0.0, 0.0), (s, s), (-s, -s), (s, -s), (-s, s))
-
-
-def check_shifts(shifts: Sequence[Sequence[float]]) -> tuple[tuple[float, float], ...]:
-    """``shifts`` as ``(dx, dy)`` float pairs, or a ``ValueError`` unless non-empty and
-    each component within ``+-`` the top of :data:`SHIFT_RANGE`."""
-    hi = SHIFT_RANGE[1]
-    out = []
-    for d in shifts:
-        pair = tuple(float(v) for v in d)
-        if len(pair) != 2 or not all(abs(v) <= hi for v in pair):
-            raise InputError(f"shifts must be (dx, dy) pairs within +-{hi:g} crop pixels, got {d}")
-        out.append(pair)
-    if not out:
-        raise InputError("shifts must not be empty (use ((0, 0),) for the crop itself)")
-    return tuple(out)  # type: ignore[return-value]
-
-
-def check_zooms(zooms: Sequence[float]) -> tuple[float, ...]:
-    """``zooms`` as floats, or a ``ValueError`` unless non-empty and within :data:`ZOOM_RANGE`."""
-    lo, hi = ZOOM_RANGE
-    if not zooms or not all(lo <= z <= hi for z in zooms):
-        raise InputError(f"zooms must be factors in [{lo:g}, {hi:g}], got {tuple(zooms)}")
-    return tuple(float(z) for z in zooms)
-
-
 __all__ = [
-    "DEFAULT_SHIFT",
-    "LANDMARK_SOURCES",
-    "SHIFT_RANGE",
-    "ZOOM_RANGE",
-    "CropInference",
     "DAD3DDataModule",
     "DAD3DLightning",
-    "check_shifts",
-    "check_zooms",
-    "diagonal_shifts",
     "load_assets",
 ]
 
 
-@dataclass
-class CropInference:
-    """:meth:`DAD3DLightning.infer` on a batch of crops.
-
-    Attributes:
-        vertices: ``(B, V, 3)`` model space, shape / expression / jaw only.
-        crop_points: ``(B, V, 3)`` the posed mesh in crop pixels (x, y, depth).
-        params: the unpacked network parameters of one pass (the unflipped
-            crop, unshifted, at zoom 1; else the first view).
-        rotation_net: ``(B, 3, 3)`` the rotation in the network's frame.
-        rotation: ``(B, 3, 3)`` the camera-frame rotation (the benchmark's).
-        translation: ``(B, 2)`` the weak-perspective translation used.
-        scale: ``(B, 1)`` the weak-perspective ``s`` used (the factor is ``1 + s``).
-        focal: ``(B,)`` image-pixel focal lengths used, ``None`` for camera-frame models.
-        landmarks: ``(B, 68, 2)`` crop pixels, from the source asked for
-            (``mesh``: the decoded mesh's 68; ``head``: the landmark head's;
-            ``fused``: their mean).
-        anchor: ``(B, 2)`` where the viewing ray meets the crop, in the
-            translation's units: the translation, or with an anchor head the
-            translation plus its offset.
-    """
-
-    vertices: Tensor
-    crop_points: Tensor
-    landmarks: Tensor
-    params: Any
-    rotation_net: Tensor
-    rotation: Tensor
-    translation: Tensor
-    focal: Tensor | None
-    scale: Tensor
-    anchor: Tensor
-
-
 def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
-    data = load_head_model(cfg.model.head_model)
-    if cfg.model.assets:
-        assets = HeadAssets.from_directory(cfg.model.assets)
-        assets.check_model(data.num_vertices, data.name)
-    else:
-        assets = assets_from_model(data)
-    return data, assets
+    """The head model and topology assets of an experiment's model config."""
+    return head_model_and_assets(cfg.model)
 
 
 def _cosine(t: float, floor: float) -> float:
@@ -222,213 +132,56 @@ class DAD3DLightning(L.LightningModule):
 
         self.cfg = _build(config, "checkpoint config")
         self.save_hyperparameters({"config": self.cfg.to_dict()})
-        data, assets = load_assets(self.cfg)
         m = self.cfg.model
-        self.head_model_name = data.name
-        self.head_model_hash = str(data.metadata.get("content_sha256", ""))
-        self.layer = HeadModelLayer(data, num_shape=m.num_shape, num_expression=m.num_expression)
-        self.spec = ParameterSpec.for_head_model(self.layer.num_shape, self.layer.num_expression)
-        self.view_frame = m.rotation_frame == "view"
+        data, assets = head_model_and_assets(m)
         state = load_pretrained_encoder(m.pretrained, m.encoder) if init_pretrained else None
-        self.net = DAD3DNet(
-            self.spec,
-            m.encoder,
-            feature_size=m.feature_size,
-            bifpn_blocks=m.bifpn_blocks,
-            pretrained_state=state,
-            predict_focal=self.view_frame,
-            heatmap_prior=m.heatmap_prior,
-            head_channels=m.head_channels,
-            head_dropout=m.head_dropout,
-            pool_grid=m.pool_grid,
-            fold_encoder_bn=m.fold_encoder_bn,
-            freeze_stages=m.freeze_encoder_stages,
-            rotation_head=m.rotation_head,
-            rotation_channels=m.rotation_channels,
-            anchor_head=m.anchor_head,
-        ).to(memory_format=torch.channels_last)
-        if m.bound_coefficients:
-            bounds = coefficient_bounds(data, self.layer.num_shape, self.layer.num_expression)
-            self.net.set_coefficient_bounds(*(torch.as_tensor(b) for b in bounds.as_vectors()))
-        self.register_buffer(
-            "head_idx", torch.as_tensor(assets.vertex_set("head")), persistent=False
-        )
-        idx, w = assets.landmarks_68.vertex_weights(assets.faces)
-        self.register_buffer("lmk_idx", torch.as_tensor(idx), persistent=False)
-        self.register_buffer("lmk_w", torch.as_tensor(w, dtype=torch.float32), persistent=False)
-        self.assets = assets
-        self._flip_maps: tuple[Tensor, Tensor] | bool | None = None
+        self.model = HeadRegressor(m, data, assets, pretrained_state=state)
+        self.view_frame = self.model.view_frame
+
+    # the network and its decoder live in self.model (model/regressor.py)
+    @property
+    def net(self) -> DAD3DNet:
+        return self.model.net
+
+    @net.setter
+    def net(self, value: torch.nn.Module) -> None:
+        self.model.net = value
+
+    @property
+    def layer(self) -> HeadModelLayer:
+        return self.model.layer
+
+    @property
+    def spec(self) -> ParameterSpec:
+        return self.model.spec
+
+    @property
+    def assets(self) -> HeadAssets:
+        return self.model.assets
+
+    @property
+    def head_idx(self) -> Tensor:
+        return self.model.head_idx
+
+    @property
+    def head_model_name(self) -> str:
+        return self.model.head_model_name
+
+    @property
+    def head_model_hash(self) -> str:
+        return self.model.head_model_hash
 
     def forward(self, image: Tensor) -> Any:
         return self.net(image)
 
     def landmarks68(self, points: Tensor) -> Tensor:
-        """68 landmarks of ``(B, V, D)`` points (barycentric, any coordinates)."""
-        return (points[:, self.lmk_idx] * self.lmk_w[None, :, :, None]).sum(2)
+        return self.model.landmarks68(points)
 
-    def crop_to_image(self, crop_points: Tensor, transform: CropTransform) -> tuple[Tensor, Tensor]:
-        """One head's ``(V, 3)`` crop-pixel points -> image pixels, and its 68 landmarks."""
-        pts = transform.invert(crop_points.double())
-        return pts, self.landmarks68(pts[None].float())[0].double()
-
-    def warn_if_focal_unused(self, focal: float | None) -> None:
-        """A focal length given to a camera-frame model has no effect: say so."""
-        if focal is not None and not self.view_frame:
-            log.warning(
-                "a camera-frame model (model.rotation_frame=camera): focal_length is unused"
-            )
-
-    def camera_rotation(
-        self,
-        rotation: Tensor,
-        translation: Tensor,
-        log_focal: Tensor | None,
-        crop: Tensor,
-        image_size: Tensor,
-        focal: float | None = None,
-    ) -> tuple[Tensor, Tensor | None]:
-        """Camera-frame rotations ``(B, 3, 3)`` (what the benchmark scores) and the focal
-        lengths ``(B,)`` used, in image pixels (``None`` for a camera-frame model).
-
-        With ``model.rotation_frame=camera`` the network's ``rotation`` is
-        returned as it is. With ``view`` it is ``R_ray @ R_view``
-        (:mod:`dad3dheads.geometry.view`): the ray through the head's anchor
-        (the crop pixel ``(t + 1) / 2 * S`` of ``translation``, mapped to the
-        image by ``crop`` ``(B, 5)``; a model with an anchor head passes its
-        anchor, :attr:`CropInference.anchor`, instead), the principal point at the centre of
-        ``image_size`` ``(B, 2)`` (W, H), and the focal length ``focal`` (a
-        known camera) or else the network's estimate ``exp(log_focal) * S / crop_scale``.
-        """
-        if not self.view_frame:
-            return rotation, None
-        dt, dev = torch.float64, rotation.device
-        crop, size = crop.to(dev, dt), image_size.to(dev, dt)
-        S = self.cfg.model.image_size
-        anchor = self.anchor_to_image(translation, crop)
-        if focal is not None:
-            f = torch.full((rotation.shape[0],), float(focal), dtype=dt, device=dev)
-        elif log_focal is not None:
-            f = torch.exp(log_focal[:, 0].to(dt)) * S / crop[:, 2]
-        else:
-            raise InputError("a view-frame model needs a focal length or its focal head")
-        K = torch.stack((f, f, size[:, 0] / 2, size[:, 1] / 2), dim=-1)
-        return to_camera_frame(rotation.to(dt), anchor, K).to(rotation.dtype), f
-
-    def anchor_to_image(self, anchor: Tensor, crop: Tensor) -> Tensor:
-        """Image pixels ``(B, 2)`` (float64) of an anchor in the translation's units
-        (the crop pixel ``(t + 1) / 2 * S``, mapped by ``crop`` ``(B, 5)``); the
-        inverse of :meth:`_anchor_target`."""
-        crop = crop.to(torch.float64)
-        pixel = (anchor[:, :2].to(crop) + 1.0) / 2.0 * self.cfg.model.image_size
-        return (pixel - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
+    def camera_rotation(self, *args: Any, **kwargs: Any) -> tuple[Tensor, Tensor | None]:
+        return self.model.camera_rotation(*args, **kwargs)
 
     def flip_maps(self) -> tuple[Tensor, Tensor] | None:
-        """The head model's left/right vertex map and 68-landmark map, for flip averaging.
-
-        ``None`` (with a warning, once) when the template is not left/right
-        symmetric to within 1 mm: flip averaging then falls back to one pass.
-        """
-        if self._flip_maps is None:
-            template = self.layer.v_template.T.double().cpu().numpy()
-            try:
-                self._flip_maps = mirror_maps(template, self.assets)
-            except ValueError as exc:
-                log.warning(
-                    "%s head model: %s; flip averaging is off (one pass)", self.head_model_name, exc
-                )
-                self._flip_maps = False
-        return self._flip_maps or None
-
-    @torch.no_grad()
-    def infer(
-        self,
-        images: Tensor,
-        crop: Tensor,
-        image_size: Tensor,
-        focal: float | None = None,
-        flip: bool = False,
-        landmarks: str = "fused",
-        zooms: Sequence[float] = (1.0,),
-        shifts: Sequence[Sequence[float]] = ((0.0, 0.0),),
-    ) -> CropInference:
-        """Network + head layer on ImageNet-normalised crops ``(B, 3, S, S)``.
-
-        ``crop`` ``(B, 5)`` and ``image_size`` ``(B, 2)`` place each crop in its
-        image (for the viewing-ray correction). Test-time augmentation:
-        ``flip`` also runs the mirrored crops, ``zooms`` the crops zoomed about
-        their centre by each factor (black borders, as the training
-        augmentation makes them), ``shifts`` the crops shifted by each ``(dx,
-        dy)`` crop pixels after the zoom (:func:`diagonal_shifts` gives the CLI's
-        five). Every pass is mapped back to the unflipped, unzoomed,
-        unshifted crop and averaged there: model-space shapes (a mirrored one
-        through the head model's mirror map), rotations by their chordal
-        mean, the weak-perspective factor ``1 + s``, translation, log focal
-        length and the landmark head's points; then the averaged shape is
-        posed once. ``landmarks``: ``mesh``, ``head`` or ``fused``
-        (:class:`CropInference`).
-        """
-        if landmarks not in LANDMARK_SOURCES:
-            raise InputError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
-        zooms = check_zooms(zooms)
-        offsets = check_shifts(shifts)
-        S = self.cfg.model.image_size
-        x = images.contiguous(memory_format=torch.channels_last)
-        maps = self.flip_maps() if flip else None
-        flips = (False, True) if maps is not None else (False,)
-        M = torch.diag(torch.tensor([-1.0, 1.0, 1.0], device=x.device))
-        sums: dict[str, Tensor] = {}
-        first: Any = None
-        for z in zooms:
-            for d in offsets:
-                xz = x if z == 1.0 and d == (0.0, 0.0) else zoom_crops(x, z, d)
-                for mirrored in flips:
-                    out = self.net(xz.flip(-1) if mirrored else xz)
-                    v, _, p = decode(out.params, self.spec, self.layer, S)
-                    if not mirrored and (first is None or (z == 1.0 and d == (0.0, 0.0))):
-                        first = p
-                    R = rotation_6d_to_matrix(p.rotation)
-                    t, k, head = p.translation[:, :2], 1.0 + p.scale, out.landmarks * S
-                    a = None if out.anchor is None else out.anchor.to(t.dtype)
-                    if mirrored:
-                        # the shapes are averaged in model space (the mirrored one through
-                        # the mirror map), then posed by the averaged camera: averaging
-                        # posed points instead blends two poses, which raised Chamfer on
-                        # atypical poses of the fresh split from 3.53 to 4.82 (docs/experiments.md)
-                        mm, lm = (m.to(x.device) for m in maps)  # type: ignore[union-attr]
-                        Mr = M.to(R.dtype)
-                        R, t, v = Mr @ R @ Mr, t * Mr.diagonal()[:2], v[:, mm] * Mr.diagonal()
-                        a = None if a is None else a * Mr.diagonal()[:2]
-                        head = head[:, lm]
-                        head[..., 0] = S - head[..., 0]
-                    # crop pixels q' = z (q - S/2) + S/2 + d: (1 + s) scales by z, the
-                    # translation (crop pixel (t + 1) S / 2) moves by d, then scales by z;
-                    # rotations (in the view frame, or the camera's) do not change
-                    dt = torch.tensor(d, dtype=t.dtype, device=t.device)
-                    terms = {
-                        "R": R,
-                        "t": (t - 2.0 * dt / S) / z,
-                        "k": k / z,
-                        "v": v,
-                        "head": (head - dt.to(head.dtype) - S / 2) / z + S / 2,
-                    }
-                    if out.log_focal is not None:  # focal length in crop units: times z
-                        terms["log_f"] = out.log_focal - math.log(z)
-                    if a is not None:  # t + the offset, mapped back as t is
-                        terms["anchor"] = (t + a - 2.0 * dt / S) / z
-                    for name, value in terms.items():
-                        sums[name] = sums[name] + value if name in sums else value
-        n = len(zooms) * len(offsets) * len(flips)
-        R = sums["R"] if n == 1 else nearest_rotation(sums["R"])
-        t, v_model, head = sums["t"] / n, sums["v"] / n, sums["head"] / n
-        log_f = sums["log_f"] / n if "log_f" in sums else None
-        anchor = sums["anchor"] / n if "anchor" in sums else t
-        offset = torch.tensor(MESH_OFFSET, dtype=v_model.dtype, device=v_model.device)
-        scale = sums["k"] / n - 1.0
-        crop_pts = weak_perspective_to_crop((v_model + offset) @ R.transpose(-1, -2), scale, t, S)
-        mesh = self.landmarks68(crop_pts[..., :2])
-        lmk = {"mesh": mesh, "head": head, "fused": (mesh + head) / 2}[landmarks]
-        R_cam, f = self.camera_rotation(R, anchor, log_f, crop, image_size, focal=focal)
-        return CropInference(v_model, crop_pts, lmk, first, R, R_cam, t, f, scale, anchor)
+        return self.model.flip_maps()
 
     def _rotation_target(self, batch: dict[str, Any]) -> Tensor:
         """GT rotation in the network's frame (camera, or the viewing ray's)."""
@@ -617,14 +370,13 @@ class DAD3DLightning(L.LightningModule):
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # update, not replace: callbacks (train/ema.py) write into it first
-        checkpoint.setdefault("dad3d", {}).update(
-            {
-                "config": self.cfg.to_dict(),
-                "head_model": self.head_model_name,
-                "head_model_sha256": self.head_model_hash,
-                "spec": [list(f) for f in self.spec.fields],
-            }
-        )
+        checkpoint.setdefault("dad3d", {}).update(checkpoint_meta(self.model, self.cfg.to_dict()))
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # checkpoints from before the network moved into self.model keep it under "net."
+        state = checkpoint.get("state_dict", {})
+        for key in [k for k in state if k.startswith("net.")]:
+            state["model." + key] = state.pop(key)
 
 
 class DAD3DDataModule(L.LightningDataModule):
