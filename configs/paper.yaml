@@ -1,4 +1,6 @@
-# The paper's setting: ResNet-50 at 256 px, BiFPN 256 x 2, FLAME 300 / 100 (or the open model).
+# The paper's setting: ResNet-50 at 256 px, BiFPN 256 x 2, every component of the
+# head model: FLAME 2020's 300 identity / 100 expression components when given FLAME
+# (model.head_model=flame:PATH model.assets=DIR), the open model's 120 / 52 otherwise.
 name: paper
 model:
   encoder: resnet50
@@ -6,8 +8,6 @@ model:
   feature_size: 256
   bifpn_blocks: 2
   head_model: open      # flame:PATH with assets: DIR for FLAME
-  num_shape: 120
-  num_expression: 52
 data:
   root: data/DAD-3DHeads
   batch_size: 256

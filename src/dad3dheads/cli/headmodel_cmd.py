@@ -11,15 +11,6 @@ from typing import Any
 from ..errors import InputError
 from ._args import int_at_least
 
-PARAM_KEYS = {
-    "shape": None,
-    "expression": None,
-    "global_pose": 3,
-    "neck_pose": 3,
-    "jaw_pose": 3,
-    "eye_pose": 6,
-}
-
 
 def register(sub: Any) -> None:
     p = sub.add_parser("headmodel", help="head models: export meshes")
@@ -57,6 +48,8 @@ def register(sub: Any) -> None:
 def read_params(path: Path, num_shape: int, num_expression: int) -> dict[str, Any]:
     """Read and validate a params.json (tensors by key); errors name the file and the key."""
     import torch
+
+    from ..headmodel.layer import LAYER_INPUTS as PARAM_KEYS
 
     try:
         raw = json.loads(path.read_text())

@@ -29,7 +29,7 @@ from ..errors import InputError
 from ..geometry.rotations import axis_angle_to_matrix
 from .model import HeadModelData
 
-__all__ = ["HeadModelLayer", "HeadModelOutput"]
+__all__ = ["LAYER_INPUTS", "HeadModelLayer", "HeadModelOutput"]
 
 
 @dataclass
@@ -43,6 +43,18 @@ class HeadModelOutput:
 
     vertices: Tensor
     joints: Tensor
+
+
+#: the layer's keyword inputs and their widths per sample (``None``: up to the model's
+#: number of shape / expression components; poses are axis-angle, 3 per joint)
+LAYER_INPUTS: dict[str, int | None] = {
+    "shape": None,
+    "expression": None,
+    "global_pose": 3,
+    "neck_pose": 3,
+    "jaw_pose": 3,
+    "eye_pose": 6,
+}
 
 
 class HeadModelLayer(nn.Module):

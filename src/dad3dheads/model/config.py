@@ -24,8 +24,10 @@ class ModelConfig:
     bifpn_blocks: int = 1
     head_model: str = "open"
     assets: str | None = None
-    num_shape: int = 60
-    num_expression: int = 52
+    # the head model's identity / expression components the network predicts; None: all
+    # of them (the open model's 120 / 52, FLAME 2020's 300 / 100)
+    num_shape: int | None = None
+    num_expression: int | None = None
     pretrained: str = "none"  # "imagenet" (mobilenetv2_100), or a state dict path
     # "camera": the network's rotation is the camera-frame rotation (the paper);
     # "view": it is relative to the viewing ray, plus a focal-length head, and
