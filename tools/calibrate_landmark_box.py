@@ -4,9 +4,10 @@ Reads a JSON written by ``dad3d dataset import-landmarks`` (the detector's box
 of every annotated face beside its 68 landmarks) and prints the medians and
 quartiles of the face box's size and centre offset relative to the 68-point
 box: ``LANDMARK_FACE_SCALE`` and ``LANDMARK_FACE_SHIFT`` are these medians
-(x shift set to 0 by left / right symmetry).
+(x shift set to 0 by left / right symmetry). ``$REAL_FACES`` is the folder of
+the real photos (``docs/results.md``):
 
-    dad3d dataset import-landmarks --gt ../shared/real-faces/train/annotations.json \\
+    dad3d dataset import-landmarks --gt $REAL_FACES/train/annotations.json \\
         --out /work/data/real/train.json
     python tools/calibrate_landmark_box.py /work/data/real/train.json
 """

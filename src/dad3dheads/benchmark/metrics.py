@@ -1,7 +1,7 @@
 """The DAD-3DHeads benchmark metrics, computed exactly like the published script.
 
-Definitions (``../shared/docs/dad3dheads-reference.md`` §4; frames in
-``docs/conventions.md``), per sample:
+Definitions (``docs/conventions.md`` §13; frames in ``docs/conventions.md``
+§2-§3), per sample:
 
 * **NME** (``nme_reprojection``): mean over the 68 landmarks of
   ``|gt - pred|_2 / sqrt(bbox_w * bbox_h) * 100``; GT landmarks are the GT

@@ -40,9 +40,9 @@ Box = tuple[float, float, float, float]
 # synthetic test split (docs/inference.md); x shift set to 0 by symmetry (measured 0.02)
 HEAD_BOX_SCALE = (1.30, 1.19)
 HEAD_BOX_SHIFT = (0.0, -0.073)
-# medians measured by tools/calibrate_landmark_box.py on the detected faces of
-# ../shared/real-faces/train, 2,012 faces (docs/inference.md); x shift set to 0 by symmetry
-# (measured -0.009)
+# medians measured by tools/calibrate_landmark_box.py on the detected faces of the
+# real photos' training split, 2,012 faces (docs/results.md, docs/conventions.md §10);
+# x shift set to 0 by symmetry (measured -0.009)
 LANDMARK_FACE_SCALE = (0.96, 1.33)
 LANDMARK_FACE_SHIFT = (0.0, -0.185)
 

@@ -30,9 +30,9 @@ __all__ = ["intrinsics_from_projection", "ray_rotation", "to_camera_frame", "to_
 def intrinsics_from_projection(projection: Tensor, image_height: Tensor | float) -> Tensor:
     """``(fx, fy, cx, cy)`` in y-down image pixels from the dataset's ``P`` ``(*, 4, 4)``.
 
-    With ``x = c0 / c3`` and ``y = H - c1 / c3`` (``docs/dad3dheads-reference.md``
-    §1) and ``c3 = -z``: ``fx = P00``, ``cx = -P02``, ``fy = P11``,
-    ``cy = H + P12``.
+    With ``x = c0 / c3`` and ``y = H - c1 / c3`` (``docs/conventions.md`` §2)
+    and ``c3 = -z``: ``fx = P00``, ``cx = -P02``, ``fy = P11``,
+    ``cy = H + P12`` (``docs/conventions.md`` §11).
     """
     _check_last(projection, (4, 4), "projection")
     H = torch.as_tensor(image_height, dtype=projection.dtype, device=projection.device)

@@ -33,6 +33,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..data.boxes import (
     HEAD_BOX_SCALE,
@@ -103,12 +104,15 @@ def reduce_for_detection(
     h, w, C = H // k, W // k, image.shape[2]
     out = np.empty((h, w, C), np.uint8)
     area = k * k
-    acc_type = np.uint16 if area * 255 + area // 2 <= np.iinfo(np.uint16).max else np.uint32
+    acc_type: type[np.unsignedinteger[Any]] = (
+        np.uint16 if area * 255 + area // 2 <= np.iinfo(np.uint16).max else np.uint32
+    )
     rows = max(1, (1 << 22) // max(1, w * k * C))  # output rows per strip
     for r in range(0, h, rows):
         r1 = min(r + rows, h)
         strip = image[r * k : r1 * k, : w * k]
-        cols = strip[0::k].astype(acc_type)  # (n, w * k, C): the sums over each block's rows
+        # (n, w * k, C): the sums over each block's rows
+        cols: npt.NDArray[np.unsignedinteger[Any]] = strip[0::k].astype(acc_type)
         for i in range(1, k):
             cols += strip[i::k]
         blocks = cols.reshape(r1 - r, w, k, C)

@@ -81,8 +81,8 @@ def write_prediction(
     # a previous run on the same image with more heads: its extra meshes would
     # contradict the new JSON, so they go (only this stem's numbered OBJ files)
     for old in out_dir.glob(f"{glob.escape(stem)}_*.obj"):
-        k = old.stem[len(stem) + 1 :]
-        if k.isdigit() and int(k) >= len(result.heads):
+        number = old.stem[len(stem) + 1 :]
+        if number.isdigit() and int(number) >= len(result.heads):
             old.unlink()
     p = out_dir / f"{stem}_overlay.png"
     tmp = p.with_name(p.name + ".tmp")

@@ -1,6 +1,6 @@
 """DAD-3DNet: encoder, BiFPN landmark heatmaps, fusion, regression heads, head-model decoder.
 
-As released (``../shared/docs/dad3dheads-reference.md`` §3), with the encoder
+As released (``docs/conventions.md`` §12), with the encoder
 generic (any timm model with ``features_only``; channels read from
 ``feature_info``):
 
@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -102,7 +103,7 @@ class BiFPNBlock(nn.Module):
     def _fuse(weights: Tensor, inputs: list[Tensor]) -> Tensor:
         w = F.relu(weights)
         w = w / (w.sum() + 1e-4)
-        return sum(wi * x for wi, x in zip(w, inputs, strict=True))  # type: ignore[return-value]
+        return sum(wi * x for wi, x in zip(w, inputs, strict=True))
 
     def forward(self, feats: list[Tensor]) -> list[Tensor]:
         L = self.levels
@@ -140,14 +141,12 @@ def _head_conv(cin: int, cout: int, state: dict[str, Tensor] | None) -> nn.Seque
     ``state`` holds them in this shape, so ImageNet's 1280-channel head
     conv of MobileNetV2 starts pretrained.
     """
-    block = nn.Sequential(
-        nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU6(inplace=True)
-    )
+    conv, bn = nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout)
+    block = nn.Sequential(conv, bn, nn.ReLU6(inplace=True))
     source = state or {}
     pretrained = source.get("conv_head.weight")
     if pretrained is not None and pretrained.shape == (cout, cin, 1, 1):
-        block[0].weight.data.copy_(pretrained)
-        bn = block[1]
+        conv.weight.data.copy_(pretrained)
         for name in ("weight", "bias", "running_mean", "running_var"):
             getattr(bn, name).data.copy_(source[f"bn2.{name}"])
     return block
@@ -228,6 +227,7 @@ class DAD3DNet(nn.Module):
     ) -> None:
         super().__init__()
         import timm
+        from timm.models import FeatureInfo
 
         self.spec = spec
         self.num_landmarks = num_landmarks
@@ -235,12 +235,21 @@ class DAD3DNet(nn.Module):
         self.register_buffer("coef_high", None, persistent=False)
         # ResNets: no zero-initialised last BN per block, so that every weight
         # trains from the first step (and gets a gradient in the model tests)
-        extra = {"zero_init_last": False} if encoder.startswith(("resnet", "resnext")) else {}
-        backbone = timm.create_model(
+        extra: dict[str, Any] = (
+            {"zero_init_last": False} if encoder.startswith(("resnet", "resnext")) else {}
+        )
+        features = timm.create_model(
             encoder, pretrained=False, features_only=True, out_indices=(1, 2, 3, 4), **extra
         )
         flattened = False
-        if not hasattr(backbone, "keys"):  # e.g. EfficientNetFeatures: rebuild as a module list
+        backbone: nn.ModuleDict
+        if hasattr(features, "keys"):
+            # timm's feature wrappers with keys (FeatureListNet, FeatureDictNet, ...) are
+            # ModuleDicts; create_model is typed as returning any nn.Module
+            backbone = cast(nn.ModuleDict, features)
+            if pretrained_state is not None:
+                _load_encoder_state(backbone, pretrained_state, encoder)
+        else:  # e.g. EfficientNetFeatures: rebuild as a module list
             from timm.models import FeatureListNet
 
             full = timm.create_model(encoder, pretrained=False)
@@ -248,13 +257,12 @@ class DAD3DNet(nn.Module):
                 _load_encoder_state(full, pretrained_state, encoder)
             backbone = FeatureListNet(full, out_indices=(1, 2, 3, 4), flatten_sequential=True)
             flattened = True
-        elif pretrained_state is not None:
-            _load_encoder_state(backbone, pretrained_state, encoder)
         if fold_encoder_bn:  # after the pretrained weights: fold their statistics
             from .fold import fold_batchnorms
 
             fold_batchnorms(backbone, torch.zeros(1, 3, 64, 64))
-        info = backbone.feature_info
+        # timm's FeatureInfo (nn.Module's attribute typing says Tensor | Module)
+        info = cast(FeatureInfo, backbone.feature_info)
         self.channels = info.channels()  # strides 4, 8, 16, 32
         # split the backbone: modules up to stage 3, then the rest (stage 4)
         names = list(backbone.keys())
@@ -264,7 +272,7 @@ class DAD3DNet(nn.Module):
 
         taps = [names.index(key(m)) for m in info.module_name()[:3]]
         cut = taps[-1] + 1
-        modules = dict(backbone.items())  # type: ignore[operator]
+        modules = dict(backbone.items())
         self.stem = nn.ModuleList(modules[n] for n in names[:cut])
         self.tail = nn.ModuleList(modules[n] for n in names[cut:])
         self._taps = set(taps)
@@ -328,9 +336,9 @@ class DAD3DNet(nn.Module):
         if heatmap_prior is not None:
             if not 0.0 < heatmap_prior < 1.0:
                 raise InputError(f"heatmap_prior must be in (0, 1), got {heatmap_prior}")
-            last = self.heatmap_head[-1]
-            assert isinstance(last, nn.Conv2d) and last.bias is not None
-            nn.init.constant_(last.bias, math.log(heatmap_prior / (1.0 - heatmap_prior)))
+            logits = self.heatmap_head[-1]
+            assert isinstance(logits, nn.Conv2d) and logits.bias is not None
+            nn.init.constant_(logits.bias, math.log(heatmap_prior / (1.0 - heatmap_prior)))
 
     coef_low: Tensor | None
     coef_high: Tensor | None

@@ -33,6 +33,9 @@ class FoldedConv2d(nn.Module):
     running mean and variance are buffers.
     """
 
+    running_mean: Tensor  # buffers, registered in __init__
+    inv_std: Tensor
+
     def __init__(self, conv: nn.Conv2d, bn: nn.BatchNorm2d) -> None:
         super().__init__()
         n = bn.num_features

@@ -1,6 +1,6 @@
 """ONE ordered parameter vector, derived from the head model: widths, packing, unpacking.
 
-Order (the reference's): ``shape | expression | jaw (3, axis-angle) |
+Order (``docs/conventions.md`` §12): ``shape | expression | jaw (3, axis-angle) |
 rotation (6D) | translation (3) | scale (1)``. FLAME with the paper's settings
 gives 300 + 100 + 3 + 6 + 3 + 1 = 413. NOTE: the authors' released
 ``FlameParams`` packs rotation before jaw; loading their weights needs that
