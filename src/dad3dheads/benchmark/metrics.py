@@ -25,17 +25,22 @@ Definitions (``docs/conventions.md`` §13; frames in ``docs/conventions.md``
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
 
+if TYPE_CHECKING:
+    from torch import Tensor
+
 __all__ = [
     "ZN_CURVE_N",
     "chamfer",
     "gt_rotation",
     "nme",
+    "nme_batch",
     "pose_angle_deg",
     "pose_error",
     "procrustes_best",
@@ -59,6 +64,21 @@ def nme(gt_2d: np.ndarray, pred_2d: np.ndarray, bbox: np.ndarray) -> float:
     """Reprojection NME (x100) of ``(68, 2)`` landmarks with the ``sqrt(w * h)`` normaliser."""
     d = np.linalg.norm(gt_2d - pred_2d, axis=1)
     return float(np.mean(d / np.sqrt(bbox[2] * bbox[3])) * 100.0)
+
+
+def nme_batch(gt_2d: Tensor, pred_2d: Tensor, bbox: Tensor, scale: Tensor | None = None) -> Tensor:
+    """:func:`nme` of a batch, in torch (differentiable, on any device): ``(B,)``.
+
+    ``gt_2d``, ``pred_2d`` ``(B, 68, 2)``; ``bbox`` ``(B, 4)`` ``[x, y, w, h]`` in image
+    pixels. ``scale`` ``(B,)``, given, is the crop transforms' scale of landmarks in
+    crop pixels: the normaliser is then that of the box in crop pixels,
+    ``sqrt(w * h) * scale``. Same definition and order of operations as :func:`nme`.
+    """
+    norm = (bbox[:, 2] * bbox[:, 3]).sqrt()
+    if scale is not None:
+        norm = norm * scale
+    d = (gt_2d - pred_2d).norm(dim=-1)
+    return (d / norm[:, None]).mean(-1) * 100.0
 
 
 def gt_rotation(mv: np.ndarray) -> np.ndarray:

@@ -8,12 +8,16 @@ convention resizing by a factor ``s`` is exactly ``p -> s * p`` (see
 
 A :class:`CropTransform` is the axis-aligned map ``p' = (p - origin) * scale + pad``
 from original-image pixels to crop pixels; it is closed under composition and
-has an exact inverse.
+has an exact inverse. A :class:`CropBatch` is a batch of them as tensors (what a
+batch of crops carries through the network, training and inference); its packed
+``(B, 5)`` form ``[origin_x, origin_y, scale, pad_x, pad_y]`` is a dataset sample's
+``crop`` as the DataLoader collates it (:meth:`CropBatch.from_packed`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -21,7 +25,7 @@ from torch import Tensor
 
 from ..errors import InputError
 
-__all__ = ["CropBox", "CropTransform", "extend_bbox", "head_crop_transform"]
+__all__ = ["CropBatch", "CropBox", "CropTransform", "extend_bbox", "head_crop_transform"]
 
 
 @dataclass(frozen=True)
@@ -110,6 +114,124 @@ class CropTransform:
             (self.pad[1] - other.origin[1]) * other.scale + other.pad[1],
         )
         return CropTransform(origin=self.origin, scale=s, pad=pad, out_size=other.out_size)
+
+
+@dataclass(frozen=True, eq=False)
+class CropBatch:
+    """``B`` crop transforms ``p_crop = (p_image - origin) * scale + pad``, as tensors.
+
+    The batched :class:`CropTransform` (without ``out_size``: every crop of a batch
+    has the network's input size). Functions that take a batch of crops take one
+    of these; where the packed ``(B, 5)`` tensor of a dataset batch (its ``"crop"``
+    key) comes in, it is converted once with :meth:`from_packed` (or :meth:`of`).
+
+    Attributes:
+        origin: ``(B, 2)`` the image pixel ``(ox, oy)`` that maps to ``pad``.
+        scale: ``(B,)`` the resize factors.
+        pad: ``(B, 2)`` the padding ``(px, py)`` on the left / top, crop pixels.
+    """
+
+    origin: Tensor
+    scale: Tensor
+    pad: Tensor
+
+    @classmethod
+    def from_packed(cls, crop: Tensor) -> CropBatch:
+        """From the packed ``(B, 5)`` ``[origin_x, origin_y, scale, pad_x, pad_y]`` (views
+        of ``crop``, which is not copied)."""
+        if crop.dim() != 2 or crop.shape[1] != 5:
+            raise InputError(f"a packed crop batch is (B, 5), got {tuple(crop.shape)}")
+        return cls(origin=crop[:, 0:2], scale=crop[:, 2], pad=crop[:, 3:5])
+
+    @classmethod
+    def of(cls, crop: CropBatch | Tensor) -> CropBatch:
+        """``crop`` itself, or the :meth:`from_packed` of a packed ``(B, 5)`` tensor."""
+        return crop if isinstance(crop, CropBatch) else cls.from_packed(crop)
+
+    @classmethod
+    def stack(cls, transforms: Sequence[CropTransform]) -> CropBatch:
+        """The float64 batch of single :class:`CropTransform` s."""
+        return cls.from_packed(
+            torch.tensor(
+                [[*t.origin, t.scale, *t.pad] for t in transforms], dtype=torch.float64
+            ).reshape(len(transforms), 5)
+        )
+
+    def packed(self) -> Tensor:
+        """The packed ``(B, 5)`` ``[origin_x, origin_y, scale, pad_x, pad_y]``."""
+        return torch.cat([self.origin, self.scale[:, None], self.pad], dim=1)
+
+    def __len__(self) -> int:
+        return int(self.scale.shape[0])
+
+    def __getitem__(self, b: int) -> CropTransform:
+        """Crop ``b`` as a :class:`CropTransform` (float values, ``out_size`` unset)."""
+        ox, oy = (float(v) for v in self.origin[b])
+        px, py = (float(v) for v in self.pad[b])
+        return CropTransform(origin=(ox, oy), scale=float(self.scale[b]), pad=(px, py))
+
+    def to(
+        self, device: torch.device | str | None = None, dtype: torch.dtype | None = None
+    ) -> CropBatch:
+        """The batch on ``device`` and / or in ``dtype``."""
+        return CropBatch(
+            origin=self.origin.to(device=device, dtype=dtype),
+            scale=self.scale.to(device=device, dtype=dtype),
+            pad=self.pad.to(device=device, dtype=dtype),
+        )
+
+    def _terms(self, points: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """origin, scale and pad broadcast over ``(B, N, D)`` points, in their dtype."""
+        c = self.to(points.device, points.dtype)
+        return c.origin[:, None], c.scale[:, None, None], c.pad[:, None]
+
+    def apply(self, points: Tensor) -> Tensor:
+        """Image pixels ``(B, N, 2)`` (or ``(B, N, 3)``: z is scaled too) to crop pixels,
+        computed in the points' dtype (as :meth:`CropTransform.apply`)."""
+        o, s, p = self._terms(points)
+        out = points.clone()
+        out[..., :2] = (points[..., :2] - o) * s + p
+        if points.shape[-1] == 3:
+            out[..., 2] = points[..., 2] * s[..., 0]
+        return out
+
+    def invert(self, points: Tensor) -> Tensor:
+        """Crop pixels ``(B, N, 2|3)`` back to image pixels (the exact inverse of
+        :meth:`apply`)."""
+        o, s, p = self._terms(points)
+        out = points.clone()
+        out[..., :2] = (points[..., :2] - p) / s + o
+        if points.shape[-1] == 3:
+            out[..., 2] = points[..., 2] / s[..., 0]
+        return out
+
+    def mirrored(self, width: Tensor, size: float) -> CropBatch:
+        """The crops of the left/right mirrored images (``X' = W - X`` in image pixels,
+        ``x' = S - x`` in crop pixels: ``S - x = (X' - (W - ox)) k + (S - px)``), for
+        image widths ``width`` ``(B,)`` and ``size``-pixel crops."""
+        ox = (width - self.origin[:, 0]).to(self.origin.dtype)
+        px = (size - self.pad[:, 0]).to(self.pad.dtype)
+        return CropBatch(
+            origin=torch.stack([ox, self.origin[:, 1]], dim=1),
+            scale=self.scale,
+            pad=torch.stack([px, self.pad[:, 1]], dim=1),
+        )
+
+    def then_zoom(self, zoom: Tensor, shift: Tensor, size: float) -> CropBatch:
+        """Followed by the crop-pixel map ``q = zoom (p - S/2) + S/2 + shift`` (``zoom``
+        ``(B,)``, ``shift`` ``(B, 2)``, ``size``-pixel crops): scale ``k zoom``, pad
+        ``pad zoom + (1 - zoom) S / 2 + shift``."""
+        z, t = zoom.to(self.scale.dtype), shift.to(self.pad.dtype)
+        half = size / 2
+        return CropBatch(
+            origin=self.origin,
+            scale=self.scale * z,
+            pad=self.pad * z[:, None] + (1 - z[:, None]) * half + t,
+        )
+
+    def resized(self, factor: float) -> CropBatch:
+        """For the crops resampled by ``factor`` (crop pixels ``q = factor p``)."""
+        return CropBatch(origin=self.origin, scale=self.scale * factor, pad=self.pad * factor)
 
 
 def extend_bbox(

@@ -8,8 +8,9 @@ from typing import Any
 import torch
 
 from ..data.format import read_split, resolve_root
-from ..data.torch_dataset import DAD3DHeadsDataset, crop_transform_from_tensor
+from ..data.torch_dataset import DAD3DHeadsDataset
 from ..defaults import DEFAULT_SHIFT
+from ..geometry.crop import CropBatch
 from ..headmodel.assets import ALIGNMENT_KEYPOINTS_68
 from ..io import atomic_write_bytes
 from ..model.regressor import HeadRegressor
@@ -66,10 +67,11 @@ def predict_dataset(
     bar = tqdm(total=len(ds), desc="predict", unit="img", disable=None if progress else True)
     for batch in loader:
         bar.update(len(batch["item_id"]))
+        crops = CropBatch.from_packed(batch["crop"])
         res = infer(
             model,
             batch["image"],
-            batch["crop"],
+            crops,
             batch["image_size"],
             focal=focal,
             flip=flip,
@@ -78,7 +80,7 @@ def predict_dataset(
             shifts=diagonal_shifts(shift),
         )
         for b, item in enumerate(batch["item_id"]):
-            T = crop_transform_from_tensor(batch["crop"][b])
+            T = crops[b]
             pts, lmk = model.crop_to_image(res.crop_points[b], T)
             lmk2d = T.invert(res.landmarks[b].double())
             out[item] = {

@@ -28,19 +28,13 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from ..data.torch_dataset import (
-    EVAL_EXTENSION,
-    crop_image,
-    crop_transform_to_tensor,
-    normalize_images,
-)
+from ..data.torch_dataset import EVAL_EXTENSION, crop_image, normalize_images
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES
 from ..errors import InputError
-from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
+from ..geometry.crop import CropBatch, CropTransform, extend_bbox, head_crop_transform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
-from ..model.dad3dnet import MESH_OFFSET
-from ..model.regressor import HeadRegressor
+from ..model.regressor import HeadRegressor, pose
 from .detector import (
     DETECT_MAX_PIXELS,
     Detection,
@@ -309,12 +303,12 @@ class Predictor:
     ) -> list[HeadPrediction]:
         """``(B, S, S, 3)`` crops in [0, 1], their jobs and image sizes -> one prediction each."""
         x = normalize_images(torch.from_numpy(crops).permute(0, 3, 1, 2))
-        crop_t = torch.stack([crop_transform_to_tensor(j.transform) for j in jobs])
+        placed = CropBatch.stack([j.transform for j in jobs])
         size_t = torch.tensor(sizes, dtype=torch.float64)
         res = infer(
             self.model,
             x,
-            crop_t,
+            placed,
             size_t,
             focal=self.focal_length,
             flip=self.flip,
@@ -329,12 +323,11 @@ class Predictor:
             [None] * len(jobs) if res.focal is None else [float(f) for f in res.focal]
         )
         euler = torch.rad2deg(matrix_to_euler(R, EULER_CONVENTION))
-        offset = torch.tensor(MESH_OFFSET, dtype=torch.float64)
         flip = GRAPHICS_TO_VISION.to(torch.float64)
         heads = []
         for b, job in enumerate(jobs):
             pts = job.transform.invert(crop_pts[b].double())
-            posed = (v_model[b].double() + offset) @ R[b].T
+            posed = pose(v_model[b].double(), R[b])
             mesh = posed @ flip.T  # vision -> graphics frame (x right, y up, z to the viewer)
             sets = {
                 k: (None if idx is None else pts[torch.as_tensor(idx)][:, :2].numpy())

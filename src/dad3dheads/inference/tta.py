@@ -31,6 +31,7 @@ from torch import Tensor
 from ..data.torch_dataset import normalize_images
 from ..defaults import LANDMARK_SOURCES, SHIFT_RANGE, ZOOM_RANGE
 from ..errors import InputError
+from ..geometry.crop import CropBatch
 from ..geometry.rotations import nearest_rotation
 from ..model.regressor import HeadRegressor, Pass, pose_to_crop
 from ..model.spec import HeadParams
@@ -74,7 +75,7 @@ def check_shifts(shifts: Sequence[Sequence[float]]) -> tuple[tuple[float, float]
         out.append(pair)
     if not out:
         raise InputError("shifts must not be empty (use ((0, 0),) for the crop itself)")
-    return tuple(out)  # type: ignore[return-value]
+    return tuple(out)
 
 
 def check_zooms(zooms: Sequence[float]) -> tuple[float, ...]:
@@ -97,7 +98,7 @@ def zoom_crops(images: Tensor, factor: float, shift: tuple[float, float] = (0.0,
     theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / factor
     theta[:, 0, 2] = -2.0 * shift[0] / (S * factor)
     theta[:, 1, 2] = -2.0 * shift[1] / (S * factor)
-    grid = torch.nn.functional.affine_grid(theta, (B, 3, S, S), align_corners=False)
+    grid = torch.nn.functional.affine_grid(theta, [B, 3, S, S], align_corners=False)
     x = torch.nn.functional.grid_sample(
         images.float() - black, grid, mode="bilinear", padding_mode="zeros", align_corners=False
     )
@@ -269,7 +270,7 @@ class CropInference:
 def infer(
     model: HeadRegressor,
     images: Tensor,
-    crop: Tensor,
+    crop: CropBatch | Tensor,
     image_size: Tensor,
     focal: float | None = None,
     flip: bool = False,
@@ -281,12 +282,14 @@ def infer(
     ``flip`` x ``zooms`` x ``shifts`` (:func:`views`; a model whose head model is not
     left/right symmetric runs no mirrored view), then posed once.
 
-    ``crop`` ``(B, 5)`` and ``image_size`` ``(B, 2)`` place each crop in its image
-    (for the viewing-ray correction); ``landmarks``: ``mesh``, ``head`` or ``fused``
+    ``crop`` (a :class:`~dad3dheads.geometry.crop.CropBatch`, or a dataset batch's
+    packed ``(B, 5)`` tensor) and ``image_size`` ``(B, 2)`` place each crop in its
+    image (for the viewing-ray correction); ``landmarks``: ``mesh``, ``head`` or ``fused``
     (:class:`CropInference`).
     """
     if landmarks not in LANDMARK_SOURCES:
         raise InputError(f"landmarks must be one of {LANDMARK_SOURCES}, got {landmarks!r}")
+    crops = CropBatch.of(crop)
     S = model.image_size
     x = images.contiguous(memory_format=torch.channels_last)
     maps = model.flip_maps() if flip else None
@@ -305,7 +308,7 @@ def infer(
     head = avg.landmarks
     lmk = {"mesh": mesh, "head": head, "fused": (mesh + head) / 2}[landmarks]
     R_cam, f = model.camera_rotation(
-        avg.rotation, avg.anchor, avg.log_focal, crop, image_size, focal=focal
+        avg.rotation, avg.anchor, avg.log_focal, crops, image_size, focal=focal
     )
     return CropInference(
         avg.vertices,

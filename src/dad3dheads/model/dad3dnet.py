@@ -51,7 +51,7 @@ from ..geometry.rotations import rotation_6d_to_matrix
 from ..headmodel.layer import HeadModelLayer
 from .spec import HeadParams, ParameterSpec
 
-__all__ = ["MESH_OFFSET", "DAD3DNet", "DAD3DNetOutput", "decode"]
+__all__ = ["MESH_OFFSET", "DAD3DNet", "DAD3DNetOutput", "decode", "pose", "pose_to_crop"]
 
 
 @dataclass
@@ -422,6 +422,24 @@ class DAD3DNet(nn.Module):
         )
 
 
+def pose(vertices: Tensor, rotation: Tensor | None) -> Tensor:
+    """Model-space vertices ``(*, V, 3)`` rotated by ``rotation`` ``(*, 3, 3)`` about the
+    rotation centre (:data:`MESH_OFFSET`): ``(v + offset) R^T``, in the vertices' dtype;
+    ``rotation`` ``None``: only moved by the offset (the head facing the camera)."""
+    offset = torch.tensor(MESH_OFFSET, dtype=vertices.dtype, device=vertices.device)
+    moved = vertices + offset
+    return moved if rotation is None else moved @ rotation.transpose(-1, -2)
+
+
+def pose_to_crop(
+    vertices: Tensor, rotation: Tensor | None, scale: Tensor, translation: Tensor, size: int
+) -> Tensor:
+    """Model-space vertices ``(B, V, 3)`` :func:`pose` d by ``rotation`` ``(B, 3, 3)`` and
+    projected by the weak-perspective camera (``scale`` ``(B, 1)``, ``translation``
+    ``(B, 2)`` or ``(B, 3)``) into ``size``-pixel crops: ``(B, V, 3)`` x, y and depth."""
+    return weak_perspective_to_crop(pose(vertices, rotation), scale, translation, size)
+
+
 def decode(
     params: Tensor,
     spec: ParameterSpec,
@@ -440,9 +458,5 @@ def decode(
     p = spec.unpack(params)
     out = layer(shape=p.shape, expression=p.expression, jaw_pose=p.jaw)
     v = out.vertices
-    offset = torch.tensor(MESH_OFFSET, dtype=v.dtype, device=v.device)
-    R = rotation_6d_to_matrix(p.rotation)
-    moved = v + offset
-    posed = moved if zero_rotation else moved @ R.transpose(-1, -2)
-    crop = weak_perspective_to_crop(posed, p.scale, p.translation, crop_size)
-    return v, crop, p
+    R = None if zero_rotation else rotation_6d_to_matrix(p.rotation)
+    return v, pose_to_crop(v, R, p.scale, p.translation, crop_size), p

@@ -9,6 +9,13 @@ One forward pass of a batch of crops is :meth:`HeadRegressor.run`, decoded into 
 :class:`Pass` in the crop's own frame; test-time augmentation
 (:mod:`dad3dheads.inference.tta`) transforms the crops, runs passes and averages
 them, and training (:mod:`dad3dheads.train.module`) computes its losses on them.
+A pass's mesh is posed and projected by :func:`pose_to_crop` (:func:`pose` without
+the camera), the one copy of that arithmetic (defined beside
+:func:`~dad3dheads.model.dad3dnet.decode`, which uses it too).
+
+A batch of crops is placed in its images by a :class:`~dad3dheads.geometry.crop.CropBatch`;
+the methods that take one also take a dataset batch's packed ``(B, 5)`` ``crop``
+tensor, converted on the way in (:meth:`~dad3dheads.geometry.crop.CropBatch.of`).
 """
 
 from __future__ import annotations
@@ -21,30 +28,18 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import InputError
-from ..geometry.crop import CropTransform
-from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
+from ..geometry.crop import CropBatch, CropTransform
 from ..geometry.rotations import rotation_6d_to_matrix
 from ..geometry.view import to_camera_frame
 from ..headmodel import HeadAssets, HeadModelData, HeadModelLayer, coefficient_bounds
 from ..headmodel.symmetry import mirror_maps
 from .config import ModelConfig
-from .dad3dnet import DAD3DNet, DAD3DNetOutput, decode
+from .dad3dnet import DAD3DNet, DAD3DNetOutput, decode, pose, pose_to_crop
 from .spec import HeadParams, ParameterSpec
 
-__all__ = ["HeadRegressor", "Pass", "pose_to_crop"]
+__all__ = ["HeadRegressor", "Pass", "pose", "pose_to_crop"]
 
 log = logging.getLogger(__name__)
-
-
-def pose_to_crop(
-    vertices: Tensor, rotation: Tensor, scale: Tensor, translation: Tensor, size: int
-) -> Tensor:
-    """Model-space vertices ``(B, V, 3)`` posed by ``rotation`` ``(B, 3, 3)`` about the
-    mesh offset and projected by the weak-perspective camera (``scale`` ``(B, 1)``,
-    ``translation`` ``(B, 2)``) into ``size``-pixel crops: ``(B, V, 3)`` x, y and depth."""
-    offset = torch.tensor(MESH_OFFSET, dtype=vertices.dtype, device=vertices.device)
-    posed = (vertices + offset) @ rotation.transpose(-1, -2)
-    return weak_perspective_to_crop(posed, scale, translation, size)
 
 
 @dataclass
@@ -82,6 +77,11 @@ class HeadRegressor(nn.Module):
     data and its topology assets; ``pretrained_state`` (encoder weights) only
     when training starts from them.
     """
+
+    # buffers (registered in __init__)
+    head_idx: Tensor
+    lmk_idx: Tensor
+    lmk_w: Tensor
 
     def __init__(
         self,
@@ -172,20 +172,20 @@ class HeadRegressor(nn.Module):
                 "a camera-frame model (model.rotation_frame=camera): focal_length is unused"
             )
 
-    def anchor_to_image(self, anchor: Tensor, crop: Tensor) -> Tensor:
+    def anchor_to_image(self, anchor: Tensor, crop: CropBatch | Tensor) -> Tensor:
         """Image pixels ``(B, 2)`` (float64) of an anchor in the translation's units
-        (the crop pixel ``(t + 1) / 2 * S``, mapped back by the packed crop transforms
-        ``crop`` ``(B, 5)``: origin x, y, scale, pad x, y)."""
-        crop = crop.to(torch.float64)
-        pixel = (anchor[:, :2].to(crop) + 1.0) / 2.0 * self.image_size
-        return (pixel - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
+        (the crop pixel ``(t + 1) / 2 * S``, mapped back by the crops' transforms
+        ``crop``, or their packed ``(B, 5)`` tensor)."""
+        c = CropBatch.of(crop).to(dtype=torch.float64)
+        pixel = (anchor[:, :2].to(c.origin) + 1.0) / 2.0 * self.image_size
+        return c.invert(pixel[:, None])[:, 0]
 
     def camera_rotation(
         self,
         rotation: Tensor,
         anchor: Tensor,
         log_focal: Tensor | None,
-        crop: Tensor,
+        crop: CropBatch | Tensor,
         image_size: Tensor,
         focal: float | None = None,
     ) -> tuple[Tensor, Tensor | None]:
@@ -195,19 +195,20 @@ class HeadRegressor(nn.Module):
         With ``model.rotation_frame=camera`` the network's ``rotation`` is returned
         as it is. With ``view`` it is ``R_ray @ R_view`` (:mod:`dad3dheads.geometry.view`):
         the ray through the head's ``anchor`` (translation units, mapped to the image by
-        ``crop``), the principal point at the centre of ``image_size`` ``(B, 2)`` (W, H),
+        ``crop``, a :class:`~dad3dheads.geometry.crop.CropBatch` or its packed ``(B, 5)``
+        tensor), the principal point at the centre of ``image_size`` ``(B, 2)`` (W, H),
         and the focal length ``focal`` (a known camera) or else the network's estimate
         ``exp(log_focal) * S / crop_scale``.
         """
         if not self.view_frame:
             return rotation, None
         dt, dev = torch.float64, rotation.device
-        crop, size = crop.to(dev, dt), image_size.to(dev, dt)
-        point = self.anchor_to_image(anchor, crop)
+        c, size = CropBatch.of(crop).to(dev, dt), image_size.to(dev, dt)
+        point = self.anchor_to_image(anchor, c)
         if focal is not None:
             f = torch.full((rotation.shape[0],), float(focal), dtype=dt, device=dev)
         elif log_focal is not None:
-            f = torch.exp(log_focal[:, 0].to(dt)) * self.image_size / crop[:, 2]
+            f = torch.exp(log_focal[:, 0].to(dt)) * self.image_size / c.scale
         else:
             raise InputError("a view-frame model needs a focal length or its focal head")
         K = torch.stack((f, f, size[:, 0] / 2, size[:, 1] / 2), dim=-1)
@@ -228,7 +229,7 @@ class HeadRegressor(nn.Module):
                     "%s head model: %s; flip averaging is off (one pass)", self.head_model_name, exc
                 )
                 self._flip_maps = False
-        return self._flip_maps or None
+        return self._flip_maps if isinstance(self._flip_maps, tuple) else None
 
     def describe(self) -> dict[str, Any]:
         """What a checkpoint records of this network (:mod:`dad3dheads.model.checkpoint`)."""

@@ -30,6 +30,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, normalize_images
 from ..errors import InputError
+from ..geometry.crop import CropBatch
 
 log = logging.getLogger(__name__)
 
@@ -303,7 +304,12 @@ def flip_batch(
     if len(pick) == 0:
         return out
     vmap, lmap = (m.to(dev) for m in maps)
-    W = batch["image_size"][pick, 0] if "image_size" in batch else None
+    needs_width = [k for k in ("crop", "bbox", "anchor", "intrinsics", "projection") if k in batch]
+    if needs_width and "image_size" not in batch:
+        raise KeyError(f"flip_batch: mirroring {needs_width} needs the batch's image_size")
+
+    def width() -> Tensor:  # W of the chosen samples (only asked for when the batch has it)
+        return batch["image_size"][pick, 0]
 
     def put(key: str, value: Tensor) -> None:
         full = batch[key].clone()
@@ -316,7 +322,7 @@ def flip_batch(
 
     def mirror_column(key: str, column: int) -> Tensor:  # X -> W - X
         v = batch[key][pick].clone()
-        v[:, column] = W - v[:, column]
+        v[:, column] = width() - v[:, column]
         return v
 
     put("image", img[pick].flip(-1))
@@ -331,21 +337,16 @@ def flip_batch(
         put("point_weight", batch["point_weight"][pick][:, lmap])
     if "rotation" in batch:
         put("rotation", conjugate("rotation", _MIRROR4[:3]))
-    needs_width = [k for k in ("crop", "bbox", "anchor", "intrinsics", "projection") if k in batch]
-    if needs_width and W is None:
-        raise KeyError(f"flip_batch: mirroring {needs_width} needs the batch's image_size")
     if "model_view" in batch:
         put("model_view", conjugate("model_view", _MIRROR4))
     if "projection" in batch:  # pixels x = c0 / c3: P' = A P M4, A: c0 -> W c3 - c0
         P = batch["projection"][pick]
         M = torch.tensor(_MIRROR4, dtype=P.dtype, device=dev)
         A = torch.diag(M).expand(len(pick), 4, 4).clone()
-        A[:, 0, 3] = W.to(P.dtype)
+        A[:, 0, 3] = width().to(P.dtype)
         put("projection", A @ (P * M[None, :]))
     if "crop" in batch:  # x = (X - ox) k + px  ->  S - x = (X' - (W - ox)) k + (S - px)
-        crop = mirror_column("crop", 0)
-        crop[:, 3] = size - crop[:, 3]
-        put("crop", crop)
+        put("crop", CropBatch.from_packed(batch["crop"][pick]).mirrored(width(), size).packed())
     if "bbox" in batch:  # x, y, w, h: the left edge is W - (x + w)
         box = mirror_column("bbox", 0)
         box[:, 0] -= box[:, 2]
@@ -384,7 +385,7 @@ def augment_batch(
     theta = torch.zeros(B, 2, 3, device=dev)
     theta[:, 0, 0] = theta[:, 1, 1] = 1 / s
     theta[:, :, 2] = -2 * t / (size * s[:, None])
-    grid = torch.nn.functional.affine_grid(theta, (B, 3, size, size), align_corners=False)
+    grid = torch.nn.functional.affine_grid(theta, [B, 3, size, size], align_corners=False)
     x = torch.nn.functional.grid_sample(
         img.float(), grid, mode="bilinear", padding_mode="zeros", align_corners=False
     )
@@ -404,11 +405,7 @@ def augment_batch(
 
     batch["vertices_crop"] = move(batch["vertices_crop"])
     batch["landmarks_crop"] = move(batch["landmarks_crop"])
-    crop = batch["crop"].clone()
-    s64, t64 = s.to(crop.dtype), t.to(crop.dtype)
-    crop[:, 2] = crop[:, 2] * s64
-    crop[:, 3:5] = crop[:, 3:5] * s64[:, None] + (1 - s64[:, None]) * half + t64
-    batch["crop"] = crop
+    batch["crop"] = CropBatch.from_packed(batch["crop"]).then_zoom(s, t, size).packed()
     return batch
 
 
@@ -430,7 +427,5 @@ def resize_batch(batch: dict[str, Any], size: int, new_size: int) -> dict[str, A
     ).clamp(0, 255)
     for key in ("vertices_crop", "landmarks_crop"):
         batch[key] = batch[key] * r
-    crop = batch["crop"].clone()
-    crop[:, 2:5] = crop[:, 2:5] * r
-    batch["crop"] = crop
+    batch["crop"] = CropBatch.from_packed(batch["crop"]).resized(r).packed()
     return batch

@@ -19,10 +19,11 @@ import torch
 from lightning.pytorch.callbacks import Timer
 from torch import Tensor
 
-from ..benchmark.metrics import zn_accuracy
+from ..benchmark.metrics import nme_batch, zn_accuracy
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
 from ..errors import InputError
+from ..geometry.crop import CropBatch
 from ..geometry.rotations import (
     rotation_6d_to_matrix,
     rotation_frobenius_error,
@@ -42,7 +43,7 @@ from ..losses import (
     vertices_3d_loss,
     weighted_mean,
 )
-from ..model import DAD3DNet, ParameterSpec, decode
+from ..model import DAD3DNet, DAD3DNetOutput, HeadParams, ParameterSpec, decode
 from ..model.checkpoint import checkpoint_meta, head_model_and_assets
 from ..model.pretrained import load_pretrained_encoder
 from ..model.regressor import HeadRegressor
@@ -144,7 +145,7 @@ class DAD3DLightning(L.LightningModule):
         return self.model.net
 
     @net.setter
-    def net(self, value: torch.nn.Module) -> None:
+    def net(self, value: DAD3DNet) -> None:
         self.model.net = value
 
     @property
@@ -191,7 +192,7 @@ class DAD3DLightning(L.LightningModule):
         return to_view_frame(R.double(), batch["anchor"].double(), batch["intrinsics"].double())
 
     @staticmethod
-    def _net_anchor(p: Any, out: Any) -> Tensor:
+    def _net_anchor(p: HeadParams, out: DAD3DNetOutput) -> Tensor:
         """One pass's anchor, translation units: the (detached) translation, plus the
         anchor head's offset when the network has one."""
         t = p.translation[:, :2].detach()
@@ -200,11 +201,13 @@ class DAD3DLightning(L.LightningModule):
     def _anchor_target(self, batch: dict[str, Any], size: int) -> Tensor:
         """The projected rotation centre ``(B, 2)`` in the translation's units (``size``
         px crops): the inverse of :meth:`anchor_to_image`."""
-        crop = batch["crop"].to(torch.float64)
-        pixel = (batch["anchor"].to(crop.dtype) - crop[:, 0:2]) * crop[:, 2:3] + crop[:, 3:5]
+        crop = CropBatch.from_packed(batch["crop"]).to(dtype=torch.float64)
+        pixel = crop.apply(batch["anchor"].to(torch.float64)[:, None])[:, 0]
         return pixel * 2.0 / size - 1.0
 
-    def _losses(self, batch: dict[str, Any]) -> tuple[dict[str, Tensor], Any, Tensor, Tensor]:
+    def _losses(
+        self, batch: dict[str, Any]
+    ) -> tuple[dict[str, Tensor], HeadParams, Tensor, DAD3DNetOutput]:
         """Every loss term of a batch. Batches may mix 3D samples with 2D-only ones
         (``sample_3d`` 0, :meth:`~dad3dheads.train.cache.CachedSplit.build_2d`): the 3D
         terms (vertices, reprojection, focal, anchor) weigh samples by ``sample_3d``,
@@ -214,19 +217,19 @@ class DAD3DLightning(L.LightningModule):
         S = batch["image"].shape[-1]  # model.image_size, or data.low_res_size early on
         # the crop-pixel losses in pixels of model.image_size at every resolution
         px = self.cfg.model.image_size / S
-        v_model, crop, p = decode(out.params, self.spec, self.layer, S)
+        v_model, v_crop, p = decode(out.params, self.spec, self.layer, S)
         c = self.cfg.loss
         B = batch["image"].shape[0]
-        ones = torch.ones(B, device=crop.device)
-        w3 = batch.get("sample_3d", ones).to(crop.dtype)
+        ones = torch.ones(B, device=v_crop.device)
+        w3 = batch.get("sample_3d", ones).to(v_crop.dtype)
         pw = batch.get("point_weight")
-        pw = torch.ones(B, 68, device=crop.device) if pw is None else pw.to(crop.dtype)
+        pw = torch.ones(B, 68, device=v_crop.device) if pw is None else pw.to(v_crop.dtype)
         heat = awing_loss if c.heatmap_loss == "awing" else soft_iou_loss
         terms = {
             "vertices_3d": vertices_3d_loss(v_model, batch["vertices"], self.head_idx, w3),
             "reprojection": px
             * reprojection_loss(
-                crop[..., :2],
+                v_crop[..., :2],
                 batch["vertices_crop"],
                 self.head_idx,
                 smooth=c.smooth_reprojection,
@@ -238,7 +241,9 @@ class DAD3DLightning(L.LightningModule):
             "heatmap": heat(out.heatmaps, batch["heatmaps"], weights=pw),
         }
         if c.mesh_landmarks > 0:  # the benchmark's 68 points of the decoded mesh, crop pixels
-            err = (self.landmarks68(crop[..., :2]) - batch["landmarks_crop"].to(crop.dtype)).abs()
+            err = (
+                self.landmarks68(v_crop[..., :2]) - batch["landmarks_crop"].to(v_crop.dtype)
+            ).abs()
             terms["mesh_landmarks"] = px * (err * pw[..., None]).sum() / (2 * pw.sum()).clamp_min(1)
         if c.rotation > 0:
             R = rotation_6d_to_matrix(p.rotation)
@@ -246,7 +251,8 @@ class DAD3DLightning(L.LightningModule):
             terms["rotation"] = rotation_loss(R, self._rotation_target(batch).to(R.dtype), rw)
         if out.log_focal is not None:
             fx, fy = batch["intrinsics"][:, 0], batch["intrinsics"][:, 1]
-            target = torch.log(0.5 * (fx + fy) * batch["crop"][:, 2] / S).to(out.log_focal.dtype)
+            crop_scale = CropBatch.from_packed(batch["crop"]).scale
+            target = torch.log(0.5 * (fx + fy) * crop_scale / S).to(out.log_focal.dtype)
             terms["focal"] = weighted_mean((out.log_focal[:, 0] - target).abs(), w3)
         if out.anchor is not None:  # the translation is detached: the fit of the mesh stays
             pred = self._net_anchor(p, out)
@@ -255,8 +261,8 @@ class DAD3DLightning(L.LightningModule):
         if out.params_raw is not None and c.bounds > 0:  # raw outputs beyond the valid range
             # params is params_raw with the bounded entries clamped: elsewhere they are equal
             terms["bounds"] = ((out.params_raw - out.params) ** 2).sum(-1).mean()
-        terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())  # type: ignore[assignment]
-        return terms, p, crop, out
+        terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())
+        return terms, p, v_crop, out
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
         terms, *_ = self._losses(batch)
@@ -274,24 +280,23 @@ class DAD3DLightning(L.LightningModule):
         if dataloader_idx == 1:  # data.real_val: real photos, 2D landmarks only
             self._validate_2d(batch)
             return
-        terms, p, crop, out = self._losses(batch)
+        terms, p, v_crop, out = self._losses(batch)
         B = batch["image"].shape[0]
         once = {"batch_size": B, "sync_dist": True, "add_dataloader_idx": False}
         self.log_dict({f"val/{k}": v for k, v in terms.items()}, **once)
         self.log("val_loss", terms["loss"], prog_bar=True, **once)
         # benchmark metrics (crop pixels share the image's scale factor per sample)
-        scale = batch["crop"][:, 2].to(crop.dtype)
-        pred_l = self.landmarks68(crop[..., :2])
+        crops = CropBatch.from_packed(batch["crop"])
+        pred_l = self.landmarks68(v_crop[..., :2])
         gt_l = self.landmarks68(batch["vertices_crop"])
-        bbox = batch["bbox"].to(crop.dtype)
-        norm = torch.sqrt(bbox[:, 2] * bbox[:, 3]) * scale
-        nme = ((pred_l - gt_l).norm(dim=-1).mean(-1) / norm * 100).mean()
+        bbox = batch["bbox"].to(v_crop.dtype)
+        nme = nme_batch(gt_l, pred_l, bbox, scale=crops.scale.to(v_crop.dtype)).mean()
         Rv = rotation_6d_to_matrix(p.rotation)
         R, _ = self.camera_rotation(
             Rv,
             self._net_anchor(p, out),
             out.log_focal,
-            batch["crop"],
+            crops,
             batch["image_size"],
         )
         pose = rotation_frobenius_error(R, batch["rotation"].to(R.dtype)).mean()
@@ -307,7 +312,10 @@ class DAD3DLightning(L.LightningModule):
             idx = self.head_idx
             z5.append(
                 zn_accuracy(
-                    -gt_mv[idx].cpu().numpy(), crop[b, idx].double().cpu().numpy(), (5,), "official"
+                    -gt_mv[idx].cpu().numpy(),
+                    v_crop[b, idx].double().cpu().numpy(),
+                    (5,),
+                    "official",
                 )[5]
             )
         self.log_dict(
@@ -327,7 +335,7 @@ class DAD3DLightning(L.LightningModule):
         from the mesh and the landmark head as ``dad3d predict`` does), in percent."""
         from ..benchmark.landmarks import landmark_nme
 
-        terms, _, crop, out = self._losses(batch)
+        terms, _, v_crop, out = self._losses(batch)
         B = batch["image"].shape[0]
         log = {
             f"val_real/{k}": v
@@ -335,7 +343,7 @@ class DAD3DLightning(L.LightningModule):
             if k in ("loss", "landmarks", "mesh_landmarks", "heatmap", "bounds")
         }
         S = batch["image"].shape[-1]
-        fused = (self.landmarks68(crop[..., :2]) + out.landmarks * S) / 2
+        fused = (self.landmarks68(v_crop[..., :2]) + out.landmarks * S) / 2
         gt = batch["landmarks_crop"]
         rows = [
             landmark_nme(fused[b].detach().double().cpu().numpy(), gt[b].double().cpu().numpy())
@@ -516,11 +524,11 @@ class DAD3DDataModule(L.LightningDataModule):
                 raise InputError("data.oversample and data.real_train cannot be combined")
             real = self._real(d.real_train)
             k = round(d.real_share * d.batch_size)
-            sampler = MixedBatchSampler(len(ds), len(real), d.batch_size, k, self.cfg.trainer.seed)
+            mixed = MixedBatchSampler(len(ds), len(real), d.batch_size, k, self.cfg.trainer.seed)
             return torch.utils.data.DataLoader(
-                CachedSplit.concat([ds, real]), batch_sampler=sampler, num_workers=0
+                CachedSplit.concat([ds, real]), batch_sampler=mixed, num_workers=0
             )
-        sampler = None
+        sampler: torch.utils.data.Sampler[int] | None = None
         if d.oversample:  # with replacement, an epoch's worth of draws
             if d.cache and ds.item_ids != [r.item_id for r in records.records]:
                 raise InputError(  # the weights index the split's records
