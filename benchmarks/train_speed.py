@@ -1,4 +1,4 @@
-"""Training-step speed of a preset on the CPU: images/s by memory format and encoder variant.
+"""Training-step speed of a preset on the CPU: images/s by memory format.
 
 Usage: python benchmarks/train_speed.py [--config configs/mobile.yaml] [--batch 32] [--steps 5]
        [--compile] [--shapes 32x128,64x128,32x160 [--dataset ROOT [--split val]]]
@@ -7,10 +7,9 @@ One step = the network forward, the head-model decode, a loss over every
 output and Adam's update, on random inputs of the preset's size (so data
 loading is excluded: it is what ``data.cache`` removes). The median of
 ``--steps`` steps after one warm-up step is reported for each variant:
-contiguous, channels-last, channels-last with the encoder's batch norms
-folded (``model.fold_encoder_bn``, model/fold.py), and channels-last with
-the encoder's first one or two feature stages frozen
-(``model.freeze_encoder_stages``); with ``--compile`` also channels-last
+contiguous and channels-last (the encoder variants this once also timed,
+folded batch norms and frozen early stages, were removed in dad3dheads 0.2:
+docs/experiments.md, runs 15, 17 and 18); with ``--compile`` also channels-last
 through ``torch.compile`` (its compile time is printed; the warm-up step
 compiles). ``--shapes BxS,...`` instead compares channels-last steps at
 other batch sizes B and image sizes S, reporting images/s and steps/s (what
@@ -165,21 +164,13 @@ def main() -> None:
         _compare_shapes(args)
         return
     cl = torch.channels_last
-    variants = {  # memory format, folded norms, frozen encoder stages
-        "contiguous": (torch.contiguous_format, False, 0),
-        "channels-last": (cl, False, 0),
-        "channels-last, folded encoder norms": (cl, True, 0),
-        "channels-last, stride-4 stage frozen": (cl, False, 1),
-        "channels-last, stride-8 stages frozen": (cl, False, 2),
-    }
+    variants = {"contiguous": torch.contiguous_format, "channels-last": cl}  # memory formats
     if args.compile:
-        variants["channels-last, torch.compile"] = (cl, False, 0)
+        variants["channels-last, torch.compile"] = cl
     steps = {}
-    for name, (fmt, fold, frozen) in variants.items():
-        overrides = [f"model.fold_encoder_bn={str(fold).lower()}"]
-        overrides += [f"model.freeze_encoder_stages={frozen}"]
+    for name, fmt in variants.items():
         compiled = name.endswith("torch.compile")
-        steps[name], cfg = _build(args.config, overrides, args.batch, fmt, compiled)
+        steps[name], cfg = _build(args.config, [], args.batch, fmt, compiled)
     print(f"{args.config}: {cfg.model.encoder} at {cfg.model.image_size} px, batch {args.batch}, "
           f"torch threads {torch.get_num_threads()}")  # fmt: skip
     for name, ts in _round_times(steps, args.rounds, args.steps).items():

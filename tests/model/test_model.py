@@ -1,6 +1,5 @@
 import pytest
 import torch
-import torch.nn.functional as F
 
 from dad3dheads.headmodel import HeadModelLayer, load_head_model
 from dad3dheads.model import DAD3DNet, ParameterSpec, decode
@@ -24,16 +23,16 @@ def test_spec_round_trip_and_release_permutation():
 
 
 @pytest.mark.parametrize(
-    ("encoder", "focal", "head_channels", "pool_grid"),
+    ("encoder", "focal", "pool_grid"),
     [
-        ("resnet18", False, 0, 1),
-        ("mobilenetv2_100", False, 0, 1),
-        ("resnet18", True, 0, 2),
-        ("mobilenetv2_100", True, 48, 1),
-        ("mobilenetv2_100", True, 0, 2),
+        ("resnet18", False, 1),
+        ("mobilenetv2_100", False, 1),
+        ("resnet18", True, 2),
+        ("mobilenetv2_100", True, 1),
+        ("mobilenetv2_100", True, 2),
     ],
 )
-def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_channels, pool_grid):
+def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, pool_grid):
     torch.manual_seed(0)
     net = DAD3DNet(
         SPEC,
@@ -41,10 +40,8 @@ def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_c
         feature_size=32,
         bifpn_blocks=1,
         predict_focal=focal,
-        head_channels=head_channels,
         pool_grid=pool_grid,
     )
-    assert (net.head_conv is None) == (head_channels == 0)
     assert (net.pool_reduce is None) == (pool_grid == 1)
     x = torch.randn(2, 3, 64, 64)
     out = net(x)
@@ -68,31 +65,16 @@ def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, head_c
     assert zero == []
 
 
-@pytest.mark.parametrize(("encoder", "stages"), [("mobilenetv2_100", 2), ("resnet18", 1)])
-def test_frozen_encoder_stages_get_no_gradient_but_keep_adapting_their_norms(encoder, stages):
-    torch.manual_seed(0)
-    kw = dict(feature_size=16, bifpn_blocks=1)
-    net = DAD3DNet(SPEC, encoder, freeze_stages=stages, **kw).train()
-    ref = DAD3DNet(SPEC, encoder, **kw)
-    frozen = {n for n, p in net.named_parameters() if not p.requires_grad}
-    assert frozen and all(n.startswith("stem.") for n in frozen)
-    # exactly the modules up to the k-th feature tap are frozen
-    tap = sorted(net._taps)[stages - 1]
-    assert frozen == {
-        f"stem.{i}.{n}" for i, m in enumerate(net.stem) if i <= tap for n, _ in m.named_parameters()
-    }
-    assert sum(p.numel() for p in net.parameters()) == sum(p.numel() for p in ref.parameters())
-    norms = [m for m in net.stem[: tap + 1].modules() if isinstance(m, torch.nn.BatchNorm2d)]
-    before = [m.running_mean.clone() for m in norms]
-    out = net(torch.randn(2, 3, 64, 64))
-    (out.params.square().mean() + out.landmarks.mean() + out.heatmaps.square().mean()).backward()
-    for n, p in net.named_parameters():
-        assert (p.grad is None) == (n in frozen), n
-    # training-mode batch statistics: the frozen norms still follow the data
-    moved = [not torch.equal(b, m.running_mean) for b, m in zip(before, norms, strict=True)]
-    assert norms and all(moved)
-    with pytest.raises(ValueError, match="freeze_stages"):
-        DAD3DNet(SPEC, encoder, freeze_stages=5, **kw)
+def test_model_config_drops_removed_settings_only_at_their_off_value():
+    from dad3dheads.model.config import ModelConfig, model_config_from_dict
+
+    old = {"encoder": "resnet18", "rotation_channels": 0, "fold_encoder_bn": False}
+    old |= {"freeze_encoder_stages": 0, "head_channels": 0}
+    assert model_config_from_dict(old, "old.pt") == ModelConfig(encoder="resnet18")
+    with pytest.raises(ValueError, match=r"^old\.pt: model\.freeze_encoder_stages was removed"):
+        model_config_from_dict({"freeze_encoder_stages": 1}, "old.pt")
+    with pytest.raises(ValueError, match="uses fold_encoder_bn=1"):
+        model_config_from_dict({"fold_encoder_bn": 1}, "old.pt")
 
 
 def test_heatmap_prior_sets_the_initial_heatmap_probability():
@@ -185,33 +167,6 @@ def test_decode_known_values():
     torch.testing.assert_close(v[0], torch.as_tensor(model.v_template))
     posed = (v[0] + torch.tensor([0, 0, 0.05], dtype=torch.float64)) * torch.tensor([1.0, -1, -1])
     torch.testing.assert_close(crop[0, :, :2], (posed[:, :2] + 1) / 2 * 256)
-
-
-def test_rotation_channels_give_the_rotation_head_a_reduction_of_its_own():
-    torch.manual_seed(0)
-    kw = dict(feature_size=16, bifpn_blocks=1, pool_grid=2, head_dropout=0.0, rotation_head=True)
-    net = DAD3DNet(SPEC, "mobilenetv2_100", rotation_channels=24, **kw)
-    assert net.rotation_reduce is not None and net.rotation_head is not None
-    assert net.rotation_head[0].in_features == 24 * 2 * 2
-    assert net.params_head[0].in_features == 64 * 2 * 2
-    seen = {}
-    net.rotation_reduce.register_forward_hook(lambda m, i, o: seen.update(last=i[0]))
-    out = net(torch.randn(2, 3, 64, 64))
-    rot = SPEC.slices()["rotation"]
-    with torch.no_grad():
-        grid = F.adaptive_avg_pool2d(net.rotation_reduce(seen["last"]), 2).flatten(1)
-        torch.testing.assert_close(out.params[:, rot], net.rotation_head(grid))
-    # the rotation alone trains its own reduction, not the shared one
-    out.params[:, rot].square().sum().backward()
-    assert net.rotation_reduce[0].weight.grad.abs().sum() > 0
-    shared = net.pool_reduce[0].weight.grad
-    assert shared is None or not shared.any()
-    for bad in (
-        dict(kw, rotation_head=False),
-        dict(kw, pool_grid=1),
-    ):
-        with pytest.raises(ValueError, match="rotation_channels"):
-            DAD3DNet(SPEC, "mobilenetv2_100", rotation_channels=24, **bad)
 
 
 def test_anchor_head_predicts_an_offset_per_sample_and_trains():

@@ -80,37 +80,6 @@ def test_augmentation_moves_image_targets_and_crop_transform_together():
     assert not torch.equal(out["landmarks_crop"], pts)
 
 
-def test_resize_batch_keeps_the_crop_transform_and_targets_on_the_image():
-    """A low-resolution copy (``data.low_res_size``) of the same field of view: the
-    crop transform still maps image pixels onto the scaled targets, and a bright
-    block lands under its scaled landmark."""
-    from dad3dheads.train.cache import resize_batch
-
-    S, s, B = 64, 32, 2
-    torch.manual_seed(0)
-    img = torch.zeros(B, 3, S, S)
-    pts = torch.rand(B, 5, 2) * 40 + 12
-    for b in range(B):  # a 4 x 4 block centred on landmark 0
-        x, y = (pts[b, 0] - 2).round().long()
-        img[b, :, y : y + 4, x : x + 4] = 255
-        pts[b, 0] = torch.stack([x, y]).float() + 2
-    image_px = torch.rand(B, 7, 3) * 300
-    crop = torch.tensor([[10.0, 20.0, 0.2, 3.0, 0.0]] * B, dtype=torch.float64)
-    vcrop = torch.stack(
-        [crop_transform_from_tensor(crop[b]).apply(image_px[b].double()).float() for b in range(B)]
-    )
-    batch = {"image": img, "landmarks_crop": pts, "vertices_crop": vcrop, "crop": crop}
-    out = resize_batch(dict(batch), S, s)
-    assert out["image"].shape == (B, 3, s, s)
-    for b in range(B):
-        T = crop_transform_from_tensor(out["crop"][b])
-        torch.testing.assert_close(T.apply(image_px[b].double()).float(), out["vertices_crop"][b])
-        iy, ix = np.unravel_index(int(out["image"][b, 0].argmax()), (s, s))
-        assert abs(ix + 0.5 - float(out["landmarks_crop"][b, 0, 0])) <= 1.0
-        assert abs(iy + 0.5 - float(out["landmarks_crop"][b, 0, 1])) <= 1.0
-    assert resize_batch(dict(batch), S, S)["image"] is img
-
-
 def test_batch_heatmaps_equal_the_dataset_heatmaps():
     rng = np.random.default_rng(0)
     pts = rng.uniform(0, 64, (68, 2)).astype(np.float32)

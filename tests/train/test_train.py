@@ -48,6 +48,30 @@ def test_config_yaml_overrides_and_errors(tmp_path):
         load_config(None, ["data.aug_flip=1.5"])
 
 
+def test_removed_settings_load_at_their_off_value_and_are_refused_otherwise():
+    """Settings removed in 0.2 (train/config.py REMOVED): an old checkpoint's config
+    still builds while they hold their off value; any other value names the key."""
+    from dad3dheads.train.config import _build
+
+    model = {"head_channels": 0, "fold_encoder_bn": False, "freeze_encoder_stages": 0}
+    model["rotation_channels"] = 0
+    old = {"model": model, "data": {"low_res_size": 0, "low_res_until": 0.5}}
+    assert _build(old, "checkpoint config") == _build({}, "checkpoint config")
+    assert load_config(None, ["model.fold_encoder_bn=false"]) == load_config(None)
+    for key, value in (
+        ("model.rotation_channels", 128),
+        ("model.fold_encoder_bn", True),
+        ("model.freeze_encoder_stages", 2),
+        ("model.head_channels", 1280),
+        ("data.low_res_size", 96),
+    ):
+        section, _, name = key.partition(".")
+        with pytest.raises(ValueError, match=rf"^checkpoint config: {key} was removed in .*"):
+            _build({section: {name: value}}, "checkpoint config")
+        with pytest.raises(ValueError, match=rf"^override '{key}=.*': {key} was removed"):
+            load_config(None, [f"{key}={value}"])
+
+
 def test_configured_learning_rate_is_applied():
     cfg = load_config(None, [*SMALL, "optim.lr=0.00037", "optim.plateau_factor=0.5"])
     module = DAD3DLightning(cfg.to_dict())
@@ -405,91 +429,6 @@ def test_flip_augmentation_mirrors_cached_training_batches_only(tmp_path):
         assert vis.sum() > 30
         assert ((cols + 0.5) * 4 - want[0, :, 0]).abs()[vis].max() <= 4
         assert ((rows + 0.5) * 4 - want[0, :, 1]).abs()[vis].max() <= 4
-
-
-def test_low_res_batches_train_the_same_objective_in_model_pixels(tmp_path):
-    """Progressive resizing (``data.low_res_size``): the DataModule resamples cached
-    training batches to the low size until ``data.low_res_until`` of the training has
-    passed, never validation batches; and every loss but the heatmaps' is the same for
-    the same network output whichever size the batch has (pixel losses are in pixels
-    of ``model.image_size``)."""
-    import dataclasses
-    from types import SimpleNamespace
-
-    from dad3dheads.synth import SynthConfig, synthesize
-    from dad3dheads.train.module import DAD3DDataModule
-
-    root = tmp_path / "d"
-    synthesize(root, {"train": 4}, SynthConfig(width=96, height=96, antialias=1), progress=False)
-    over = [*SMALL, f"data.root={root}", f"trainer.out_dir={tmp_path / 'run'}", "data.cache=true"]
-    over += ["data.low_res_size=32", "data.low_res_until=0.5", "trainer.max_epochs=4"]
-    over += ["model.rotation_frame=view", "model.anchor_head=true", "loss.anchor=5"]
-    over += ["loss.rotation=3", "loss.mesh_landmarks=0.1"]
-    cfg = load_config(None, over)
-    dm = DAD3DDataModule(cfg)
-    S = cfg.model.image_size
-    raw = next(iter(torch.utils.data.DataLoader(dm._cached("train"), batch_size=4)))
-    sizes = {}
-    for training, epoch in ((True, 0), (True, 1), (True, 2), (False, 0)):
-        dm.trainer = SimpleNamespace(
-            training=training, current_epoch=epoch, max_epochs=4, callbacks=[]
-        )
-        b = dm.on_after_batch_transfer(
-            {k: v.clone() if torch.is_tensor(v) else v for k, v in raw.items()}, 0
-        )
-        sizes[training, epoch] = (b["image"].shape[-1], b["heatmaps"].shape[-1])
-    assert sizes == {
-        (True, 0): (32, 8),
-        (True, 1): (32, 8),
-        (True, 2): (S, S // 4),
-        (False, 0): (S, S // 4),
-    }
-
-    # the same network output scored against the full-size batch and its low-size copy
-    torch.manual_seed(0)
-    m = DAD3DLightning(cfg.to_dict()).eval()
-    dm.trainer = SimpleNamespace(training=False)
-    full = dm.on_after_batch_transfer(
-        {k: v.clone() if torch.is_tensor(v) else v for k, v in raw.items()}, 0
-    )
-    low = {k: v.clone() if torch.is_tensor(v) else v for k, v in full.items()}
-    from dad3dheads.data.torch_dataset import batch_heatmaps, in_crop
-    from dad3dheads.train.cache import resize_batch
-
-    low = resize_batch(low, S, 32)
-    low["landmarks_visible"] = in_crop(low["landmarks_crop"], 32)
-    low["heatmaps"] = batch_heatmaps(low["landmarks_crop"], low["landmarks_visible"], 32, 4, 2.0)
-    with torch.no_grad():
-        out = m.net(full["image"])
-    t_full, *_ = m._losses(full)
-
-    class Fixed(torch.nn.Module):  # the full-size output, its heatmaps pooled to the low size
-        def forward(self, x):
-            return dataclasses.replace(
-                out, heatmaps=torch.nn.functional.avg_pool2d(out.heatmaps, S // 32)
-            )
-
-    m.model.net = Fixed()
-    t_low, *_ = m._losses(low)
-    assert set(t_full) >= {
-        "reprojection",
-        "mesh_landmarks",
-        "landmarks",
-        "rotation",
-        "focal",
-        "anchor",
-    }
-    for k in t_full:
-        if k not in ("heatmap", "loss"):
-            torch.testing.assert_close(t_low[k], t_full[k], rtol=1e-4, atol=1e-6, msg=k)
-    with pytest.raises(
-        ValueError, match=r"low_res_size must be 0 \(off\) or a multiple of 32 below"
-    ):
-        load_config(None, [*SMALL, "data.cache=true", "data.low_res_size=64"])
-    with pytest.raises(ValueError, match=r"low_res_size needs data\.cache"):
-        load_config(None, [*SMALL, "data.low_res_size=32"])
-    with pytest.raises(ValueError, match=r"low_res_until must be in \[0, 1\]"):
-        load_config(None, [*SMALL, "data.cache=true", "data.low_res_until=2"])
 
 
 def test_oversample_draws_listed_attribute_values_more_often(tmp_path):

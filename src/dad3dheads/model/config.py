@@ -8,12 +8,13 @@ checks every value's type and range); a checkpoint carries it, and
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from ..errors import InputError
 
-__all__ = ["ModelConfig", "model_config_from_dict"]
+__all__ = ["REMOVED", "ModelConfig", "drop_removed", "model_config_from_dict"]
 
 
 @dataclass(frozen=True)
@@ -34,9 +35,6 @@ class ModelConfig:
     # R_camera = R_ray @ R_view (geometry/view.py)
     rotation_frame: str = "camera"
     heatmap_prior: float | None = None  # initial heatmap probability (None: default init)
-    # > 0: a 1x1 conv to this many channels before the pooling (1280: MobileNetV2's
-    # own ImageNet head conv); 0: the release's pooling of the last stage
-    head_channels: int = 0
     head_dropout: float = 0.3  # before each regression head's last linear layer (the release's)
     # 1: the heads see the last stage's mean over the crop (the release); g > 1: a
     # 1x1 conv to 64 channels, then the mean over each cell of a g x g grid, flattened
@@ -44,23 +42,6 @@ class ModelConfig:
     # true: the 6D rotation comes from a regression head of its own instead of the
     # shared parameter head (model/dad3dnet.py)
     rotation_head: bool = False
-    # c > 0 (with rotation_head and pool_grid > 1): the rotation head sees its own
-    # c-channel reduction of the last stage, not the 64 channels the heads share;
-    # 128 trailed the mobile preset by 13 % in pose error after 3 epochs
-    # (docs/experiments.md, run 22)
-    rotation_channels: int = 0
-    # true: the encoder's batch norms are folded into its convolutions once its
-    # (pretrained) weights are loaded, and it trains without normalisation
-    # (model/fold.py): a 1.37x faster step, but with frozen ImageNet statistics the
-    # mobile preset learned far more slowly per step (docs/experiments.md, run 15)
-    fold_encoder_bn: bool = False
-    # k > 0: the encoder's modules up to its k-th feature stage (1: stride 4,
-    # 2: stride 8, ...) keep their (ImageNet) weights: no gradient flows into them,
-    # so their backward pass is skipped; their batch norms still normalise with
-    # batch statistics and update their running ones (model/dad3dnet.py). A faster
-    # step, but within the hour neither 1 nor 2 beat the mobile preset without it
-    # (docs/experiments.md, runs 17 and 18)
-    freeze_encoder_stages: int = 0
     # true (rotation_frame view only): a head for the anchor's offset from the
     # weak-perspective translation, trained by loss.anchor; the viewing ray runs
     # through that anchor instead of the translation (model/dad3dnet.py)
@@ -76,11 +57,46 @@ class ModelConfig:
     bound_coefficients: bool = True
 
 
+#: settings removed in dad3dheads 0.2 (issue 25, "prune what lost"), each with the
+#: value that meant off: trained and documented as not helping (docs/experiments.md:
+#: head_channels run 8 F, fold_encoder_bn run 15, freeze_encoder_stages runs 17 and
+#: 18, rotation_channels run 22), used by no preset and no shipped model. An old
+#: checkpoint or config that holds one at its off value still loads (the key is
+#: dropped); any other value is refused (:func:`drop_removed`).
+REMOVED: dict[str, Any] = {
+    "head_channels": 0,
+    "fold_encoder_bn": False,
+    "freeze_encoder_stages": 0,
+    "rotation_channels": 0,
+}
+
+
+def drop_removed(
+    section: str, values: dict[str, Any], removed: dict[str, Any], origin: Callable[[str], str]
+) -> dict[str, Any]:
+    """``values`` without the keys of ``removed`` that hold their off value; an
+    ``InputError`` (from ``origin(section.key)``) for one that holds anything else."""
+    out = dict(values)
+    for key, off in removed.items():
+        if key not in out:
+            continue
+        value = out.pop(key)
+        if not (value == off and isinstance(value, bool) == isinstance(off, bool)):
+            raise InputError(
+                f"{origin(f'{section}.{key}')}: {section}.{key} was removed in dad3dheads 0.2 "
+                f"(it did not help: docs/experiments.md); this checkpoint/config uses "
+                f"{key}={value!r}"
+            )
+    return out
+
+
 def model_config_from_dict(raw: Any, where: str) -> ModelConfig:
     """The :class:`ModelConfig` a checkpoint saved; an ``InputError`` naming ``where`` for
-    a key this version does not know or a value of the wrong kind."""
+    a key this version does not know or a value of the wrong kind (a removed key, see
+    :data:`REMOVED`, is dropped when it holds its off value)."""
     if not isinstance(raw, dict):
         raise InputError(f"{where}: the model config must be a mapping, got {type(raw).__name__}")
+    raw = drop_removed("model", raw, REMOVED, lambda key: where)
     fields = {f.name: f for f in dataclasses.fields(ModelConfig)}
     unknown = sorted(set(raw) - set(fields))
     if unknown:

@@ -134,24 +134,6 @@ def _load_encoder_state(model: nn.Module, state: dict[str, Tensor], encoder: str
     model.load_state_dict({k: v for k, v in state.items() if k not in unknown}, strict=False)
 
 
-def _head_conv(cin: int, cout: int, state: dict[str, Tensor] | None) -> nn.Sequential:
-    """1x1 conv + BN + ReLU6 before the pooling, as MobileNetV2's classifier has.
-
-    From the encoder's own ``conv_head`` / ``bn2`` (timm's names) when
-    ``state`` holds them in this shape, so ImageNet's 1280-channel head
-    conv of MobileNetV2 starts pretrained.
-    """
-    conv, bn = nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout)
-    block = nn.Sequential(conv, bn, nn.ReLU6(inplace=True))
-    source = state or {}
-    pretrained = source.get("conv_head.weight")
-    if pretrained is not None and pretrained.shape == (cout, cin, 1, 1):
-        conv.weight.data.copy_(pretrained)
-        for name in ("weight", "bias", "running_mean", "running_var"):
-            getattr(bn, name).data.copy_(source[f"bn2.{name}"])
-    return block
-
-
 def _head(cin: int, cout: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(
         nn.Linear(cin, 512), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(512, cout)
@@ -179,8 +161,6 @@ class DAD3DNet(nn.Module):
         pretrained_state: an optional encoder state dict (e.g. ImageNet weights).
         predict_focal: add the focal-length head (module docstring).
         heatmap_prior: initial heatmap probability (``None``: PyTorch's default init).
-        head_channels: > 0 adds a 1x1 conv to this many channels before the
-            pooling (:func:`_head_conv`; 1280 for MobileNetV2's own); 0: none (the release).
         head_dropout: dropout before the last linear layer of each regression head
             (0.3, the release's).
         pool_grid: 1: the heads see the mean of the last stage over the image (the
@@ -188,21 +168,10 @@ class DAD3DNet(nn.Module):
             over each cell of a g x g grid, flattened, so that the heads see where
             in the crop each feature is (at 128 px and g = 4 the grid is the stage's
             own 4 x 4 map).
-        fold_encoder_bn: fold the encoder's batch norms into its convolutions once
-            ``pretrained_state`` is loaded (:func:`~dad3dheads.model.fold.fold_batchnorms`):
-            the same function at the start, then no normalisation, a faster CPU step.
-        freeze_stages: k > 0 freezes the encoder's modules up to and including its
-            k-th feature stage (1: stride 4, ..., 4: the whole encoder): their
-            weights get no gradient, so autograd skips their backward pass (the
-            high-resolution layers, the costliest per parameter on a CPU). Their
-            batch norms still use batch statistics in training mode.
         rotation_head: the 6D rotation from a head of its own (same form), not from
             the shared parameter head, whose hidden layer then serves shape,
             expression, jaw, translation and scale only; the packed ``params``
             are the same either way.
-        rotation_channels: c > 0 (with ``rotation_head`` and ``pool_grid`` > 1): the
-            rotation head sees a grid of its own, a 1x1 conv of the last stage to c
-            channels, instead of the 64-channel reduction the other heads share.
     """
 
     def __init__(
@@ -216,13 +185,9 @@ class DAD3DNet(nn.Module):
         pretrained_state: dict[str, Tensor] | None = None,
         predict_focal: bool = False,
         heatmap_prior: float | None = None,
-        head_channels: int = 0,
         head_dropout: float = 0.3,
         pool_grid: int = 1,
-        fold_encoder_bn: bool = False,
-        freeze_stages: int = 0,
         rotation_head: bool = False,
-        rotation_channels: int = 0,
         anchor_head: bool = False,
     ) -> None:
         super().__init__()
@@ -257,10 +222,6 @@ class DAD3DNet(nn.Module):
                 _load_encoder_state(full, pretrained_state, encoder)
             backbone = FeatureListNet(full, out_indices=(1, 2, 3, 4), flatten_sequential=True)
             flattened = True
-        if fold_encoder_bn:  # after the pretrained weights: fold their statistics
-            from .fold import fold_batchnorms
-
-            fold_batchnorms(backbone, torch.zeros(1, 3, 64, 64))
         # timm's FeatureInfo (nn.Module's attribute typing says Tensor | Module)
         info = cast(FeatureInfo, backbone.feature_info)
         self.channels = info.channels()  # strides 4, 8, 16, 32
@@ -276,12 +237,6 @@ class DAD3DNet(nn.Module):
         self.stem = nn.ModuleList(modules[n] for n in names[:cut])
         self.tail = nn.ModuleList(modules[n] for n in names[cut:])
         self._taps = set(taps)
-        if not 0 <= freeze_stages <= 4:
-            raise InputError(f"freeze_stages must be in 0..4, got {freeze_stages}")
-        if freeze_stages:
-            last = taps[freeze_stages - 1] if freeze_stages <= 3 else len(names) - 1
-            for n in names[: last + 1]:
-                modules[n].requires_grad_(False)
         c1, c2, c3, c4 = self.channels
         self.lateral = nn.ModuleList(nn.Conv2d(c, feature_size, 1) for c in (c1, c2, c3))
         self.extra = nn.ModuleList(
@@ -298,35 +253,20 @@ class DAD3DNet(nn.Module):
             _ConvBNAct(feature_size, feature_size), nn.Conv2d(feature_size, num_landmarks, 1)
         )
         self.fusion = nn.Conv2d(c3 + feature_size + num_landmarks, c3, 1)
-        self.head_conv: nn.Sequential | None = None
         pooled = c4
-        if head_channels:
-            self.head_conv = _head_conv(c4, head_channels, pretrained_state)
-            pooled = head_channels
         if pool_grid < 1:
             raise InputError(f"pool_grid must be >= 1, got {pool_grid}")
         self.pool_grid = pool_grid
         self.pool_reduce: nn.Sequential | None = None
-        if rotation_channels < 0 or (rotation_channels and not (rotation_head and pool_grid > 1)):
-            raise InputError(
-                f"rotation_channels {rotation_channels}: must be 0, or > 0 with "
-                f"rotation_head and pool_grid > 1 (got {rotation_head}, {pool_grid})"
-            )
-        last_channels = pooled
         if pool_grid > 1:
             self.pool_reduce = _grid_reduce(pooled, POOL_GRID_CHANNELS)
             pooled = POOL_GRID_CHANNELS * pool_grid * pool_grid
         self.rotation_slice: slice | None = None
         self.rotation_head: nn.Sequential | None = None
-        self.rotation_reduce: nn.Sequential | None = None
         if rotation_head:
             self.rotation_slice = spec.slices()["rotation"]
             width = self.rotation_slice.stop - self.rotation_slice.start
-            rotation_in = pooled
-            if rotation_channels:
-                self.rotation_reduce = _grid_reduce(last_channels, rotation_channels)
-                rotation_in = rotation_channels * pool_grid * pool_grid
-            self.rotation_head = _head(rotation_in, width, head_dropout)
+            self.rotation_head = _head(pooled, width, head_dropout)
             self.params_head = _head(pooled, spec.size - width, head_dropout)
         else:
             self.params_head = _head(pooled, spec.size, head_dropout)
@@ -365,11 +305,11 @@ class DAD3DNet(nn.Module):
         self.register_buffer("coef_low", low.float().clone(), persistent=False)
         self.register_buffer("coef_high", high.float().clone(), persistent=False)
 
-    def pool(self, y: Tensor, reduce: nn.Module | None = None) -> Tensor:
+    def pool(self, y: Tensor) -> Tensor:
         """The last stage ``(B, C, h, w)`` -> the heads' input: its mean over the crop
-        (``pool_grid`` 1), or the flattened grid of its reduced features (by
-        ``reduce``, the shared :attr:`pool_reduce` when not given)."""
-        reduce = self.pool_reduce if reduce is None else reduce
+        (``pool_grid`` 1), or the flattened grid of its features reduced by
+        :attr:`pool_reduce`."""
+        reduce = self.pool_reduce
         if reduce is None:
             return y.mean(dim=(2, 3))
         return F.adaptive_avg_pool2d(reduce(y), self.pool_grid).flatten(1)
@@ -394,15 +334,12 @@ class DAD3DNet(nn.Module):
         y = fused
         for module in self.tail:
             y = module(y)
-        if self.head_conv is not None:
-            y = self.head_conv(y)
         pooled = self.pool(y)
         params = self.params_head(pooled)
         if self.rotation_head is not None:
             assert self.rotation_slice is not None
             a = self.rotation_slice.start  # the shared head's output lacks the rotation
-            rot_in = pooled if self.rotation_reduce is None else self.pool(y, self.rotation_reduce)
-            rotation = self.rotation_head(rot_in)
+            rotation = self.rotation_head(pooled)
             params = torch.cat([params[:, :a], rotation, params[:, a:]], dim=1)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)

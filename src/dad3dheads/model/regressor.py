@@ -108,13 +108,9 @@ class HeadRegressor(nn.Module):
             pretrained_state=pretrained_state,
             predict_focal=self.view_frame,
             heatmap_prior=cfg.heatmap_prior,
-            head_channels=cfg.head_channels,
             head_dropout=cfg.head_dropout,
             pool_grid=cfg.pool_grid,
-            fold_encoder_bn=cfg.fold_encoder_bn,
-            freeze_stages=cfg.freeze_encoder_stages,
             rotation_head=cfg.rotation_head,
-            rotation_channels=cfg.rotation_channels,
             anchor_head=cfg.anchor_head,
         ).to(memory_format=torch.channels_last)
         if cfg.bound_coefficients:

@@ -40,7 +40,6 @@ __all__ = [
     "augment_batch",
     "flip_batch",
     "normalize_batch",
-    "resize_batch",
 ]
 
 _KEYS = (
@@ -406,26 +405,4 @@ def augment_batch(
     batch["vertices_crop"] = move(batch["vertices_crop"])
     batch["landmarks_crop"] = move(batch["landmarks_crop"])
     batch["crop"] = CropBatch.from_packed(batch["crop"]).then_zoom(s, t, size).packed()
-    return batch
-
-
-def resize_batch(batch: dict[str, Any], size: int, new_size: int) -> dict[str, Any]:
-    """Resample ``size`` px crops to ``new_size`` px (antialiased bilinear), in place.
-
-    The same field of view at another resolution (progressive resizing,
-    ``data.low_res_size``): crop-pixel targets (x, y and the z of
-    ``vertices_crop``) scale by ``r = new_size / size`` about the crop's
-    corner, and the crop transform's scale and pad by ``r``, so mapping
-    predictions back to the image stays exact.
-    """
-    if new_size == size:
-        return batch
-    r = new_size / size
-    img = batch["image"]
-    batch["image"] = torch.nn.functional.interpolate(
-        img.float(), size=(new_size, new_size), mode="bilinear", align_corners=False, antialias=True
-    ).clamp(0, 255)
-    for key in ("vertices_crop", "landmarks_crop"):
-        batch[key] = batch[key] * r
-    batch["crop"] = CropBatch.from_packed(batch["crop"]).resized(r).packed()
     return batch

@@ -25,7 +25,8 @@ from typing import Any, NoReturn
 import yaml
 
 from ..errors import InputError
-from ..model.config import ModelConfig
+from ..model.config import REMOVED as MODEL_REMOVED
+from ..model.config import ModelConfig, drop_removed
 
 __all__ = [
     "DataConfig",
@@ -53,12 +54,6 @@ class DataConfig:
     # the share of training samples mirrored left/right, with all their targets
     # (train/cache.py flip_batch); 0: off
     aug_flip: float = 0.0
-    # progressive resizing (cache: true only): training batches are resampled to
-    # low_res_size px (a multiple of 32 below model.image_size; 0: off) until
-    # this share of the training has passed (of trainer.max_time_minutes when
-    # set, else of trainer.max_epochs); validation stays at model.image_size
-    low_res_size: int = 0
-    low_res_until: float = 0.5
     # attribute-weighted sampling of the training split: a training sample whose
     # attribute oversample_attribute (in <split>.json) has a listed value is drawn
     # that many times as often (with replacement; unlisted values 1), e.g.
@@ -154,6 +149,16 @@ class ExperimentConfig:
         return dataclasses.asdict(self)
 
 
+#: per section, the settings removed in dad3dheads 0.2 (issue 25) with their off
+#: values: the model's (:data:`dad3dheads.model.config.REMOVED`) and progressive
+#: resizing (data.low_res_size / low_res_until: a 96 px first half lost more per step
+#: than its speed returned, docs/experiments.md run 29). A checkpoint's or file's
+#: config that holds one at its off value still builds; any other value is refused.
+REMOVED: dict[str, dict[str, Any]] = {
+    "model": MODEL_REMOVED,
+    "data": {"low_res_size": 0, "low_res_until": 0.5},
+}
+
 _SECTIONS = {
     "model": ModelConfig,
     "data": DataConfig,
@@ -196,6 +201,7 @@ def _build(
             raise InputError(
                 f"{where}: section {name!r} must be a mapping, got {type(values).__name__}"
             )
+        values = drop_removed(name, values, REMOVED.get(name, {}), origin)
         names = {f.name for f in dataclasses.fields(cls)}
         bad = set(values) - names
         if bad:
@@ -231,16 +237,6 @@ def _build(
     if cfg.model.pool_grid < 1:
         fail("model.pool_grid", "must be an integer >= 1 (1: the mean)")
     d = cfg.data
-    if d.low_res_size and not (
-        d.low_res_size % 32 == 0 and 0 < d.low_res_size < cfg.model.image_size
-    ):
-        fail(
-            "data.low_res_size",
-            f"must be 0 (off) or a multiple of 32 below "
-            f"model.image_size ({cfg.model.image_size}), got {d.low_res_size}",
-        )
-    if d.low_res_size and not d.cache:
-        fail("data.low_res_size", "needs data.cache: true")
     if not isinstance(d.oversample, dict) or not all(
         isinstance(v, int | float) and not isinstance(v, bool) and v > 0
         for v in d.oversample.values()
@@ -250,8 +246,6 @@ def _build(
             f"must map attribute values to positive weights "
             f"(e.g. {{atypical: 2}}), got {d.oversample!r}",
         )
-    if not 0.0 <= d.low_res_until <= 1.0:
-        fail("data.low_res_until", "must be in [0, 1] (a share of training)")
     if (d.real_train or d.real_val) and not d.cache:
         fail("data.real_train", "/ real_val need data.cache: true")
     if not 0.0 < d.real_share < 1.0:
@@ -435,9 +429,6 @@ _LIMITS: tuple[tuple[str, Any, str], ...] = (
     ("model.bifpn_blocks", lambda v: v >= 0, ">= 0"),
     ("model.num_shape", lambda v: v is None or v >= 0, ">= 0, or null for all"),
     ("model.num_expression", lambda v: v is None or v >= 0, ">= 0, or null for all"),
-    ("model.head_channels", lambda v: v >= 0, ">= 0 (0: none)"),
-    ("model.rotation_channels", lambda v: v >= 0, ">= 0 (0: none)"),
-    ("model.freeze_encoder_stages", lambda v: v >= 0, ">= 0 (0: none)"),
     ("data.batch_size", lambda v: v >= 1, ">= 1"),
     ("data.num_workers", lambda v: v >= 0, ">= 0"),
     ("data.heatmap_sigma", lambda v: v > 0, "> 0"),

@@ -53,7 +53,6 @@ from .cache import (
     augment_batch,
     flip_batch,
     normalize_batch,
-    resize_batch,
 )
 from .config import ExperimentConfig
 
@@ -111,16 +110,6 @@ def cosine_over_time(
 def train_timer(trainer: Any) -> Timer | None:
     """Lightning's :class:`Timer` (present with ``max_time``; restored on resume), or None."""
     return next((c for c in trainer.callbacks if isinstance(c, Timer)), None)
-
-
-def training_progress(trainer: L.Trainer, cfg: ExperimentConfig) -> float:
-    """The share of training done: of ``trainer.max_time_minutes`` of wall clock when
-    set (:func:`train_timer`), else of the epochs."""
-    minutes = cfg.trainer.max_time_minutes
-    timer = train_timer(trainer)
-    if minutes and timer is not None:
-        return float(timer.time_elapsed("train")) / (60.0 * float(minutes))
-    return trainer.current_epoch / max(int(trainer.max_epochs or 1), 1)
 
 
 class DAD3DLightning(L.LightningModule):
@@ -214,9 +203,7 @@ class DAD3DLightning(L.LightningModule):
         the rotation by ``rotation_weight``, and the 2D terms (landmark head,
         heatmaps, the mesh's 68 landmarks) weigh points by ``point_weight``."""
         out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
-        S = batch["image"].shape[-1]  # model.image_size, or data.low_res_size early on
-        # the crop-pixel losses in pixels of model.image_size at every resolution
-        px = self.cfg.model.image_size / S
+        S = batch["image"].shape[-1]  # model.image_size
         v_model, v_crop, p = decode(out.params, self.spec, self.layer, S)
         c = self.cfg.loss
         B = batch["image"].shape[0]
@@ -227,8 +214,7 @@ class DAD3DLightning(L.LightningModule):
         heat = awing_loss if c.heatmap_loss == "awing" else soft_iou_loss
         terms = {
             "vertices_3d": vertices_3d_loss(v_model, batch["vertices"], self.head_idx, w3),
-            "reprojection": px
-            * reprojection_loss(
+            "reprojection": reprojection_loss(
                 v_crop[..., :2],
                 batch["vertices_crop"],
                 self.head_idx,
@@ -244,7 +230,7 @@ class DAD3DLightning(L.LightningModule):
             err = (
                 self.landmarks68(v_crop[..., :2]) - batch["landmarks_crop"].to(v_crop.dtype)
             ).abs()
-            terms["mesh_landmarks"] = px * (err * pw[..., None]).sum() / (2 * pw.sum()).clamp_min(1)
+            terms["mesh_landmarks"] = (err * pw[..., None]).sum() / (2 * pw.sum()).clamp_min(1)
         if c.rotation > 0:
             R = rotation_6d_to_matrix(p.rotation)
             rw = batch.get("rotation_weight", ones).to(R.dtype)
@@ -472,11 +458,6 @@ class DAD3DDataModule(L.LightningDataModule):
                 batch = augment_batch(
                     batch, S, zoom=a.aug_zoom, shift=a.aug_shift, color=a.aug_color
                 )
-                trainer = self.trainer
-                assert trainer is not None  # training is only true with one
-                if a.low_res_size and training_progress(trainer, self.cfg) < a.low_res_until:
-                    batch = resize_batch(batch, S, a.low_res_size)
-                    S = a.low_res_size
             batch["image"] = normalize_batch(batch["image"])
         elif not flipped:  # the per-sample pipeline's visibility and heatmaps stand
             return batch
