@@ -70,8 +70,8 @@ def _build(config: str, overrides: list[str], batch: int, fmt, compiled: bool = 
 def _build_full(config: str, overrides: list[str], batch: int, root: str, split: str):
     """One whole training step on ``split`` of ``root`` (module docstring), warmed up once."""
     from dad3dheads.train.cache import CachedSplit
+    from dad3dheads.train.datamodule import DAD3DDataModule
     from dad3dheads.train.ema import NetEMA
-    from dad3dheads.train.module import DAD3DDataModule
 
     over = ["model.pretrained=none", f"data.root={root}", "data.cache=true", *overrides]
     cfg = load_config(config, over)

@@ -403,7 +403,7 @@ def test_flip_augmentation_mirrors_cached_training_batches_only(tmp_path):
     from types import SimpleNamespace
 
     from dad3dheads.synth import SynthConfig, synthesize
-    from dad3dheads.train.module import DAD3DDataModule
+    from dad3dheads.train.datamodule import DAD3DDataModule
 
     root = tmp_path / "d"
     synthesize(root, {"train": 4}, SynthConfig(width=96, height=96, antialias=1), progress=False)
@@ -438,7 +438,7 @@ def test_oversample_draws_listed_attribute_values_more_often(tmp_path):
     import collections
 
     from dad3dheads.synth import SynthConfig, synthesize
-    from dad3dheads.train.module import DAD3DDataModule
+    from dad3dheads.train.datamodule import DAD3DDataModule
 
     root = tmp_path / "d"
     synthesize(root, {"train": 12}, SynthConfig(width=96, height=96, antialias=1), progress=False)

@@ -3,8 +3,9 @@
 import logging
 
 from .config import ExperimentConfig, load_config
+from .datamodule import DAD3DDataModule
 from .fit import fit
-from .module import DAD3DDataModule, DAD3DLightning
+from .module import DAD3DLightning
 
 __all__ = ["DAD3DDataModule", "DAD3DLightning", "ExperimentConfig", "fit", "load_config"]
 

@@ -16,8 +16,9 @@ import torch
 
 from ..errors import InputError
 from .config import ExperimentConfig
+from .datamodule import DAD3DDataModule
 from .ema import NetEMA
-from .module import DAD3DDataModule, DAD3DLightning
+from .module import DAD3DLightning
 
 log = logging.getLogger(__name__)
 
