@@ -209,6 +209,100 @@ def _score_range(bounds: tuple[int, int]) -> list[dict[str, Any]]:
     return out
 
 
+def _check_settings(topo: Topology, n: int, workers: int) -> None:
+    heads = len(topo.head_indices)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InputError(f"n must be an integer >= 1 (the n of Z_n), got {n!r}")
+    if n >= heads:
+        raise InputError(
+            f"n must be below the {heads} head vertices of the topology "
+            f"{topo.name} (the n of Z_n), got {n}"
+        )
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"workers must be an integer >= 1, got {workers!r}")
+
+
+def _check_ids(
+    ground_truth: list[GroundTruth], submission: dict[str, Any], strict: bool, source: str
+) -> list[str]:
+    """The submission's ids that are not in the ground truth (sorted); with ``strict``, a
+    missing or unknown id is a ``SubmissionError``."""
+    known = {g.id for g in ground_truth}
+    unknown = sorted(i for i in submission if i not in known)
+    if strict:
+        absent = [g.id for g in ground_truth if g.id not in submission]
+        if absent:
+            raise SubmissionError(f"{source}: no prediction for {', '.join(absent[:5])}")
+        if unknown:
+            more = " ..." if len(unknown) > 5 else ""
+            raise SubmissionError(
+                f"{source}: {len(unknown)} prediction(s) for ids not in the ground truth: "
+                f"{', '.join(unknown[:5])}{more} (expected only the ground truth's ids)"
+            )
+    return unknown
+
+
+def _score_all(N: int, workers: int, progress: bool) -> list[dict[str, Any]]:
+    """Every sample's row (the inputs in ``_SHARED``), in chunks, in forked processes when
+    ``workers > 1``, with a progress bar on stderr when asked and it is a terminal."""
+    parallel = workers > 1 and N > 1
+    step = max(1, -(-N // (workers * 4))) if parallel else 16
+    chunks = [(i, min(i + step, N)) for i in range(0, N, step)]
+    scored: list[dict[str, Any]] = []
+    with tqdm(
+        total=N,
+        desc="score",
+        unit="sample",
+        disable=None if progress else True,  # None: off when stderr is not a terminal
+        delay=1.0,
+        leave=False,
+    ) as bar:
+        if parallel:
+            import multiprocessing as mp
+
+            _SHARED["child"] = True
+            with mp.get_context("fork").Pool(workers) as pool:
+                for part in pool.imap(_score_range, chunks):
+                    scored += part
+                    bar.update(len(part))
+            _SHARED["child"] = False
+        else:
+            for chunk in chunks:
+                part = _score_range(chunk)
+                scored += part
+                bar.update(len(part))
+    return scored
+
+
+def _aggregate(
+    rows: list[dict[str, Any]], metrics: tuple[str, ...]
+) -> tuple[dict[str, Any], dict[str, int], dict[str, Any], dict[str, Any]]:
+    """Means of the scored rows: overall (with each metric's sample count), per subset of
+    the paper and per attribute value."""
+    overall: dict[str, Any] = {}
+    counts: dict[str, int] = {}
+    for k in metrics:
+        overall[k], counts[k] = _mean(r[k] for r in rows)
+    subsets = {}
+    for name, (attr, value) in SUBSETS.items():
+        sel = [
+            r
+            for r in rows
+            if attr in r["attributes"] and json_key(r["attributes"][attr]) == json_key(value)
+        ]
+        subsets[name] = {k: _mean(r[k] for r in sel)[0] for k in metrics}
+        subsets[name]["samples"] = len(sel)
+    attributes: dict[str, dict[str, dict[str, float | None]]] = defaultdict(dict)
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        for attr, value in r["attributes"].items():
+            groups[(attr, json_key(value))].append(r)
+    for (attr, value), sel in sorted(groups.items()):
+        attributes[attr][value] = {k: _mean(x[k] for x in sel)[0] for k in metrics}
+        attributes[attr][value]["samples"] = len(sel)
+    return overall, counts, subsets, dict(attributes)
+
+
 def score(
     ground_truth: list[GroundTruth],
     submission: dict[str, Any],
@@ -229,68 +323,15 @@ def score(
     submission in messages; ``progress`` shows a progress bar on stderr (when it
     is a terminal and scoring takes more than a second).
     """
-    heads = len(topo.head_indices)
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise InputError(f"n must be an integer >= 1 (the n of Z_n), got {n!r}")
-    if n >= heads:
-        raise InputError(
-            f"n must be below the {heads} head vertices of the topology "
-            f"{topo.name} (the n of Z_n), got {n}"
-        )
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise InputError(f"workers must be an integer >= 1, got {workers!r}")
+    _check_settings(topo, n, workers)
     ns = tuple(sorted(set((n, *(ZN_CURVE_N if zn_curve else ())))))
-    zkey = f"z{n}_accuracy"
-    metrics = ("nme_reprojection", zkey, "chamfer", "pose_error", "pose_angle_deg")
-    known = {g.id for g in ground_truth}
-    unknown = sorted(i for i in submission if i not in known)
-    if strict:
-        absent = [g.id for g in ground_truth if g.id not in submission]
-        if absent:
-            raise SubmissionError(f"{source}: no prediction for {', '.join(absent[:5])}")
-        if unknown:
-            more = " ..." if len(unknown) > 5 else ""
-            raise SubmissionError(
-                f"{source}: {len(unknown)} prediction(s) for ids not in the ground truth: "
-                f"{', '.join(unknown[:5])}{more} (expected only the ground truth's ids)"
-            )
+    metrics = ("nme_reprojection", f"z{n}_accuracy", "chamfer", "pose_error", "pose_angle_deg")
+    unknown = _check_ids(ground_truth, submission, strict, source)
     _SHARED.update(
-        gt=ground_truth,
-        sub=submission,
-        topo=topo,
-        mode=zn_mode,
-        ns=ns,
-        child=False,
-        source=source,
+        gt=ground_truth, sub=submission, topo=topo, mode=zn_mode, ns=ns, child=False, source=source
     )
     try:
-        N = len(ground_truth)
-        parallel = workers > 1 and N > 1
-        step = max(1, -(-N // (workers * 4))) if parallel else 16
-        chunks = [(i, min(i + step, N)) for i in range(0, N, step)]
-        scored: list[dict[str, Any]] = []
-        with tqdm(
-            total=N,
-            desc="score",
-            unit="sample",
-            disable=None if progress else True,  # None: off when stderr is not a terminal
-            delay=1.0,
-            leave=False,
-        ) as bar:
-            if parallel:
-                import multiprocessing as mp
-
-                _SHARED["child"] = True
-                with mp.get_context("fork").Pool(workers) as pool:
-                    for part in pool.imap(_score_range, chunks):
-                        scored += part
-                        bar.update(len(part))
-                _SHARED["child"] = False
-            else:
-                for chunk in chunks:
-                    part = _score_range(chunk)
-                    scored += part
-                    bar.update(len(part))
+        scored = _score_all(len(ground_truth), workers, progress)
     finally:
         _SHARED.clear()
     rows, missing, malformed = [], [], []
@@ -303,43 +344,23 @@ def score(
             malformed.append({"id": r["id"], "error": r["error"]})
         else:
             rows.append(r)
-    overall, counts = (
-        {},
-        {
-            "ground_truth": len(ground_truth),
-            "scored": len(rows),
-            "missing": len(missing),
-            "malformed": len(malformed),
-        },
-    )
-    for k in metrics:
-        overall[k], counts[k] = _mean(r[k] for r in rows)
-    subsets = {}
-    for name, (attr, value) in SUBSETS.items():
-        sel = [
-            r
-            for r in rows
-            if attr in r["attributes"] and json_key(r["attributes"][attr]) == json_key(value)
-        ]
-        subsets[name] = {k: _mean(r[k] for r in sel)[0] for k in metrics}
-        subsets[name]["samples"] = len(sel)
-    attributes: dict[str, dict[str, dict[str, float | None]]] = defaultdict(dict)
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        for attr, value in r["attributes"].items():
-            groups[(attr, json_key(value))].append(r)
-    for (attr, value), sel in sorted(groups.items()):
-        attributes[attr][value] = {k: _mean(x[k] for x in sel)[0] for k in metrics}
-        attributes[attr][value]["samples"] = len(sel)
+    overall, metric_counts, subsets, attributes = _aggregate(rows, metrics)
+    counts = {
+        "ground_truth": len(ground_truth),
+        "scored": len(rows),
+        "missing": len(missing),
+        "malformed": len(malformed),
+        **metric_counts,
+        "unknown_ids": len(unknown),
+    }
     curve = {}
     if zn_curve:
-        for n in ZN_CURVE_N:
-            curve[str(n)] = _mean(r.get(f"z{n}_accuracy") for r in rows)[0]
-    counts["unknown_ids"] = len(unknown)
+        for k in ZN_CURVE_N:
+            curve[str(k)] = _mean(r.get(f"z{k}_accuracy") for r in rows)[0]
     return BenchmarkResult(
         overall=overall,
         subsets=subsets,
-        attributes=dict(attributes),
+        attributes=attributes,
         counts=counts,
         missing=missing,
         malformed=malformed,
