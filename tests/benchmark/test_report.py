@@ -52,3 +52,17 @@ def test_html_has_the_markdown_sections_and_cells():
     for t in tables:  # every row, cell by cell (these cells need no escaping)
         for row in t.rows:
             assert "<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" in page
+
+
+def test_settings_keep_the_n_asked_for_with_the_zn_curve():
+    """The Z_n curve's own n values must not replace the n of the headline Z_n."""
+    from dad3dheads.benchmark import Topology, score
+    from dad3dheads.headmodel import assets_from_model, load_head_model
+    from tests.benchmark.test_benchmark import make_gt, perfect
+
+    data = load_head_model("open")
+    topo = Topology.from_assets(assets_from_model(data), data.name)
+    gt = make_gt(2, seed=3)
+    res = score(gt, {g.id: perfect(g, topo) for g in gt}, topo, n=5, zn_curve=True)
+    assert res.settings["n"] == 5 and "z5_accuracy" in res.overall
+    assert set(res.zn_curve) == {"1", "2", "5", "10", "20", "50"}
