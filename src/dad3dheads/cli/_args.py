@@ -74,6 +74,16 @@ def float_in(
 probability = float_in(0.0, 1.0, "a confidence in (0, 1]", low_open=True)
 
 
+def add_score_threshold(parser: argparse.ArgumentParser) -> None:
+    """``--score-threshold``: the face detector's confidence, for the verbs that detect."""
+    parser.add_argument(
+        "--score-threshold",
+        type=probability,
+        default=0.8,
+        help="the detector's confidence threshold, in (0, 1] (default 0.8)",
+    )
+
+
 def join_number_lists(argv: Sequence[str], options: Sequence[str]) -> list[str]:
     """``--bbox -500,-500,100,100`` as ``--bbox=-500,...``: argparse takes a value that
     starts with ``-`` and is not a plain negative number for an unknown option."""

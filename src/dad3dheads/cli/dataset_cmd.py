@@ -9,7 +9,7 @@ from typing import Any
 
 from ..defaults import SPLITS
 from ..errors import InputError
-from ._args import check_output_file, int_at_least, probability
+from ._args import add_score_threshold, check_output_file, int_at_least
 
 
 def register(sub: Any) -> None:
@@ -86,12 +86,7 @@ def register(sub: Any) -> None:
     )
     im.add_argument("--images", type=Path, help="the images' folder when not beside the files")
     im.add_argument("--out", type=Path, required=True, help="the JSON file to write")
-    im.add_argument(
-        "--score-threshold",
-        type=probability,
-        default=0.8,
-        help="the detector's confidence threshold, in (0, 1] (default 0.8)",
-    )
+    add_score_threshold(im)
     im.add_argument("--no-progress", action="store_true", help="no progress bar")
     im.set_defaults(func=run_import_landmarks)
 

@@ -14,7 +14,13 @@ from typing import Any
 
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, SPLITS, ZOOM_RANGE
 from ..errors import InputError
-from ._args import check_output_file, check_output_folder, float_in, int_at_least, probability
+from ._args import (
+    add_score_threshold,
+    check_output_file,
+    check_output_folder,
+    float_in,
+    int_at_least,
+)
 
 log = logging.getLogger(__name__)
 
@@ -111,12 +117,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--batch-size", type=int_at_least(1), default=8, help="images per batch (default 8)"
     )
-    p.add_argument(
-        "--score-threshold",
-        type=probability,
-        default=0.8,
-        help="the detector's confidence threshold, in (0, 1] (default 0.8)",
-    )
+    add_score_threshold(p)
     p.add_argument("--json", action="store_true", help="print what was written as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_predict)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -97,18 +96,16 @@ def run(args: argparse.Namespace) -> int:
         antialias=args.antialias,
         style=args.style,
     )
-    try:
-        files = synthesize(
-            args.out,
-            counts,
-            cfg,
-            workers=args.workers,
-            overwrite=args.overwrite,
-            progress=not args.no_progress,
-        )
-    except KeyboardInterrupt:
-        print("dad3d synth: interrupted", file=sys.stderr)
-        return 130
+    # an interrupt is main()'s to report ("dad3d synth: interrupted", exit 130); the
+    # staged samples are removed on the way out and the old dataset is kept
+    files = synthesize(
+        args.out,
+        counts,
+        cfg,
+        workers=args.workers,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+    )
     for split, path in files.items():
         print(f"wrote {path} ({counts[split]} samples)")
     return 0

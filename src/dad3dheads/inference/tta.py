@@ -205,10 +205,8 @@ def average(passes: Sequence[_Undone]) -> Averaged:
     # the base of the params (the depth translation, which no view changes): the crop as
     # it is when it was run, else the first view
     first = next((u.params for u in passes if u.identity), passes[0].params)
-    coeffs = {
+    coeffs = {  # (one view: x / 1, the network's own values exactly)
         name: sum((getattr(q, name) for q in plain[1:]), getattr(plain[0], name)) / len(plain)
-        if len(plain) > 1
-        else getattr(plain[0], name)
         for name in ("shape", "expression", "jaw")
     }
     params = replace(
