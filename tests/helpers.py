@@ -23,6 +23,14 @@ SMALL_MODEL = [
 ]
 
 
+def open_topology():
+    """The benchmark topology of the open head model (its own vertex sets)."""
+    from dad3dheads.benchmark import Topology
+    from dad3dheads.headmodel import assets_from_model, load_head_model
+
+    return Topology.from_assets(assets_from_model(load_head_model("open")), "open")
+
+
 def shared_assets_dir() -> Path | None:
     """The authors' FLAME index files: $DAD3D_ASSETS or ../shared/assets/dad3dheads-static."""
     env = os.environ.get("DAD3D_ASSETS")

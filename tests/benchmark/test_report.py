@@ -56,12 +56,11 @@ def test_html_has_the_markdown_sections_and_cells():
 
 def test_settings_keep_the_n_asked_for_with_the_zn_curve():
     """The Z_n curve's own n values must not replace the n of the headline Z_n."""
-    from dad3dheads.benchmark import Topology, score
-    from dad3dheads.headmodel import assets_from_model, load_head_model
+    from dad3dheads.benchmark import score
     from tests.benchmark.test_benchmark import make_gt, perfect
+    from tests.helpers import open_topology
 
-    data = load_head_model("open")
-    topo = Topology.from_assets(assets_from_model(data), data.name)
+    topo = open_topology()
     gt = make_gt(2, seed=3)
     res = score(gt, {g.id: perfect(g, topo) for g in gt}, topo, n=5, zn_curve=True)
     assert res.settings["n"] == 5 and "z5_accuracy" in res.overall

@@ -10,7 +10,6 @@ import pytest
 
 from dad3dheads.benchmark import (
     SubmissionError,
-    Topology,
     load_ground_truth,
     load_submission,
     save_ground_truth_npz,
@@ -19,13 +18,13 @@ from dad3dheads.benchmark import (
 )
 from dad3dheads.benchmark.report import summary
 from dad3dheads.cli.main import main
-from dad3dheads.headmodel import assets_from_model, load_head_model
 from tests.benchmark.test_benchmark import make_gt, perfect
+from tests.helpers import open_topology
 
 
 @pytest.fixture(scope="module")
 def topo():
-    return Topology.from_assets(assets_from_model(load_head_model("open")), "open")
+    return open_topology()
 
 
 @pytest.fixture(scope="module")

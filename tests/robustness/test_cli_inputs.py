@@ -241,12 +241,11 @@ def test_out_is_checked_before_reading_anything(argv, why, tmp_path, capsys):
 
 
 def test_score_json_is_alone_on_stdout(tmp_path, capsys):
-    from dad3dheads.benchmark import Topology, save_ground_truth_npz
-    from dad3dheads.headmodel import assets_from_model, load_head_model
+    from dad3dheads.benchmark import save_ground_truth_npz
     from tests.benchmark.test_benchmark import make_gt, perfect
+    from tests.helpers import open_topology
 
-    data = load_head_model("open")
-    topo = Topology.from_assets(assets_from_model(data), data.name)
+    topo = open_topology()
     gt = make_gt(3, seed=1)
     save_ground_truth_npz(gt, tmp_path / "gt.npz")
     (tmp_path / "sub.json").write_text(json.dumps({g.id: perfect(g, topo) for g in gt}))
