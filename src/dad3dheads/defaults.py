@@ -29,3 +29,14 @@ SHIFT_RANGE = (0.0, 16.0)
 #: 3.20 % with the flip and 3.12 % with flip and 2 px shifts, at 71 / 107 / 385 ms
 #: per one-face photo (docs/results.md): the shifts cost 3.6x the time for 2.5 %
 DEFAULT_SHIFT = 0.0
+
+# the synthetic-data engine's image limits (dad3dheads.synth.SynthConfig, dad3d synth)
+#: the smallest image side (pixels): below it a head is a few pixels and its crop empty
+MIN_SIZE = 32
+#: the largest image side (pixels)
+MAX_SIZE = 4096
+#: the largest supersampling factor
+MAX_ANTIALIAS = 8
+#: the largest side of the supersampled render (image side x antialias), which sets the
+#: memory one sample takes
+MAX_RENDER_SIDE = 8192

@@ -6,16 +6,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ..defaults import MAX_ANTIALIAS, MAX_RENDER_SIDE, MAX_SIZE, MIN_SIZE
 from ..errors import InputError
 from ._args import int_in
-
-# the limits of dad3dheads.synth.SynthConfig (kept here so that building the parser
-# imports no numpy or torch; tests/robustness/test_synth_overwrite.py checks they agree)
-MIN_SIZE = 32
-MAX_SIZE = 4096
-MAX_ANTIALIAS = 8
-MAX_RENDER_SIDE = 8192
-
 
 _count = int_in(0)
 _size = int_in(MIN_SIZE, MAX_SIZE, " px")

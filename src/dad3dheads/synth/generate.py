@@ -16,6 +16,7 @@ import torch
 
 from ..data.format import SPLITS, Record
 from ..data.writer import StagedSplits, write_sample
+from ..defaults import MAX_ANTIALIAS, MAX_RENDER_SIDE, MAX_SIZE, MIN_SIZE
 from ..errors import InputError
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
 from .compose import HeadModelBundle, compose
@@ -33,16 +34,6 @@ __all__ = [
     "model_info",
     "synthesize",
 ]
-
-#: the smallest image side (pixels): below it a head is a few pixels and its crop empty
-MIN_SIZE = 32
-#: the largest image side (pixels)
-MAX_SIZE = 4096
-#: the largest supersampling factor
-MAX_ANTIALIAS = 8
-#: the largest side of the supersampled render (image side x antialias), which sets the
-#: memory one sample takes
-MAX_RENDER_SIDE = 8192
 
 
 def _whole(value: Any) -> bool:
