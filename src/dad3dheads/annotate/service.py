@@ -224,6 +224,16 @@ class AnnotationService:
         replay = Head(h.image_id, track, h.version, h.state, h.undo_to, h.redo_to, True)
         return self._object(self.store.image(image_id), replay)
 
+    def _refit(self, row: ImageRow, h: Head, **targets: Any) -> dict[str, Any]:
+        """Fit the image to ``targets`` (``pins`` or ``landmarks`` + ``visibility``), warm
+        started from the annotation's current fit, about the image's prior; the fit
+        object the API returns."""
+        prior = self.head.prior(self.store.suggestion(row.id), row.width, row.height)
+        old = h.state["fit"]
+        init = None if old is None else self.head.head_fit(old, row.width, row.height, "fit")
+        result = self.head.fitter.fit(row.width, row.height, init=init, prior=prior, **targets)
+        return self.head.fit_object(result.fit, result)
+
     @_serialised
     def put_pins(
         self,
@@ -240,13 +250,7 @@ class AnnotationService:
             return done
         row, h = self._current(image_id, track, base_version)
         parsed = self.head.pins(pins)
-        fit = None
-        if parsed:
-            prior = self.head.prior(self.store.suggestion(image_id), row.width, row.height)
-            old = h.state["fit"]
-            init = None if old is None else self.head.head_fit(old, row.width, row.height, "fit")
-            result = self.head.fitter.fit(row.width, row.height, parsed, init=init, prior=prior)
-            fit = self.head.fit_object(result.fit, result)
+        fit = self._refit(row, h, pins=parsed) if parsed else None
         payload = {"pins": pins_to_json(parsed)}
         state = {**h.state, "mode": "pins", "pins": payload["pins"], "fit": fit}
         return self._commit(row, h, "pins", payload, state, annotator, client_id)
@@ -271,13 +275,7 @@ class AnnotationService:
         fit = None
         if shown.any():
             lm = np.array([p if p is not None else (0.0, 0.0) for p in clean], np.float64)
-            prior = self.head.prior(self.store.suggestion(image_id), row.width, row.height)
-            old = h.state["fit"]
-            init = None if old is None else self.head.head_fit(old, row.width, row.height, "fit")
-            result = self.head.fitter.fit(
-                row.width, row.height, landmarks=lm, visibility=shown, init=init, prior=prior
-            )
-            fit = self.head.fit_object(result.fit, result)
+            fit = self._refit(row, h, landmarks=lm, visibility=shown)
         payload = {"points": clean}
         state = {**h.state, "mode": "points68", "points_68": clean, "fit": fit}
         return self._commit(row, h, "points", payload, state, annotator, client_id)

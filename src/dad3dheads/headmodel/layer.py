@@ -216,8 +216,15 @@ class HeadModelLayer(nn.Module):
             pose[:, 0] = self._param(global_pose, 3, "global_pose", B)
         return self.forward_full_pose(torch.cat([shape, expression], dim=1), pose)
 
-    def forward_full_pose(self, coefficients: Tensor, pose: Tensor) -> HeadModelOutput:
-        """The core: ``coefficients`` ``(B, S + E)`` and ``pose`` ``(B, J, 3)`` axis-angle."""
+    def posed_and_transforms(
+        self, coefficients: Tensor, pose: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Everything of :meth:`forward_full_pose` but the per-vertex blend.
+
+        Returns ``v_posed`` ``(B, 3, V)`` (planar: the template plus shape, expression and
+        pose correctives), ``A`` ``(B, 12, J)`` (the 3x4 rows of every joint's skinning
+        transform relative to the rest pose) and the posed joints ``(B, J, 3)``.
+        """
         B, J, V = pose.shape[0], self.num_joints, self.num_vertices
         rot = axis_angle_to_matrix(pose)  # (B, J, 3, 3)
         eye = torch.eye(3, dtype=rot.dtype, device=rot.device)
@@ -242,9 +249,15 @@ class HeadModelLayer(nn.Module):
         # now R: (B, J, 3, 3) global rotations, t: (B, J, 3) posed joint locations
         # Skinning transforms relative to the rest pose: x -> R x + (t - R j_rest)
         t_rel = t - (R @ joints[..., None])[..., 0]
-        # (B, 12, J): the 3x4 rows of every joint's transform, blended per
-        # vertex as T = A @ W^T in chunks of the batch (cache-sized pieces).
+        # (B, 12, J): the 3x4 rows of every joint's transform
         A = torch.cat([R, t_rel[..., None]], dim=-1).permute(0, 2, 3, 1).reshape(B, 12, J)
+        return v_posed, A, t
+
+    def forward_full_pose(self, coefficients: Tensor, pose: Tensor) -> HeadModelOutput:
+        """The core: ``coefficients`` ``(B, S + E)`` and ``pose`` ``(B, J, 3)`` axis-angle."""
+        B, J, V = pose.shape[0], self.num_joints, self.num_vertices
+        v_posed, A, t = self.posed_and_transforms(coefficients, pose)
+        # blended per vertex as T = A @ W^T in chunks of the batch (cache-sized pieces)
         verts = v_posed.new_empty(B, V, 3)
         W_t = self.lbs_weights_t
         for start in range(0, B, self.SKIN_CHUNK):

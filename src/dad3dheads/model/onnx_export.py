@@ -56,7 +56,7 @@ from ..data.boxes import HEAD_BOX_SCALE, HEAD_BOX_SHIFT
 from ..data.torch_dataset import EVAL_EXTENSION, IMAGENET_MEAN, IMAGENET_STD
 from ..errors import InputError
 from ..geometry.projection import MESH_OFFSET
-from ..geometry.rotations import axis_angle_to_matrix, rotation_6d_to_matrix
+from ..geometry.rotations import rotation_6d_to_matrix
 from ..headmodel.layer import HeadModelLayer
 from .regressor import HeadRegressor
 
@@ -127,26 +127,11 @@ def _skin(layer: HeadModelLayer, coefficients: Tensor, pose: Tensor) -> Tensor:
 
     The layer blends its skinning transforms in chunks of the batch (a Python loop over
     the batch size), which a traced graph cannot keep for a batch size it does not know;
-    this is the same arithmetic in one piece (the export test compares the two).
+    this blends in one piece, after the layer's own posing and kinematic chain
+    (:meth:`HeadModelLayer.posed_and_transforms`; the export test compares the two).
     """
     B, J, V = pose.shape[0], layer.num_joints, layer.num_vertices
-    rot = axis_angle_to_matrix(pose)  # (B, J, 3, 3)
-    eye = torch.eye(3, dtype=rot.dtype, device=rot.device)
-    pose_feature = (rot[:, 1:] - eye).reshape(B, -1)
-    coeffs = torch.cat([coefficients, pose_feature], dim=1)
-    v_posed = (coeffs @ layer.blend_dirs + layer.v_template.reshape(1, -1)).view(B, 3, V)
-    joints = (layer.joint_template.reshape(1, -1) + coefficients @ layer.joint_dirs).view(B, J, 3)
-    rel = joints.clone()
-    rel[:, 1:] = joints[:, 1:] - joints[:, layer.parents[1:]]
-    R = rot.clone()
-    t = rel
-    for level, level_parents in layer._levels:
-        R_parent = R[:, level_parents]
-        t = t.clone()
-        t[:, level] = (R_parent @ rel[:, level, :, None])[..., 0] + t[:, level_parents]
-        R[:, level] = R_parent @ rot[:, level]
-    t_rel = t - (R @ joints[..., None])[..., 0]
-    A = torch.cat([R, t_rel[..., None]], dim=-1).permute(0, 2, 3, 1).reshape(B, 12, J)
+    v_posed, A, _ = layer.posed_and_transforms(coefficients, pose)
     T = (A.reshape(-1, J) @ layer.lbs_weights_t).view(B, 3, 4, V)
     return (T[:, :, :3] * v_posed[:, None]).sum(2) + T[:, :, 3]  # (B, 3, V)
 
