@@ -287,3 +287,29 @@ def test_export_and_backend_flags_are_checked_before_any_work(tmp_path, capsys):
         rc = main(["predict", str(tmp_path), "--out", str(tmp_path / "o"), "--for", "now",
                    "--fast"])  # fmt: skip
     assert rc == 1 and "predict --for now takes none of --fast" in err.getvalue()
+
+
+def test_predict_dataset_on_the_onnx_backend_writes_the_torch_submission(exported, tmp_path):
+    from dad3dheads.synth import SynthConfig, synthesize
+
+    root = tmp_path / "d"
+    synthesize(root, {"test": 4}, SynthConfig(seed=31, antialias=1), progress=False)
+    subs = {}
+    for name, flags in {"torch": [], "onnx": ["--onnx", str(exported)]}.items():
+        out = tmp_path / f"{name}.json"
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = main(["predict-dataset", "--dataset", str(root), "--split", "test",
+                       "--out", str(out), "--no-progress", *flags])  # fmt: skip
+        assert rc == 0
+        subs[name] = json.loads(out.read_text())
+    assert subs["torch"].keys() == subs["onnx"].keys() and len(subs["torch"]) == 4
+    for item, a in subs["torch"].items():
+        b = subs["onnx"][item]
+        for key in ("68_landmarks_2d", "N_landmarks_3d", "7_landmarks_3d"):
+            assert np.abs(np.array(a[key]) - np.array(b[key])).max() <= 2e-3  # 3 decimals
+        assert np.abs(np.array(a["rotation_matrix"]) - np.array(b["rotation_matrix"])).max() < 1e-5
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = main(["predict-dataset", "--dataset", str(root), "--out", str(tmp_path / "x.json"),
+                   "--backend", "torch", "--onnx", str(exported)])  # fmt: skip
+    assert rc == 1 and "needs --backend onnx" in err.getvalue()

@@ -20,8 +20,8 @@ from ._args import int_in
 DETECT_SIZE_RANGE = (64, 65536)
 
 
-def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--backend``, ``--onnx``, ``--fast`` and ``--detect-size`` to ``parser``."""
+def add_backend_choice(parser: argparse.ArgumentParser) -> None:
+    """Add ``--backend`` and ``--onnx`` to ``parser`` (predict and predict-dataset)."""
     parser.add_argument(
         "--backend",
         choices=("torch", "onnx"),
@@ -37,6 +37,11 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
         help="the .onnx file exported from this checkpoint (dad3d export onnx); implies "
         "--backend onnx",
     )
+
+
+def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--backend``, ``--onnx``, ``--fast`` and ``--detect-size`` to ``parser``."""
+    add_backend_choice(parser)
     parser.add_argument(
         "--fast",
         action="store_true",
@@ -51,6 +56,16 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
         help="detect faces on a copy reduced by a whole factor to at most PX x PX pixels "
         "(default 2048; --fast: 256); faces under about 16 px in that copy are missed",
     )
+
+
+def backend_choice(args: argparse.Namespace) -> dict[str, Any]:
+    """``{"backend": ..., "onnx": ...}`` from ``--backend`` and ``--onnx`` (the keys given
+    only); ``--onnx`` with ``--backend torch`` is an ``InputError``."""
+    if args.onnx is not None:
+        if args.backend == "torch":
+            raise InputError(f"--onnx {args.onnx}: an ONNX file needs --backend onnx, not torch")
+        return {"backend": "onnx", "onnx": args.onnx}
+    return {} if args.backend is None else {"backend": args.backend}
 
 
 def refuse_backend_flags(args: argparse.Namespace, where: str) -> None:
@@ -79,13 +94,7 @@ def backend_settings(args: argparse.Namespace) -> dict[str, Any]:
     settings: dict[str, Any] = {"flip": args.flip, "zooms": args.zoom, "shift": args.shift}
     if args.fast:
         settings.update(FAST_SETTINGS, zooms=(1.0,))
-    if args.onnx is not None:
-        if args.backend == "torch":
-            raise InputError(f"--onnx {args.onnx}: an ONNX file needs --backend onnx, not torch")
-        settings["backend"] = "onnx"
-        settings["onnx"] = args.onnx
-    elif args.backend is not None:
-        settings["backend"] = args.backend
+    settings.update(backend_choice(args))
     if args.detect_size is not None:
         settings["detect_max_pixels"] = args.detect_size * args.detect_size
     return settings

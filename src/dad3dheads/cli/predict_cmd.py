@@ -21,7 +21,13 @@ from ._args import (
     float_in,
     int_at_least,
 )
-from ._backend_args import add_backend_arguments, backend_settings, refuse_backend_flags
+from ._backend_args import (
+    add_backend_arguments,
+    add_backend_choice,
+    backend_choice,
+    backend_settings,
+    refuse_backend_flags,
+)
 from .predict_video import add_video_arguments, is_video, run_videos
 
 log = logging.getLogger(__name__)
@@ -155,6 +161,7 @@ def register(sub: Any) -> None:
         default="fused",
         help="68_landmarks_2d from the mesh, the landmark head, or their mean (default)",
     )
+    add_backend_choice(q)
     q.add_argument(
         "--batch-size", type=int_at_least(1), default=32, help="crops per batch (default 32)"
     )
@@ -310,6 +317,12 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
 
     check_output_file(args.out, (".json", ".npz"))
     model = load_model(resolve_checkpoint(args.checkpoint))
+    choice = backend_choice(args)
+    network = None
+    if choice.get("backend") == "onnx":
+        from ..inference.onnx_backend import OnnxNetwork
+
+        network = OnnxNetwork.for_model(model, choice.get("onnx"))
     sub = predict_dataset(
         model,
         args.dataset,
@@ -321,6 +334,7 @@ def run_predict_dataset(args: argparse.Namespace) -> int:
         zooms=args.zoom,
         shift=args.shift,
         progress=not args.no_progress,
+        network=network,
     )
     write_submission(sub, args.out)
     print(f"wrote {args.out} ({len(sub)} predictions)")

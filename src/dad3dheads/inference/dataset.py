@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
+from torch import Tensor
 
 from ..data.format import read_split, resolve_root
 from ..data.torch_dataset import DAD3DHeadsDataset
@@ -13,7 +15,7 @@ from ..defaults import DEFAULT_SHIFT
 from ..geometry.crop import CropBatch
 from ..headmodel.assets import ALIGNMENT_KEYPOINTS_68
 from ..io import atomic_write_bytes
-from ..model.regressor import HeadRegressor
+from ..model.regressor import HeadRegressor, Pass
 from .tta import diagonal_shifts, infer
 
 __all__ = ["predict_dataset", "write_submission"]
@@ -31,6 +33,7 @@ def predict_dataset(
     zooms: tuple[float, ...] = (1.0,),
     shift: float = DEFAULT_SHIFT,
     progress: bool = False,
+    network: Callable[[Sequence[Tensor]], list[Pass]] | None = None,
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
@@ -44,7 +47,9 @@ def predict_dataset(
     the mirrored crop; ``zooms``, ``shift``: more test-time views; ``landmarks``:
     the source of ``68_landmarks_2d`` (:func:`~dad3dheads.inference.tta.infer`;
     the 3D points always come from the mesh). ``progress``: a progress bar on
-    stderr (only when it is a terminal).
+    stderr (only when it is a terminal). ``network``: what runs the crops of the
+    test-time views (default: ``model`` in torch; an
+    :class:`~dad3dheads.inference.onnx_backend.OnnxNetwork` of it for onnxruntime).
 
     An unreadable image (missing, truncated, corrupt, too large) is fatal: a
     benchmark submission must hold every sample of the split, so the first such
@@ -78,6 +83,7 @@ def predict_dataset(
             landmarks=landmarks,
             zooms=zooms,
             shifts=diagonal_shifts(shift),
+            network=network,
         )
         for b, item in enumerate(batch["item_id"]):
             T = crops[b]
