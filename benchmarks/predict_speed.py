@@ -1,7 +1,7 @@
 """Inference speed of ``dad3d predict`` on the CPU, torch and onnxruntime side by side, one run.
 
 Usage: python benchmarks/predict_speed.py [--checkpoint CKPT] [--onnx FILE] [--images 32]
-                                         [--repeats 5] [--threads N]
+                                         [--repeats 5] [--threads N] [--peer-python PY]
 
 Uses the shipped default model unless ``--checkpoint`` is given (its ONNX export from
 ``--onnx``, else the cache's, exported on first use), on copies of matplotlib's
@@ -22,6 +22,13 @@ figure is the best round, the median round beside it:
   mirror + four shifts (``--shift 2``) on either backend, one pass in torch, and the fast
   path (``--fast``).
 
+With ``--peer-python PY`` (a Python with ``mediapipe`` 0.10.x, in a virtual environment of
+its own: ``python3.11 -m venv mp && mp/bin/pip install mediapipe==0.10.14``; its wheel
+carries its models), MediaPipe's face mesh on the same photo joins the same rounds, run
+by ``benchmarks/_peer_mediapipe.py`` in a child process: per photo in static-image mode
+(face detection and the 468-point mesh each call) and per frame in video mode (tracked).
+3DDFA_V2 is not on PyPI, so it cannot be installed here.
+
 The load average before and after is printed: on a shared machine a figure taken under
 load is not one to quote (torch's threads suffer most: a two-thread barrier waits for a
 descheduled thread at every layer).
@@ -34,9 +41,11 @@ import datetime
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -77,6 +86,42 @@ class _Rounds:
         return min(ts) / n, statistics.median(ts) / n
 
 
+class _Peer:
+    """MediaPipe's face mesh in a child process (``benchmarks/_peer_mediapipe.py``)."""
+
+    def __init__(self, python: str) -> None:
+        child = Path(__file__).with_name("_peer_mediapipe.py")
+        self.proc = subprocess.Popen(
+            [python, str(child)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        self.version = self._read().removeprefix("ready ")
+
+    def _read(self) -> str:
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()
+        if not line:
+            raise SystemExit(f"the MediaPipe child {self.proc.args!r} ended; is mediapipe there?")
+        return line.strip()
+
+    def run(self, mode: str, count: int) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(f"{mode} {count}\n")
+        self.proc.stdin.flush()
+        faces = int(self._read().split()[1])
+        if faces != 1:
+            raise SystemExit(f"MediaPipe found {faces} faces on grace_hopper.jpg, not 1")
+
+    def close(self) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write("quit\n")
+        self.proc.stdin.close()
+        self.proc.wait(timeout=30)
+
+
 def _cpu() -> str:
     """The CPU's model name (Linux), else the platform's processor string."""
     try:
@@ -105,6 +150,7 @@ def main() -> None:
     ap.add_argument("--images", type=int, default=32, help="batch of crops / images per call")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument("--peer-python", help="a Python with mediapipe: its face mesh side by side")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -157,8 +203,18 @@ def main() -> None:
         p = Predictor(model, detector=base.detector, batch_size=N, **kw)
         rounds.add(f"{name} one", lambda p=p: [p.predict(image) for _ in range(4)], 4)
         rounds.add(f"{name} many", lambda p=p: p.predict_many(images), N)
+    peer = _Peer(args.peer_python) if args.peer_python else None
+    peers = {
+        "MediaPipe face mesh, static image (detection + 468 points)": "image",
+        "MediaPipe face mesh, video mode (tracked, per frame)": "video",
+    }
+    if peer is not None:
+        for name, mode in peers.items():
+            rounds.add(name, lambda m=mode: peer.run(m, 4), 4)
     with torch.no_grad():
         rounds.run(R)
+    if peer is not None:
+        peer.close()
 
     print(
         f"{datetime.date.today()}, {_cpu()}, {os.cpu_count()} cores; torch {torch.__version__} "
@@ -188,6 +244,11 @@ def main() -> None:
     for name in modes:
         best, median = rounds.per_item(f"{name} many")
         print(f"| {name} | {ms(f'{name} one')} | {1 / best:.1f} ({1 / median:.1f}) |")
+    if peer is not None:
+        print(f"\n| peer on the same photo ({peer.version}) | ms per photo |")
+        print("|---|---|")
+        for name in peers:
+            print(f"| {name} | {ms(name)} |")
 
 
 if __name__ == "__main__":
