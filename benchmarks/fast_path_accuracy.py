@@ -3,7 +3,7 @@ photos with 68-point ground truth (issue 28).
 
 Usage: python benchmarks/fast_path_accuracy.py --gt REAL_FACES/val/annotations.json
                                                [--checkpoint CKPT] [--onnx FILE] [--limit N]
-                                               [--upscale F]
+                                               [--upscale F] [--fast-checkpoint CKPT]
 
 Runs every face through four settings of the same model, each a ``Predictor`` as
 ``dad3d predict`` builds it:
@@ -11,7 +11,10 @@ Runs every face through four settings of the same model, each a ``Predictor`` as
 * ``default``: torch, mirror averaging (2 passes), detection at full size (2048 px);
 * ``onnx, one pass``: the ONNX backend, no mirror, full-size detection;
 * ``one pass, detect 256``: torch, no mirror, detection on a copy of at most 256 x 256 px;
-* ``fast``: ``--fast`` (ONNX, one pass, detection at 256 px).
+* ``fast``: the fast path's settings (ONNX, one pass, detection at 256 px) on this model;
+
+and a fifth, ``--fast`` itself: those settings on the fast path's own network (the
+shipped ``fast`` model, or ``--fast-checkpoint``; ``--fast-checkpoint none`` leaves it out).
 
 and prints, per setting: faces found, 68-point and inner-51 NME (percent of the ground
 truth's ``sqrt(w h)``, as ``dad3d benchmark landmarks``), the mean pose difference from
@@ -53,6 +56,7 @@ def main() -> None:
     ap.add_argument("--limit", type=int, help="only the first N faces")
     ap.add_argument("--batch", type=int, default=16, help="images per predict_many call")
     ap.add_argument("--upscale", type=float, default=1.0, help="enlarge the photos F times")
+    ap.add_argument("--fast-checkpoint", default="fast", help="--fast's network (none: skip)")
     args = ap.parse_args()
 
     from dad3dheads.benchmark.landmarks import landmark_nme
@@ -70,16 +74,19 @@ def main() -> None:
     detector = RetinaFaceDetector()
     small = FAST_DETECT_SIZE * FAST_DETECT_SIZE
     onnx = {"onnx": args.onnx} if args.onnx else {}
-    settings: dict[str, dict[str, Any]] = {
-        "default": {},
-        "onnx, one pass": {"flip": False, "shift": 0.0, "backend": "onnx", **onnx},
-        f"one pass, detect {FAST_DETECT_SIZE}": {
-            "flip": False,
-            "shift": 0.0,
-            "detect_max_pixels": small,
-        },
-        "fast": {**FAST_SETTINGS, **onnx},
+    settings: dict[str, tuple[Any, dict[str, Any]]] = {
+        "default": (model, {}),
+        "onnx, one pass": (model, {"flip": False, "shift": 0.0, "backend": "onnx", **onnx}),
+        f"one pass, detect {FAST_DETECT_SIZE}": (
+            model,
+            {"flip": False, "shift": 0.0, "detect_max_pixels": small},
+        ),
+        "fast": (model, {**FAST_SETTINGS, **onnx}),
     }
+    if args.fast_checkpoint != "none":
+        fast_model = load_model(resolve_checkpoint(args.fast_checkpoint))
+        name = f"--fast ({args.fast_checkpoint}: {fast_model.image_size} px)"
+        settings[name] = (fast_model, dict(FAST_SETTINGS))
     rows: dict[str, list[dict[str, Any]]] = {name: [] for name in settings}
     seconds: dict[str, float] = dict.fromkeys(settings, 0.0)
     images = [load_rgb(s.image, exif_orientation=False) for s in samples]
@@ -100,8 +107,8 @@ def main() -> None:
         # corner-origin pixels: a point p of the photo is p * f of the enlarged one (up to
         # the rounding of the size)
         samples = [replace(s, landmarks=s.landmarks * f) for s in samples]
-    for name, kw in settings.items():
-        predictor = Predictor(model, detector=detector, batch_size=args.batch, **kw)
+    for name, (net, kw) in settings.items():
+        predictor = Predictor(net, detector=detector, batch_size=args.batch, **kw)
         predictor.predict(images[0])  # warm-up
         t = time.perf_counter()
         results = []

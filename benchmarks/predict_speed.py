@@ -150,6 +150,9 @@ def main() -> None:
     ap.add_argument("--images", type=int, default=32, help="batch of crops / images per call")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument(
+        "--fast-checkpoint", default="fast", help="--fast's own network (none: leave it out)"
+    )
     ap.add_argument("--peer-python", help="a Python with mediapipe: its face mesh side by side")
     args = ap.parse_args()
     if args.threads:
@@ -172,14 +175,24 @@ def main() -> None:
     N, R = args.images, args.repeats
     S = int(model.image_size)
 
+    nets = {"": (model, network)}
+    if args.fast_checkpoint != "none":
+        fast_model = load_model(resolve_checkpoint(args.fast_checkpoint))
+        nets[f" ({args.fast_checkpoint}, {fast_model.image_size} px)"] = (
+            fast_model,
+            OnnxNetwork.for_model(fast_model),
+        )
+
     rounds = _Rounds()
     # the network and head layer alone
-    x = torch.randn(N, 3, S, S) * 0.5
-    for b in (1, N):
-        xb = x[:b].contiguous(memory_format=torch.channels_last)
-        rounds.add(f"torch {b}", lambda xb=xb: model.run(xb), b)
-        arr = x[:b].numpy()
-        rounds.add(f"onnxruntime {b}", lambda arr=arr: network.run_array(arr), b)
+    for tag, (net_model, net_onnx) in nets.items():
+        side = int(net_model.image_size)
+        x = torch.randn(N, 3, side, side) * 0.5
+        for b in (1, N):
+            xb = x[:b].contiguous(memory_format=torch.channels_last)
+            rounds.add(f"torch{tag} {b}", lambda xb=xb, m=net_model: m.run(xb), b)
+            arr = x[:b].numpy()
+            rounds.add(f"onnxruntime{tag} {b}", lambda arr=arr, o=net_onnx: o.run_array(arr), b)
     # detection alone
     base = Predictor(model)
     small = FAST_SETTINGS["detect_max_pixels"]
@@ -194,13 +207,18 @@ def main() -> None:
         "mirror + shifts (10 passes), torch": shifts,
         "mirror + shifts (10 passes), onnx": {**shifts, "backend": "onnx"},
         "one pass, torch (--no-flip)": {"flip": False},
-        "fast (--fast: one pass, onnx, detect 256)": FAST_SETTINGS,
+        "fast settings (one pass, onnx, detect 256)": FAST_SETTINGS,
     }
-    onnx = {"onnx": network.path}
+    owner = dict.fromkeys(modes, nets[""])
+    for tag, pair in nets.items():
+        if tag:
+            modes[f"--fast{tag}"] = FAST_SETTINGS
+            owner[f"--fast{tag}"] = pair
     images = [image] * N
     for name, kw in modes.items():
-        kw = {**kw, **(onnx if kw.get("backend") == "onnx" else {})}
-        p = Predictor(model, detector=base.detector, batch_size=N, **kw)
+        net_model, net_onnx = owner[name]
+        kw = {**kw, **({"onnx": net_onnx.path} if kw.get("backend") == "onnx" else {})}
+        p = Predictor(net_model, detector=base.detector, batch_size=N, **kw)
         rounds.add(f"{name} one", lambda p=p: [p.predict(image) for _ in range(4)], 4)
         rounds.add(f"{name} many", lambda p=p: p.predict_many(images), N)
     peer = _Peer(args.peer_python) if args.peer_python else None
@@ -233,8 +251,9 @@ def main() -> None:
         best, median = rounds.per_item(name)
         return f"{1000 * best:.2f} ({1000 * median:.2f})"
 
-    for name in ("torch", "onnxruntime"):
-        print(f"| {name} | {ms(f'{name} 1')} | {ms(f'{name} {N}')} |")
+    for tag in nets:
+        for name in (f"torch{tag}", f"onnxruntime{tag}"):
+            print(f"| {name} | {ms(f'{name} 1')} | {ms(f'{name} {N}')} |")
     print("\n| detection only | ms per photo |")
     print("|---|---|")
     for name in detections:

@@ -123,7 +123,9 @@ def main() -> None:
         for label, settings, options in configs:
             key = repr(sorted(settings.items()))
             if key not in predictors:
-                predictors[key] = Predictor.load(args.checkpoint, **settings)
+                # the fast path runs the shipped fast model, as predict --fast does
+                ckpt = args.checkpoint or ("fast" if label.startswith("fast") else None)
+                predictors[key] = Predictor.load(ckpt, **settings)
                 run(predictors[key], warm, out, 1, detect_every=n)  # sessions, caches
             which = short if options.pop("short", False) else clip
             rows.append((label, run(predictors[key], which, out, args.repeats, **options)))

@@ -45,6 +45,8 @@ def test_both_models_are_shipped_and_labelled_with_their_terms():
         labels[name] = torch.load(path, map_location="cpu", weights_only=False)["dad3d"]["label"]
     assert "300-W" in labels["default"] and "research" in labels["default"]
     assert "synthetic data only" in labels["synthetic"] and "300-W" not in labels["synthetic"]
+    assert "300-W" in labels["fast"] and "research" in labels["fast"] and "96 px" in labels["fast"]
+    assert resolve_checkpoint("fast") == model_checkpoint("fast")
     with pytest.raises(ValueError, match="no shipped model"):
         model_checkpoint("nope")
 

@@ -259,19 +259,31 @@ def test_predict_cli_runs_the_onnx_backend_and_the_fast_path(exported, astronaut
     for name, flags in {
         "torch": [],
         "onnx": ["--onnx", str(exported)],
-        "fast": ["--fast", "--onnx", str(exported)],
+        # the fast settings on the default model's export, then --fast itself (its own
+        # 96 px model, exported into the cache)
+        "fast settings": ["--fast", "--checkpoint", "default", "--onnx", str(exported)],
+        "fast": ["--fast"],
     }.items():
-        out = tmp_path / name
+        out = tmp_path / name.replace(" ", "_")
         with contextlib.redirect_stdout(io.StringIO()):
             rc = main(["predict", str(photo), "--out", str(out), "--no-progress", *flags])
         assert rc == 0
         heads[name] = json.loads((out / "astronaut.json").read_text())["heads"]
-    assert len(heads["torch"]) == len(heads["onnx"]) == len(heads["fast"]) == 1
+    assert all(len(h) == 1 for h in heads.values())
     a, b = (np.array(heads[k][0]["landmarks_68"]) for k in ("torch", "onnx"))
     assert np.abs(a - b).max() <= 2e-3  # the JSON's 3 decimals
-    # the fast path: one pass and a smaller detection, still the same face within pixels
-    fast = np.array(heads["fast"][0]["landmarks_68"])
-    assert np.abs(fast - a).mean() < 5.0
+    # one pass and a smaller detection, still the same face within pixels
+    for name in ("fast settings", "fast"):
+        assert np.abs(np.array(heads[name][0]["landmarks_68"]) - a).mean() < 5.0
+    # --fast ran the fast model: its 96 px crop of the same detection, not the default's 128
+    fast_crop, default_crop = heads["fast"][0]["crop"], heads["fast settings"][0]["crop"]
+    assert fast_crop["scale"] == pytest.approx(default_crop["scale"] * 96 / 128, rel=1e-3)
+    # and --fast with the default model's file is refused by name (another network)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = main(["predict", str(photo), "--out", str(tmp_path / "x"), "--no-progress",
+                   "--fast", "--onnx", str(exported)])  # fmt: skip
+    assert rc == 1 and str(exported) in err.getvalue()
 
 
 def test_export_and_backend_flags_are_checked_before_any_work(tmp_path, capsys):

@@ -45,9 +45,10 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fast",
         action="store_true",
-        help="the fast path: one network pass per face (--no-flip --shift 0, one zoom), the "
-        "ONNX backend, detection on a copy of at most 256 x 256 pixels (docs/inference.md: "
-        "its speed and accuracy)",
+        help="the fast path: the shipped fast model (96 px crops) unless --checkpoint is "
+        "given, one network pass per face (--no-flip --shift 0, one zoom), the ONNX backend, "
+        "detection on a copy of at most 256 x 256 pixels (docs/inference.md: its speed and "
+        "accuracy)",
     )
     parser.add_argument(
         "--detect-size",
@@ -56,6 +57,18 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
         help="detect faces on a copy reduced by a whole factor to at most PX x PX pixels "
         "(default 2048; --fast: 256); faces under about 16 px in that copy are missed",
     )
+
+
+def checkpoint_for(args: argparse.Namespace) -> str | None:
+    """The checkpoint ``predict`` loads: ``--checkpoint``, else the shipped fast model with
+    ``--fast``, else ``None`` (the shipped default)."""
+    if args.checkpoint:
+        return str(args.checkpoint)
+    if args.fast:
+        from ..inference.default_model import FAST_MODEL
+
+        return FAST_MODEL
+    return None
 
 
 def backend_choice(args: argparse.Namespace) -> dict[str, Any]:

@@ -25,6 +25,7 @@ from ._backend_args import (
     add_backend_arguments,
     add_backend_choice,
     backend_choice,
+    checkpoint_for,
     backend_settings,
     refuse_backend_flags,
 )
@@ -35,7 +36,8 @@ log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 _CKPT_HELP = (
     "a dad3d train checkpoint, or a shipped model by name: synthetic (trained on synthetic "
-    "data only, free of 300-W's research-only terms); default: the shipped default model"
+    "data only, free of 300-W's research-only terms), fast (96 px, what --fast runs); "
+    "default: the shipped default model"
 )
 #: the focal lengths ``--focal`` accepts, pixels: from a fisheye on a thumbnail to a
 #: long lens on a gigapixel scan
@@ -250,7 +252,7 @@ def run_predict(args: argparse.Namespace) -> int:
     boxes = args.bbox
     detector = None if boxes else RetinaFaceDetector(score_threshold=args.score_threshold)
     predictor = Predictor.load(
-        args.checkpoint,
+        checkpoint_for(args),
         detector=detector,
         focal_length=args.focal,
         **backend_settings(args),

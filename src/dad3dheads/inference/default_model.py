@@ -8,6 +8,10 @@
 * ``synthetic`` (``data/mobile_synth.pt``): the same preset trained on
   synthetic data only, free of those terms (and far less accurate on real
   photos).
+* ``fast`` (``data/mobile_real96.pt``): ``default`` carried to 96 px crops
+  (its pooling grid folded exactly, :mod:`dad3dheads.model.resize`) and
+  fine-tuned there on the same data: the network of ``dad3d predict --fast``,
+  about half the network time per face. Same terms as ``default``.
 
 ``docs/results.md`` gives the exact commands and the scores of both. A file
 holds the network weights and the resolved config; the head-model layer is
@@ -23,6 +27,8 @@ from ..errors import InputError
 
 __all__ = [
     "DEFAULT_MODEL_LABEL",
+    "FAST_MODEL",
+    "FAST_MODEL_LABEL",
     "MODELS",
     "SYNTHETIC_MODEL_LABEL",
     "default_checkpoint",
@@ -35,11 +41,19 @@ DEFAULT_MODEL_LABEL = (
     "(68 landmarks, 2D supervision); carries 300-W's terms: research and non-commercial use only"
 )
 SYNTHETIC_MODEL_LABEL = "mobile preset, trained on synthetic data only (dad3d synth)"
+FAST_MODEL_LABEL = (
+    "mobile preset at 96 px (the fast path's network): the default model fine-tuned at 96 px "
+    "on synthetic portraits and the 300-W real photos; carries 300-W's terms: research and "
+    "non-commercial use only"
+)
 #: name -> (file in inference/data, label)
 MODELS = {
     "default": ("mobile_real.pt", DEFAULT_MODEL_LABEL),
     "synthetic": ("mobile_synth.pt", SYNTHETIC_MODEL_LABEL),
+    "fast": ("mobile_real96.pt", FAST_MODEL_LABEL),
 }
+#: the shipped model ``--fast`` runs when no checkpoint is given
+FAST_MODEL = "fast"
 
 
 def model_checkpoint(name: str) -> Path:
