@@ -11,8 +11,10 @@ once per round, so that load from other processes falls on all of them alike); e
 figure is the best round, the median round beside it:
 
 * the network and head layer alone (what the ONNX graph computes), ms per face at batch 1
-  and at batch ``--images``: torch (``HeadRegressor.run``) and onnxruntime
-  (:class:`~dad3dheads.inference.onnx_backend.OnnxNetwork`);
+  and at batch ``--images``, calls of one batch back to back (64 faces a round): torch
+  (``HeadRegressor.run``) and onnxruntime
+  (:class:`~dad3dheads.inference.onnx_backend.OnnxNetwork`), for the default model and
+  ``--fast``'s own (``--fast-checkpoint``);
 * detection alone (RetinaFace, onnxruntime), ms per photo: at full size and at the fast
   path's size (:data:`~dad3dheads.inference.predictor.FAST_DETECT_SIZE`);
 * the whole pipeline (detect, crop, network, head layer, test-time views, mapping back;
@@ -52,6 +54,7 @@ import numpy as np
 import torch
 
 TTA_SHIFT = 2.0  # crop pixels: the shifted views of the flip + shifts mode
+NETWORK_FACES = 64  # faces per round of a network-only timing (calls of one batch in a row)
 
 
 class _Rounds:
@@ -189,10 +192,21 @@ def main() -> None:
         side = int(net_model.image_size)
         x = torch.randn(N, 3, side, side) * 0.5
         for b in (1, N):
+            # calls back to back, about 64 faces a round: the steady cost of a loop of
+            # calls (one call a round measures the caches that the other tasks left cold)
+            k = max(1, NETWORK_FACES // b)
             xb = x[:b].contiguous(memory_format=torch.channels_last)
-            rounds.add(f"torch{tag} {b}", lambda xb=xb, m=net_model: m.run(xb), b)
+            rounds.add(
+                f"torch{tag} {b}",
+                lambda xb=xb, m=net_model, k=k: [m.run(xb) for _ in range(k)],
+                b * k,
+            )
             arr = x[:b].numpy()
-            rounds.add(f"onnxruntime{tag} {b}", lambda arr=arr, o=net_onnx: o.run_array(arr), b)
+            rounds.add(
+                f"onnxruntime{tag} {b}",
+                lambda arr=arr, o=net_onnx, k=k: [o.run_array(arr) for _ in range(k)],
+                b * k,
+            )
     # detection alone
     base = Predictor(model)
     small = FAST_SETTINGS["detect_max_pixels"]
