@@ -25,8 +25,8 @@ from ._backend_args import (
     add_backend_arguments,
     add_backend_choice,
     backend_choice,
-    checkpoint_for,
     backend_settings,
+    checkpoint_for,
     refuse_backend_flags,
 )
 from .predict_video import add_video_arguments, is_video, run_videos
