@@ -17,11 +17,10 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from _session_rounds import cells, time_rounds
 
 #: the shipped models' network (configs/mobile.yaml), every candidate's base
 BASE: dict[str, Any] = {
@@ -71,16 +70,7 @@ def main() -> None:
                 str(path), session_options(None), providers=["CPUExecutionProvider"]
             )
             sessions[name] = (session, cfg.image_size, params)
-        times: dict[str, dict[int, list[float]]] = {k: {1: [], 32: []} for k in sessions}
-        for _ in range(args.rounds):
-            for name, (session, side, _) in sessions.items():
-                for b, calls in ((1, 40), (32, 3)):
-                    x = np.random.default_rng(0).random((b, 3, side, side), np.float32)
-                    session.run(None, {"images": x})
-                    t = time.perf_counter()
-                    for _ in range(calls):
-                        session.run(None, {"images": x})
-                    times[name][b].append((time.perf_counter() - t) / calls / b * 1000)
+        times = time_rounds({k: v[:2] for k, v in sessions.items()}, args.rounds)
     load_after = " ".join(f"{v:.2f}" for v in os.getloadavg())
     print(
         f"onnxruntime {ort.__version__}, {os.cpu_count()} cores; load average {load_before} "
@@ -88,8 +78,7 @@ def main() -> None:
     )
     print("| candidate | params | batch 1 | batch 32 |\n|---|---|---|---|")
     for name, t in times.items():
-        cells = [f"{min(t[b]):.2f} ({np.median(t[b]):.2f})" for b in (1, 32)]
-        print(f"| {name} | {sessions[name][2] / 1e6:.2f} M | {cells[0]} | {cells[1]} |")
+        print(f"| {name} | {sessions[name][2] / 1e6:.2f} M | {' | '.join(cells(t))} |")
 
 
 if __name__ == "__main__":

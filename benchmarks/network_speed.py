@@ -20,11 +20,11 @@ import contextlib
 import io
 import os
 import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
 import torch
+
+from _session_rounds import cells, time_rounds
 
 
 class _Bare(torch.nn.Module):
@@ -84,17 +84,7 @@ def main() -> None:
                 OnnxNetwork.for_model(model).session,
                 side,
             )
-        times: dict[str, dict[int, list[float]]] = {k: {1: [], 32: []} for k in sessions}
-        for _ in range(args.rounds):
-            for key, (session, side) in sessions.items():
-                feed = session.get_inputs()[0].name
-                for b, calls in ((1, 40), (32, 3)):
-                    x = np.random.default_rng(0).random((b, 3, side, side), np.float32)
-                    session.run(None, {feed: x})
-                    t = time.perf_counter()
-                    for _ in range(calls):
-                        session.run(None, {feed: x})
-                    times[key][b].append((time.perf_counter() - t) / calls / b * 1000)
+        times = time_rounds(sessions, args.rounds)
     load_after = " ".join(f"{v:.2f}" for v in os.getloadavg())
     print(
         f"onnxruntime {ort.__version__}, {os.cpu_count()} cores; load average {load_before} "
@@ -102,8 +92,7 @@ def main() -> None:
     )
     print("| ms per face | batch 1 | batch 32 |\n|---|---|---|")
     for key, t in times.items():
-        cells = [f"{min(t[b]):.2f} ({np.median(t[b]):.2f})" for b in (1, 32)]
-        print(f"| {key} | {cells[0]} | {cells[1]} |")
+        print(f"| {key} | {' | '.join(cells(t))} |")
 
 
 if __name__ == "__main__":
