@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -32,3 +33,17 @@ def time_rounds(sessions: dict[str, tuple[Any, int]], rounds: int) -> dict[str, 
 def cells(per_round: dict[int, list]) -> list[str]:
     """``best (median)`` per batch, for a table row."""
     return [f"{min(per_round[b]):.2f} ({np.median(per_round[b]):.2f})" for b, _ in BATCHES]
+
+
+def load_average() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def heading(rounds: int, load_before: str) -> str:
+    """The line above a table: the runtime, the cores, the load before and now."""
+    import onnxruntime as ort
+
+    return (
+        f"onnxruntime {ort.__version__}, {os.cpu_count()} cores; load average {load_before} "
+        f"before, {load_average()} after; best (median) of {rounds} rounds\n"
+    )

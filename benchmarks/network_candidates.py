@@ -15,12 +15,11 @@ grid from this table (docs/experiments.md).
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
-from _session_rounds import cells, time_rounds
+from _session_rounds import cells, heading, load_average, time_rounds
 
 #: the shipped models' network (configs/mobile.yaml), every candidate's base
 BASE: dict[str, Any] = {
@@ -56,7 +55,7 @@ def main() -> None:
     from dad3dheads.model.onnx_export import export_onnx
     from dad3dheads.model.regressor import HeadRegressor
 
-    load_before = " ".join(f"{v:.2f}" for v in os.getloadavg())
+    load_before = load_average()
     sessions: dict[str, tuple[Any, int, int]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for i, (name, change) in enumerate(CANDIDATES.items()):
@@ -71,11 +70,7 @@ def main() -> None:
             )
             sessions[name] = (session, cfg.image_size, params)
         times = time_rounds({k: v[:2] for k, v in sessions.items()}, args.rounds)
-    load_after = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    print(
-        f"onnxruntime {ort.__version__}, {os.cpu_count()} cores; load average {load_before} "
-        f"before, {load_after} after; best (median) of {args.rounds} rounds\n"
-    )
+    print(heading(args.rounds, load_before))
     print("| candidate | params | batch 1 | batch 32 |\n|---|---|---|---|")
     for name, t in times.items():
         print(f"| {name} | {sessions[name][2] / 1e6:.2f} M | {' | '.join(cells(t))} |")

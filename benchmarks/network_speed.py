@@ -18,13 +18,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import os
 import tempfile
 from pathlib import Path
 
 import torch
 
-from _session_rounds import cells, time_rounds
+from _session_rounds import cells, heading, load_average, time_rounds
 
 
 class _Bare(torch.nn.Module):
@@ -67,7 +66,7 @@ def main() -> None:
     from dad3dheads.inference.onnx_backend import OnnxNetwork, session_options
     from dad3dheads.model.checkpoint import load_model
 
-    load_before = " ".join(f"{v:.2f}" for v in os.getloadavg())
+    load_before = load_average()
     sessions = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.models.split(","):
@@ -85,11 +84,7 @@ def main() -> None:
                 side,
             )
         times = time_rounds(sessions, args.rounds)
-    load_after = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    print(
-        f"onnxruntime {ort.__version__}, {os.cpu_count()} cores; load average {load_before} "
-        f"before, {load_after} after; best of {args.rounds} rounds (median)\n"
-    )
+    print(heading(args.rounds, load_before))
     print("| ms per face | batch 1 | batch 32 |\n|---|---|---|")
     for key, t in times.items():
         print(f"| {key} | {' | '.join(cells(t))} |")
