@@ -7,10 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.helpers import make_flame_arrays, shared_assets_dir, write_flame_pickle
+from tests.helpers import make_flame_arrays, open_topology, shared_assets_dir, write_flame_pickle
 
 #: FLAME's vertex and triangle counts (the fake model has the same sizes)
 FLAME_VERTICES, FLAME_FACES = 5023, 9976
+
+
+@pytest.fixture(scope="module")
+def topo():
+    """The open head model's benchmark topology (:func:`tests.helpers.open_topology`)."""
+    return open_topology()
 
 
 @pytest.fixture(scope="session")

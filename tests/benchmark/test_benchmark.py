@@ -17,12 +17,6 @@ from dad3dheads.benchmark.io import GroundTruth
 from dad3dheads.benchmark.metrics import project_points, zn_accuracy
 from dad3dheads.geometry import axis_angle_to_matrix
 from dad3dheads.headmodel import HeadModelLayer, load_head_model
-from tests.helpers import open_topology
-
-
-@pytest.fixture(scope="module")
-def topo():
-    return open_topology()
 
 
 def make_gt(n=6, seed=0):

@@ -22,12 +22,6 @@ from dad3dheads.benchmark import (
 from dad3dheads.benchmark.fastjson import gc_paused, parse_in_parts
 from dad3dheads.benchmark.filechecks import as_float64
 from tests.benchmark.test_benchmark import make_gt, perfect
-from tests.helpers import open_topology
-
-
-@pytest.fixture(scope="module")
-def topo():
-    return open_topology()
 
 
 @pytest.fixture

@@ -19,12 +19,6 @@ from dad3dheads.benchmark import (
 from dad3dheads.benchmark.report import summary
 from dad3dheads.cli.main import main
 from tests.benchmark.test_benchmark import make_gt, perfect
-from tests.helpers import open_topology
-
-
-@pytest.fixture(scope="module")
-def topo():
-    return open_topology()
 
 
 @pytest.fixture(scope="module")
