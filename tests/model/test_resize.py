@@ -58,17 +58,11 @@ def test_resized_network_computes_what_the_original_computes_at_the_new_size(gri
 
 
 def test_written_resized_checkpoint_loads_back_with_its_config(grid4_model, tmp_path):
-    src = tmp_path / "src.pt"
-    from dad3dheads.model.checkpoint import checkpoint_meta
+    from dad3dheads.model.checkpoint import checkpoint_meta, save_slim
 
     config = {"model": dataclasses.asdict(grid4_model.cfg)}
-    torch.save(
-        {
-            "dad3d": {**checkpoint_meta(grid4_model, config), "label": "t"},
-            "state_dict": {f"net.{k}": v for k, v in grid4_model.net.state_dict().items()},
-        },
-        src,
-    )
+    meta = {**checkpoint_meta(grid4_model, config), "label": "t"}
+    src = save_slim(tmp_path / "src.pt", meta, grid4_model.net.state_dict())
     out = tmp_path / "small.pt"
     small = write_resized(src, 96, out)
     back = load_model(out)

@@ -13,6 +13,7 @@ containers and primitives only, so that opening one cannot run code.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ import torch
 from .. import __version__
 from ..errors import InputError
 from ..headmodel import HeadAssets, HeadModelData, assets_from_model, load_head_model
+from ..io import atomic_write_bytes
 from .config import ModelConfig, model_config_from_dict
 from .regressor import HeadRegressor
 
@@ -161,12 +163,15 @@ def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
     meta = {k: v for k, v in ckpt["dad3d"].items() if k != EMA_KEY}
     meta["weights"] = "ema" if EMA_KEY in ckpt["dad3d"] else meta.get("weights", "trained")
     meta.setdefault("schema", 1)
-    slim = {
-        "dad3d": {**meta, "label": label, "epoch": ckpt.get("epoch")},
-        "state_dict": {f"net.{k}": v for k, v in network_state(ckpt, None).items()},
-    }
+    meta = {**meta, "label": label, "epoch": ckpt.get("epoch")}
+    return save_slim(out, meta, network_state(ckpt, None))
+
+
+def save_slim(out: str | Path, meta: dict[str, Any], net_state: dict[str, Any]) -> Path:
+    """Write a slim checkpoint (the ``dad3d`` entry ``meta`` and the network's weights
+    ``net_state``, keys relative to the network) to ``out``, atomically."""
+    buffer = io.BytesIO()
+    torch.save({"dad3d": meta, "state_dict": {f"net.{k}": v for k, v in net_state.items()}}, buffer)
     out = Path(out)
-    tmp = out.with_suffix(".tmp")
-    torch.save(slim, tmp)
-    tmp.replace(out)
+    atomic_write_bytes(out, buffer.getvalue())
     return out

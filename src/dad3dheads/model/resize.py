@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ..errors import InputError
-from .checkpoint import checkpoint_meta, head_model_and_assets, load_model
+from .checkpoint import checkpoint_meta, head_model_and_assets, load_model, save_slim
 from .dad3dnet import POOL_GRID_CHANNELS
 from .regressor import HeadRegressor
 
@@ -113,12 +113,5 @@ def write_resized(checkpoint: str | Path, image_size: int, out: str | Path) -> H
     assert resized.config is not None
     meta = checkpoint_meta(resized, resized.config)
     meta.update(label=resized.label, weights="trained", resized_from=str(checkpoint))
-    slim = {
-        "dad3d": meta,
-        "state_dict": {f"net.{k}": v for k, v in resized.net.state_dict().items()},
-    }
-    out = Path(out)
-    tmp = out.with_name(f".{out.name}.tmp")
-    torch.save(slim, tmp)
-    tmp.replace(out)
+    save_slim(out, meta, resized.net.state_dict())
     return resized
