@@ -15,6 +15,7 @@ import torch
 
 from dad3dheads.cli.main import main
 from dad3dheads.errors import InputError
+from dad3dheads.model.onnx_export import export_opset
 
 pytest.importorskip("onnx")
 pytest.importorskip("onnxscript")
@@ -205,7 +206,13 @@ def test_files_that_are_not_our_export_are_refused_by_name(model, exported, tmp_
         [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 128, 128])],
         [helper.make_tensor_value_info("params", TensorProto.FLOAT, [1, 3, 128, 128])],
     )
-    onnx.save(helper.make_model(graph), foreign)
+    # helper.make_model stamps onnx's own newest opset, which onnxruntime may not run yet
+    # (onnx 1.24: opset 29, onnxruntime 1.32: up to 28): stamp one the runtime runs
+    ops = [helper.make_opsetid("", export_opset())]
+    model_proto = helper.make_model(
+        graph, opset_imports=ops, ir_version=helper.find_min_ir_version_for(ops)
+    )
+    onnx.save(model_proto, foreign)
     with pytest.raises(InputError, match=r"foreign\.onnx: not a dad3dheads ONNX export"):
         OnnxNetwork(model, foreign)
     garbage = tmp_path / "garbage.onnx"
@@ -230,6 +237,38 @@ def test_files_that_are_not_our_export_are_refused_by_name(model, exported, tmp_
     onnx.save(proto, str(other))
     with pytest.raises(InputError, match=r"dad3d\.parameter_layout is missing or not JSON"):
         OnnxNetwork(model, other)
+
+
+def test_the_export_opset_is_one_the_installed_runtime_runs(exported, monkeypatch):
+    import onnx
+
+    from dad3dheads.model import onnx_export
+
+    opset = export_opset()
+    assert onnx_export.MIN_OPSET <= opset <= onnx_export.OPSET
+    assert onnx_export.runtime_runs_opset(opset)
+    written = {o.domain: o.version for o in onnx.load(exported).opset_import}
+    assert written[""] == opset
+    # an onnxruntime that runs only older opsets: the newest it runs, or a clear refusal
+    monkeypatch.setattr(onnx_export, "OPSET", 21)
+    monkeypatch.setattr(onnx_export, "runtime_max_opset", lambda: 19)
+    assert export_opset() == 19
+    monkeypatch.setattr(onnx_export, "runtime_max_opset", lambda: 40)
+    assert export_opset() == 21
+    monkeypatch.setattr(onnx_export, "runtime_max_opset", lambda: onnx_export.MIN_OPSET - 1)
+    with pytest.raises(InputError, match=r"onnxruntime .* runs no ONNX opset from 18 on"):
+        export_opset()
+
+
+def test_the_runtime_probe_finds_what_onnxruntime_refuses():
+    from onnx import defs
+
+    from dad3dheads.model import onnx_export
+
+    newest = onnx_export.runtime_max_opset()
+    assert onnx_export.runtime_runs_opset(newest)
+    if newest < defs.onnx_opset_version():  # onnx knows an opset the runtime does not run
+        assert not onnx_export.runtime_runs_opset(newest + 1)
 
 
 def test_cached_export_says_how_to_go_on_and_reuses_the_file(

@@ -25,6 +25,11 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import orjson
+
+from ..extras import require
+
+require("annotate", "dad3dheads.annotate.server")
+
 from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from fastapi.staticfiles import StaticFiles

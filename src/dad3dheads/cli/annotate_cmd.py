@@ -11,6 +11,7 @@ from typing import Any
 
 from ..defaults import SPLITS
 from ..errors import InputError
+from ..extras import require
 
 _CKPT_HELP = (
     "the network for pre-annotation: a dad3d train checkpoint or a shipped model's name "
@@ -159,6 +160,7 @@ def run_init(args: argparse.Namespace) -> int:
 
 
 def run_serve(args: argparse.Namespace) -> int:
+    require("annotate", "dad3d annotate serve")
     from ..annotate.server import serve
 
     if not (args.project / "project.json").is_file():

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..extras import require
 from ._args import check_output_folder, int_at_least
 
 
@@ -134,6 +135,7 @@ def _predict_photos(predictor: Any, photos: list[Path], out: Path) -> dict[str, 
 
 
 def run(args: argparse.Namespace) -> int:
+    require("synth", "dad3d demo")
     out: Path = args.out
     if (out / "report.html").exists() and not args.overwrite:
         raise InputError(

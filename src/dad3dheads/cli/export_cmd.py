@@ -51,8 +51,7 @@ def register(sub: Any) -> None:
         "landmarks, rotation and camera out. The metadata records the preprocessing (input "
         "size, normalisation, crop policy) and the head model's identity and content hash; "
         "dad3d predict --backend onnx --onnx FILE runs it, and docs/inference.md says how to "
-        "use it without dad3dheads. Needs the packages onnx and onnxscript: pip install "
-        '"dad3dheads[onnx]".',
+        "use it without dad3dheads. The opset written is one that the installed onnxruntime runs.",
     )
     o.add_argument("--checkpoint", help=_CKPT_HELP)
     o.add_argument("--out", type=Path, required=True, help="the .onnx file to write")

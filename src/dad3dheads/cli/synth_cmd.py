@@ -8,6 +8,7 @@ from typing import Any
 
 from ..defaults import MAX_ANTIALIAS, MAX_RENDER_SIDE, MAX_SIZE, MIN_SIZE
 from ..errors import InputError
+from ..extras import require
 from ._args import int_in
 
 _count = int_in(0)
@@ -68,6 +69,7 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require("synth", "dad3d synth")
     counts = {"train": args.train, "val": args.val, "test": args.test}
     if sum(counts.values()) <= 0:
         raise InputError("nothing to do: give --train, --val and/or --test counts")

@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ..extras import require
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
@@ -25,6 +27,7 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require("train", "dad3d train")
     from ..train import fit, load_config
 
     cfg = load_config(args.config, args.overrides)

@@ -56,7 +56,10 @@ class BiFPNBlock(nn.Module):
     def _fuse(weights: Tensor, inputs: list[Tensor]) -> Tensor:
         w = F.relu(weights)
         w = w / (w.sum() + 1e-4)
-        return sum(wi * x for wi, x in zip(w, inputs, strict=True))
+        out = w[0] * inputs[0]
+        for wi, x in zip(w[1:], inputs[1:], strict=True):
+            out = out + wi * x
+        return out
 
     def forward(self, feats: list[Tensor]) -> list[Tensor]:
         L = self.levels

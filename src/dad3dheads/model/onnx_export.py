@@ -32,13 +32,15 @@ name               shape           what
 =================  ==============  =====================================================
 
 The exporter is torch's (``torch.onnx.export(dynamo=True)``), which needs the
-packages ``onnx`` and ``onnxscript`` (``pip install "dad3dheads[onnx]"``); running
-an exported file needs only onnxruntime, already a dependency.
+packages ``onnx`` and ``onnxscript`` (dependencies of the base install, as
+onnxruntime is). The opset written is :func:`export_opset`'s: one that the
+installed onnxruntime runs.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import json
@@ -99,13 +101,15 @@ OUTPUT_NAMES = (
 OPTIONAL_OUTPUTS = ("log_focal",)
 #: what to tell a user whose environment cannot export
 EXPORT_INSTALL_HINT = (
-    'exporting to ONNX needs the packages onnx and onnxscript: pip install "dad3dheads[onnx]" '
-    "(or pip install onnx onnxscript)"
+    "exporting to ONNX needs the packages onnx and onnxscript, dependencies of dad3dheads "
+    "that are missing here: pip install onnx onnxscript"
 )
 #: the largest batch a dynamic-batch graph is traced for (a bound the exporter wants)
 MAX_DYNAMIC_BATCH = 65536
-#: the ONNX opset written
+#: the ONNX opset written when the installed onnxruntime runs it (:func:`export_opset`)
 OPSET = 18
+#: the oldest opset torch's exporter (``dynamo=True``) writes
+MIN_OPSET = 18
 
 
 def weights_sha256(model: HeadRegressor) -> str:
@@ -296,6 +300,57 @@ def _require_exporter() -> None:
         raise InputError(f"{EXPORT_INSTALL_HINT} ({exc})") from None
 
 
+def runtime_runs_opset(opset: int) -> bool:
+    """Whether the installed onnxruntime opens a model of the default domain's ``opset``
+    (a one-node probe graph, stamped with the oldest IR version that opset needs)."""
+    import onnxruntime as ort
+    from onnx import TensorProto, helper
+
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])
+    graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "probe", [x], [y])
+    ops = [helper.make_opsetid("", opset)]
+    probe = helper.make_model(
+        graph, opset_imports=ops, ir_version=helper.find_min_ir_version_for(ops)
+    )
+    try:
+        ort.InferenceSession(probe.SerializeToString(), providers=["CPUExecutionProvider"])
+    except Exception:  # onnxruntime raises its own classes for a model it refuses
+        return False
+    return True
+
+
+@functools.cache
+def runtime_max_opset() -> int:
+    """The newest default-domain opset the installed onnxruntime runs, from
+    ``onnx``'s newest down to :data:`MIN_OPSET`; ``MIN_OPSET - 1`` when it runs none
+    of them. onnx's helpers stamp their own newest opset, which may be newer than
+    any released onnxruntime runs ("opset 29 is under development")."""
+    from onnx import defs
+
+    for opset in range(defs.onnx_opset_version(), MIN_OPSET - 1, -1):
+        if runtime_runs_opset(opset):
+            return opset
+    return MIN_OPSET - 1
+
+
+def export_opset() -> int:
+    """The opset :func:`export_onnx` writes: :data:`OPSET`, or the newest the installed
+    onnxruntime runs when that is older; an ``InputError`` when the runtime runs no opset
+    torch's exporter writes."""
+    _require_exporter()
+    newest = runtime_max_opset()
+    if newest < MIN_OPSET:
+        import onnxruntime as ort
+
+        raise InputError(
+            f"the installed onnxruntime {ort.__version__} runs no ONNX opset from "
+            f"{MIN_OPSET} on, the oldest that torch's exporter writes: "
+            "pip install --upgrade onnxruntime"
+        )
+    return min(OPSET, newest)
+
+
 def export_onnx(
     model: HeadRegressor, out: str | Path, batch: int | None = None, label: str = ""
 ) -> ExportInfo:
@@ -307,7 +362,7 @@ def export_onnx(
     """
     if batch is not None and batch < 1:
         raise InputError(f"batch must be a positive number of crops or dynamic, got {batch}")
-    _require_exporter()
+    opset = export_opset()
     out = Path(out)
     if out.suffix.lower() != ".onnx":
         raise InputError(f"{out}: the output of an ONNX export must end in .onnx")
@@ -330,7 +385,7 @@ def export_onnx(
             dynamic_shapes=dynamic,
             dynamo=True,
             external_data=False,
-            opset_version=OPSET,
+            opset_version=opset,
             verbose=False,
         )
     if program is None:  # pragma: no cover - dynamo=True always returns the program

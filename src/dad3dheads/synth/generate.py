@@ -18,6 +18,7 @@ from ..data.format import SPLITS, Record
 from ..data.writer import StagedSplits, write_sample
 from ..defaults import MAX_ANTIALIAS, MAX_RENDER_SIDE, MAX_SIZE, MIN_SIZE
 from ..errors import InputError
+from ..extras import require
 from ..headmodel import HeadAssets, HeadModelLayer, assets_from_model, load_head_model
 from .compose import HeadModelBundle, compose
 from .scene import STYLES, sample_scene
@@ -230,8 +231,10 @@ def synthesize(
     written. The samples are written to a partial folder inside the dataset and each
     split replaces its old version whole, once complete (:class:`~dad3dheads.data.writer.
     StagedSplits`): an interrupted or failed run leaves the dataset as it was, and its
-    other splits are never touched. The progress bar goes to stderr.
+    other splits are never touched. The progress bar goes to stderr. Needs the
+    ``[synth]`` extra (scikit-image's photos are among the backgrounds).
     """
+    require("synth", "dad3dheads.synth.synthesize")
     splits = _check_run(counts, workers)
     if not splits:
         return {}

@@ -2,6 +2,10 @@
 
 import logging
 
+from ..extras import require
+
+require("train", "dad3dheads.train")
+
 from .config import ExperimentConfig, load_config
 from .datamodule import DAD3DDataModule
 from .fit import fit

@@ -234,7 +234,10 @@ class DAD3DLightning(L.LightningModule):
         if out.params_raw is not None and c.bounds > 0:  # raw outputs beyond the valid range
             # params is params_raw with the bounded entries clamped: elsewhere they are equal
             terms["bounds"] = ((out.params_raw - out.params) ** 2).sum(-1).mean()
-        terms["loss"] = sum(getattr(c, k) * v for k, v in terms.items())
+        loss = torch.zeros((), device=v_crop.device, dtype=v_crop.dtype)
+        for k, v in terms.items():
+            loss = loss + getattr(c, k) * v
+        terms["loss"] = loss
         return terms, p, v_crop, out
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
