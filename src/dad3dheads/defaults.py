@@ -19,6 +19,9 @@ ASSETS_ENV = "DAD3D_ASSETS"
 #: where the network's 68 landmarks come from at inference: the mean of the mesh's and
 #: the landmark head's, the mesh's, or the landmark head's
 LANDMARK_SOURCES = ("fused", "mesh", "head")
+#: the jaw line of predict's 68 landmarks: on the visible silhouette, or the head model's
+#: fixed (3D-consistent) points (``dad3dheads.headmodel.contour``)
+JAW_LINES = ("contour", "3d")
 #: the test-time zoom factors inference accepts
 ZOOM_RANGE = (0.5, 2.0)
 #: the test-time shifts (crop pixels) inference accepts

@@ -193,3 +193,30 @@ def test_aflw2000_pose_round_trip_and_sign():
         assert got == pytest.approx({"pitch": p, "yaw": y, "roll": r}, abs=1e-9)
     R = euler_to_matrix(torch.deg2rad(torch.tensor([30.0, 0.0, 0.0], dtype=torch.float64)), "dad3d")
     assert _euler(R.numpy())["yaw"] == pytest.approx(-30.0)
+
+
+def test_partial_faces_use_the_box_of_their_points_and_score_yaw_alone(tmp_path):
+    gt = _square_face()
+    vis = np.zeros(68, bool)
+    vis[[36, 45, 30, 8]] = True
+    pts = gt.copy()
+    pts[36], pts[45], pts[30], pts[8] = (0, 0), (40, 0), (20, 10), (20, 90)  # box 40 x 90
+    pred = pts + np.array([3.0, 4.0])
+    pred[~vis] = 1e6  # points the face does not have are never looked at
+    assert landmark_nme(pred, pts, vis)["nme68"] == pytest.approx(100 * 5 / 60)
+    samples = [
+        LandmarkSample("a", tmp_path / "a.jpg", pts, visible=vis, yaw_deg=-70.0),
+        LandmarkSample("b", tmp_path / "b.jpg", pts, visible=vis, yaw_deg=100, yaw_beyond_90=True),
+        LandmarkSample("c", tmp_path / "c.jpg", pts, visible=vis, yaw_deg=10.0),
+    ]
+    preds = [
+        LandmarkPrediction(pred, {"pitch": 3, "yaw": -60, "roll": 1}),
+        LandmarkPrediction(pred, {"pitch": 0, "yaw": 50, "roll": 0}),
+        LandmarkPrediction(pred, {"pitch": 0, "yaw": 12, "roll": 0}),
+    ]
+    res = score_landmarks(samples, preds)
+    assert res.bands["60-90"]["samples"] == 2 and res.bands["0-30"]["samples"] == 1
+    assert res.bands["60-90"]["yaw_mae"] == pytest.approx(10.0)  # b: a lower bound, not scored
+    assert res.overall["yaw_mae"] == pytest.approx(6.0)
+    assert res.overall["pitch_mae"] is None and res.overall["pose_mae"] is None
+    assert res.counts["pose_scored"] == 0

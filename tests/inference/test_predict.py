@@ -159,3 +159,30 @@ def test_predict_cli_refuses_a_bad_bbox_before_any_work(good_image, tmp_path, ca
     with pytest.raises(SystemExit):  # refused by the parser, before any work
         main(["predict", str(good_image), "--out", str(tmp_path), "--bbox", "1,2,3"])
     assert "expected X,Y,W,H" in capsys.readouterr().err
+
+
+def test_jaw_line_and_face_frame_outputs(tiny_checkpoint, synth_root):
+    from PIL import Image
+
+    from dad3dheads.geometry.euler import matrix_to_euler
+
+    contour = Predictor.load(tiny_checkpoint, flip=False, shift=0)
+    fixed = Predictor.load(tiny_checkpoint, flip=False, shift=0, jaw="3d")
+    ds = DAD3DHeadsDataset(synth_root, "test", contour.model.assets, image_size=64)
+    rec = ds.records[0]
+    image = np.asarray(Image.open(ds.dataset_dir / rec.img_path).convert("RGB"))
+    (a,) = contour.predict(image, boxes=[rec.bbox], box_kind="head").heads
+    (b,) = fixed.predict(image, boxes=[rec.bbox], box_kind="head").heads
+    # only the jaw line moves, and only outward onto the mesh's outline; 3d keeps it
+    np.testing.assert_allclose(a.landmarks_68[17:], a.landmarks_68_3d[17:])
+    np.testing.assert_allclose(b.landmarks_68, b.landmarks_68_3d)
+    np.testing.assert_allclose(a.landmarks_68_3d, b.landmarks_68_3d)
+    # the reported angles are the face frame's, not the model axes'
+    A = contour.model.face_frame()
+    np.testing.assert_allclose(a.pose_rotation(), a.rotation_matrix @ A.T)
+    want = np.degrees(matrix_to_euler(torch.as_tensor(a.rotation_matrix @ A.T), "dad3d").numpy())
+    np.testing.assert_allclose([a.euler_deg[k] for k in ("yaw", "pitch", "roll")], want, atol=1e-6)
+    head = a.to_json()
+    assert len(head["landmarks_68_3d"]) == 68 and len(head["rotation_matrix_face"]) == 3
+    with pytest.raises(ValueError, match="jaw must be one of"):
+        Predictor.load(tiny_checkpoint, jaw="silhouette")

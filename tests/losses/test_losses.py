@@ -84,3 +84,20 @@ def test_rotation_loss_is_the_benchmark_pose_error_and_trains_a_rotation():
         opt.step()
         decay.step()
     assert float(rotation_frobenius_error(rotation_6d_to_matrix(p6.detach()), target)) < 0.005
+
+
+def test_yaw_loss_wraps_and_treats_past_90_as_a_bound():
+    import math
+
+    from dad3dheads.losses import yaw_error_deg, yaw_loss
+
+    pred = torch.tensor([0.1, math.pi - 0.05, 1.0, 1.7, -1.0])
+    target = torch.tensor([0.3, -math.pi + 0.05, 1.8, 1.8, 1.8])
+    beyond = torch.tensor([0, 0, 1, 1, 1])
+    err = yaw_error_deg(pred, target, beyond)
+    want = [math.degrees(0.2), math.degrees(0.1), math.degrees(math.pi / 2 - 1.0), 0.0]
+    torch.testing.assert_close(err[:4], torch.tensor(want), atol=1e-4, rtol=0)
+    assert err[4] == pytest.approx(math.degrees(math.pi / 2 + 1.0), abs=1e-4)
+    w = torch.tensor([1.0, 0, 0, 0, 0])
+    assert yaw_loss(pred, target, beyond, w).item() == pytest.approx(0.2, abs=1e-6)
+    assert yaw_loss(pred, target, beyond, torch.zeros(5)).item() == 0.0

@@ -248,3 +248,78 @@ def test_real_data_config_is_validated():
         load_config(None, ["trainer.monitor=val_real/nme51"])
     with pytest.raises(ValueError, match="real_pose_weight"):
         load_config(None, ["data.real_pose_weight=-1"])
+
+
+def test_head_yaw_reads_our_convention_and_flip_negates_the_yaw_label():
+    import math
+
+    from dad3dheads.geometry.euler import euler_to_matrix
+    from dad3dheads.train.augment import flip_batch
+    from dad3dheads.train.module import head_yaw
+
+    angles = torch.tensor([[0.7, 0.2, -0.1], [-1.2, -0.3, 0.25]], dtype=torch.float64)
+    R = euler_to_matrix(angles, "dad3d").requires_grad_(True)
+    y = head_yaw(R)
+    torch.testing.assert_close(y, angles[:, 0])
+    y.sum().backward()
+    assert torch.isfinite(R.grad).all()
+    n = 4
+    batch = {
+        "image": torch.rand(n, 3, 8, 8),
+        "yaw": torch.tensor([0.5, -0.2, 1.0, math.pi / 3]),
+        "landmarks_crop": torch.rand(n, 68, 2) * 8,
+    }
+    maps = (torch.arange(10), torch.arange(68).flip(0))
+    out = flip_batch(batch, 8, maps, p=1.0, eligible=torch.tensor([True, False, True, False]))
+    torch.testing.assert_close(out["yaw"], torch.tensor([-0.5, -0.2, -1.0, math.pi / 3]))
+
+
+def test_optional_targets_join_splits_that_lack_them():
+    a = CachedSplit({"x": torch.zeros(2, 3)}, ["a0", "a1"])
+    b = CachedSplit(
+        {
+            "x": torch.ones(1, 3),
+            "yaw": torch.ones(1),
+            "yaw_weight": torch.ones(1),
+            "yaw_beyond": torch.zeros(1),
+        },
+        ["b0"],
+    )
+    with pytest.raises(ValueError, match="cannot join"):
+        CachedSplit.concat([a, CachedSplit({"z": torch.ones(1, 3)}, ["c0"])])
+    both = CachedSplit.concat([a, b])
+    assert both.tensors["yaw_weight"].tolist() == [0.0, 0.0, 1.0]
+    assert b.with_optional() is b
+
+
+def test_several_real_files_and_their_monitor_are_validated():
+    from dad3dheads.train.config import real_files
+
+    assert real_files(" a.json, b.json ,") == ["a.json", "b.json"] and real_files(None) == []
+    base = ["data.cache=true", "data.real_val=a.json,b.json"]
+    assert load_config(None, [*base, "trainer.monitor=val_real2/select"]).trainer.monitor
+    with pytest.raises(ValueError, match=r"at least 3 file\(s\)"):
+        load_config(None, [*base, "trainer.monitor=val_real3/select"])
+    with pytest.raises(ValueError, match=r"loss\.yaw"):
+        load_config(None, ["loss.yaw=-1"])
+
+
+def test_a_yaw_label_replaces_the_fitted_pose(faces_json, tmp_path):
+    samples = read_landmark_json(faces_json)
+    samples[0].yaw_deg, samples[1].yaw_deg, samples[1].yaw_beyond_90 = -40.0, 95.0, True
+    ds = Landmark2DDataset(samples, 64)
+
+    seen = []
+
+    def pose(points, weights):
+        seen.append(len(points))
+        return -torch.eye(3, dtype=torch.float64).expand(len(points), 3, 3)
+
+    two = CachedSplit.build_2d(ds, 100, tmp_path, pose=pose, pose_weight=0.5)
+    assert seen == [2]  # only the faces without a yaw label are fitted
+    assert (two.tensors["rotation"][:2] == torch.eye(3)).all()
+    assert (two.tensors["rotation"][2:] == -torch.eye(3)).all()
+    assert two.tensors["rotation_weight"].tolist() == [0.0, 0.0, 0.5, 0.5]
+    assert two.tensors["yaw_weight"].tolist() == [1.0, 1.0, 0.0, 0.0]
+    assert two.tensors["yaw_beyond"].tolist() == [0.0, 1.0, 0.0, 0.0]
+    torch.testing.assert_close(two.tensors["yaw"][:2], torch.deg2rad(torch.tensor([40.0, -95.0])))

@@ -62,7 +62,8 @@ class Suggester:
         return self.head.suggestion(
             width,
             height,
-            best.landmarks_68,
+            # the jaw on the model's own points (the fit's), not on the silhouette
+            best.landmarks_68 if best.landmarks_68_3d is None else best.landmarks_68_3d,
             model=self.model_name,
             score=round(float(best.score), 5),
             bbox=[round(float(v), 2) for v in best.bbox],

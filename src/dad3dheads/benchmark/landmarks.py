@@ -6,7 +6,8 @@ Per face (``docs/conventions.md`` §9 for the definitions):
   mouth: iBUG 17-67), the mean point-to-point error divided by the ground
   truth's 68-point box size ``sqrt(w h)``; beside it the same errors divided
   by the inter-ocular distance (outer eye corners, points 36 and 45). Only
-  points the ground truth marks visible are scored when it has a mask.
+  points the ground truth marks visible are scored when it has a mask, and
+  the box is then that of the visible points (AFLW's 21-point protocol).
 * **Pose MAE**: absolute yaw, pitch and roll differences in the AFLW2000-3D
   convention (``geometry.euler`` ``"aflw2000"``), wrapped to [-180, 180);
   faces whose reference has an angle beyond +-99 degrees are left out of the
@@ -15,7 +16,8 @@ Per face (``docs/conventions.md`` §9 for the definitions):
   pose of the head model fitted to the ground-truth landmarks (the result
   says which).
 * **Yaw bands** 0-30, 30-60 and 60-90 degrees of the reference |yaw| (a face
-  beyond 90 counts in the last band).
+  beyond 90 counts in the last band). A set with a yaw label alone (AFLW,
+  ``--protocol aflw21``) is banded by it and scored on yaw only.
 * A face the detector misses is counted (``missed``) and listed, never
   scored as if it had been found.
 """
@@ -52,7 +54,7 @@ INTEROCULAR = (36, 45)  # outer eye corners, iBUG order
 POSE_LIMIT_DEG = 99.0
 YAW_BANDS = ((0.0, 30.0), (30.0, 60.0), (60.0, 90.0))
 _ANGLES = ("yaw", "pitch", "roll")
-_NMES = ("nme68", "nme51", "nme68_io", "nme51_io")
+_NMES = ("nme68", "nme51", "nme68_io", "nme51_io", "nme68_3d")
 
 
 @dataclass
@@ -62,10 +64,14 @@ class LandmarkPrediction:
     Attributes:
         landmarks: ``(68, 2)`` image pixels (corner origin).
         pose_deg: ``{"pitch", "yaw", "roll"}`` in the AFLW2000-3D convention, or ``None``.
+        landmarks_3d: ``(68, 2)`` the same face with the other jaw line (the head
+            model's fixed, 3D-consistent points where ``landmarks`` has the visible
+            contour), scored as ``nme68_3d``; ``None``: not reported.
     """
 
     landmarks: np.ndarray
     pose_deg: dict[str, float] | None = None
+    landmarks_3d: np.ndarray | None = None
 
 
 def angle_difference_deg(a: float, b: float) -> float:
@@ -81,7 +87,8 @@ def landmark_nme(
     if pred.shape != (68, 2) or gt.shape != (68, 2):
         raise InputError(f"expected (68, 2) points, got {pred.shape} and {gt.shape}")
     vis = np.ones(68, bool) if visible is None else np.asarray(visible, bool)
-    lo, hi = gt.min(0), gt.max(0)
+    shown = gt[vis] if vis.any() else gt  # the box of the points the face has
+    lo, hi = shown.min(0), shown.max(0)
     box = math.sqrt(max(float(np.prod(hi - lo)), 1e-12))
     io_dist = max(float(np.linalg.norm(gt[INTEROCULAR[0]] - gt[INTEROCULAR[1]])), 1e-12)
     err = np.linalg.norm(pred - gt, axis=1)
@@ -135,8 +142,9 @@ def _summarise(rows: list[dict[str, Any]]) -> dict[str, float | None]:
         out[k] = float(np.mean(vals)) if vals else None
     posed = [r for r in found if r["pose_scored"]]
     out["pose_samples"] = float(len(posed))
-    for a in _ANGLES:
-        out[f"{a}_mae"] = float(np.mean([abs(r[f"{a}_error"]) for r in posed])) if posed else None
+    for a in _ANGLES:  # an angle alone (a yaw label) is scored where it is known
+        errs = [abs(r[f"{a}_error"]) for r in found if r[f"{a}_error"] is not None]
+        out[f"{a}_mae"] = float(np.mean(errs)) if errs else None
     maes = [out[f"{a}_mae"] for a in _ANGLES]
     out["pose_mae"] = float(np.mean(maes)) if posed else None  # type: ignore[arg-type]
     return out
@@ -154,7 +162,11 @@ def score_landmarks(
 
     ``reference_pose`` (one per sample, AFLW2000-3D degrees, or ``None``)
     defaults to the samples' own ``pose_deg``; ``reference_source`` says where
-    it came from (``dataset``, or ``fit`` for the fitted head model).
+    it came from (``dataset``, or ``fit`` for the fitted head model). A sample
+    without a reference pose but with a yaw label alone (``yaw_deg``, AFLW) is
+    put in its yaw band and scored on yaw only (``yaw_mae``; not in ``pose_mae``,
+    which needs all three angles), except past 90 degrees, where the label is
+    only a lower bound.
     """
     if len(predictions) != len(samples):
         raise InputError(f"{len(samples)} samples but {len(predictions)} predictions")
@@ -168,14 +180,21 @@ def score_landmarks(
         for a in _ANGLES:
             row[f"ref_{a}"] = None if ref is None else float(ref[a])
             row[f"pred_{a}"] = row[f"{a}_error"] = None
-        row["band"] = _band(None if ref is None else float(ref["yaw"]))
+        yaw_only = ref is None and s.yaw_deg is not None  # a yaw label alone (AFLW)
+        if yaw_only:
+            row["ref_yaw"] = float(s.yaw_deg)  # type: ignore[arg-type]
+        row["band"] = _band(row["ref_yaw"])
         row["pose_scored"] = False
         if p is not None:
             nmes = landmark_nme(p.landmarks, s.landmarks, s.visible)
+            if p.landmarks_3d is not None:
+                nmes["nme68_3d"] = landmark_nme(p.landmarks_3d, s.landmarks, s.visible)["nme68"]
             row.update({k: None if math.isnan(v) else v for k, v in nmes.items()})
             if p.pose_deg is not None:
                 for a in _ANGLES:
                     row[f"pred_{a}"] = float(p.pose_deg[a])
+            if yaw_only and p.pose_deg is not None and not s.yaw_beyond_90:
+                row["yaw_error"] = angle_difference_deg(float(p.pose_deg["yaw"]), row["ref_yaw"])
             if (
                 ref is not None
                 and p.pose_deg is not None
@@ -193,10 +212,13 @@ def score_landmarks(
         "samples": len(rows),
         "detected": sum(r["detected"] for r in rows),
         "missed": sum(not r["detected"] for r in rows),
-        "with_reference_pose": sum(r["ref_yaw"] is not None for r in rows),
+        "with_reference_pose": sum(r["ref_pitch"] is not None for r in rows),
+        "with_yaw_label_alone": sum(
+            r["ref_pitch"] is None and r["ref_yaw"] is not None for r in rows
+        ),
         "pose_scored": sum(r["pose_scored"] for r in rows),
         "pose_beyond_limit": sum(
-            r["ref_yaw"] is not None and any(abs(r[f"ref_{a}"]) > POSE_LIMIT_DEG for a in _ANGLES)
+            r["ref_pitch"] is not None and any(abs(r[f"ref_{a}"]) > POSE_LIMIT_DEG for a in _ANGLES)
             for r in rows
         ),
     }
@@ -222,11 +244,12 @@ def markdown(res: LandmarkBenchmarkResult) -> str:
         f"{c['pose_scored']} (reference: {s.get('reference_pose')}; {c['pose_beyond_limit']} "
         f"beyond +-{s.get('pose_limit_deg'):g} deg left out). NME in % of the ground truth's "
         "68-point box sqrt(w h) (io: of the outer-eye-corner distance); angles in degrees, "
-        "AFLW2000-3D convention.",
+        "AFLW2000-3D convention. NME 68 (3D jaw): the jaw line on the head model's fixed "
+        "points instead of the visible contour.",
         "",
-        "| | faces | NME 68 | NME inner 51 | NME 68 (io) | NME 51 (io) | yaw | pitch | roll "
-        "| pose MAE |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| | faces | NME 68 | NME inner 51 | NME 68 (io) | NME 51 (io) | NME 68 (3D jaw) | yaw "
+        "| pitch | roll | pose MAE |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, row in [("all", res.overall)] + [(f"yaw {k}", v) for k, v in res.bands.items()]:
         lines.append(

@@ -84,6 +84,20 @@ def add_score_threshold(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_jaw_choice(parser: argparse.ArgumentParser) -> None:
+    """``--jaw``: where the 68 landmarks' jaw line goes (``Predictor(jaw=...)``)."""
+    from ..defaults import JAW_LINES
+
+    parser.add_argument(
+        "--jaw",
+        choices=JAW_LINES,
+        default="contour",
+        help="the jaw line of landmarks_68: contour (default), on the face's visible "
+        "silhouette as 2D landmark sets draw it; 3d, the head model's fixed points "
+        "(landmarks_68_3d has them either way)",
+    )
+
+
 def join_number_lists(argv: Sequence[str], options: Sequence[str]) -> list[str]:
     """``--bbox -500,-500,100,100`` as ``--bbox=-500,...``: argparse takes a value that
     starts with ``-`` and is not a plain negative number for an unknown option."""

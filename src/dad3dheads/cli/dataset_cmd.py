@@ -71,15 +71,25 @@ def register(sub: Any) -> None:
         "the face detector's box of every face, for training and benchmarks",
         description="Runs the face detector (RetinaFace, as dad3d predict) on every image and "
         "keeps the box of the annotated face (the detection that overlaps its landmarks' face "
-        "box most, IoU >= 0.3). A face the detector misses gets the box its landmarks give "
-        "(box_source: landmarks) and is counted. Images are referenced by absolute path.",
+        "box most, IoU >= 0.3; for faces with only some points, the detection holding most of "
+        "them). A face the detector misses gets the box its landmarks give (box_source: "
+        "landmarks); one with only some points, whose box is not the face's, gets the median "
+        "detected box of the set relative to the image size (box_source: median; AFLW's crops "
+        "all frame the face alike). Misses are counted. Images are referenced by absolute path.",
     )
     im.add_argument(
         "--protocol",
-        choices=["generic", "ibug", "aflw2000-3d"],
+        choices=["generic", "ibug", "aflw2000-3d", "aflw21"],
         default="generic",
         help="the files' layout: generic (a JSON file, or a folder of 68-point .pts), ibug "
-        "(300-W's folders of image + .pts), aflw2000-3d (its .mat files); default generic",
+        "(300-W's folders of image + .pts), aflw2000-3d (its .mat files), aflw21 (AFLW's "
+        "21-point JSON Lines with yaw labels); default generic",
+    )
+    im.add_argument(
+        "--split",
+        choices=["train", "val", "all"],
+        default="all",
+        help="--protocol aflw21: the split of its annotations file to import (default all)",
     )
     im.add_argument(
         "--gt", type=Path, required=True, help="a JSON file, or a folder of .pts / .mat"
@@ -135,6 +145,7 @@ def run_sheet(args: argparse.Namespace) -> int:
 
 
 def run_import_landmarks(args: argparse.Namespace) -> int:
+    import numpy as np
     from tqdm import tqdm
 
     from ..data.boxes import landmarks_to_face_box
@@ -146,21 +157,34 @@ def run_import_landmarks(args: argparse.Namespace) -> int:
     if args.out.exists() and args.out.resolve() == args.gt.resolve():
         raise InputError(f"{args.out}: would overwrite the ground truth it reads")
     check_output_file(args.out, (".json",))
-    samples = load_landmark_dataset(args.protocol, args.gt, args.images)
+    samples = load_landmark_dataset(args.protocol, args.gt, args.images, args.split)
     detector = RetinaFaceDetector(score_threshold=args.score_threshold)
-    missed = 0
+    missed = []
+    relative = []  # detected boxes over the image size, for the partial faces missed
     for s in tqdm(samples, desc="detect", unit="img", disable=True if args.no_progress else None):
         # the stored pixels: the landmarks' coordinates are in them (no EXIF turn)
         image = load_rgb(s.image, exif_orientation=False)
-        det = match_face(detector(image), s.landmarks)
+        H, W = image.shape[:2]
+        det = match_face(detector(image), s.landmarks, visible=s.visible)
         if det is None:
-            missed += 1
+            missed.append((s, W, H))
             s.face_box, s.box_source = landmarks_to_face_box(s.landmarks), "landmarks"
         else:
             s.face_box, s.box_source = det.bbox, "detector"
+            relative.append(np.asarray(det.bbox) / [W, H, W, H])
+    partial = [(s, W, H) for s, W, H in missed if s.visible is not None and not s.visible.all()]
+    if partial:
+        if not relative:
+            raise InputError(f"{args.gt}: no face was detected, so partial faces get no box")
+        median = np.median(np.asarray(relative), axis=0)
+        for s, W, H in partial:
+            s.face_box = tuple(float(v) for v in median * [W, H, W, H])
+            s.box_source = "median"
+    missed_n = len(missed)
     atomic_write_json(args.out, [sample_to_json(s) for s in samples])
     print(
-        f"wrote {args.out}: {len(samples)} faces, {len(samples) - missed} detected, "
-        f"{missed} missed (boxes from their landmarks)"
+        f"wrote {args.out}: {len(samples)} faces, {len(samples) - missed_n} detected, "
+        f"{missed_n} missed ({missed_n - len(partial)} boxes from their landmarks, "
+        f"{len(partial)} the median detected box)"
     )
     return 0

@@ -79,7 +79,8 @@ def read_landmarks(path: Path, head: int = 0) -> tuple[Any, Any]:
         raw = heads[head]
     if isinstance(raw, dict):
         vis = raw.get("visibility")
-        raw = raw.get("landmarks_68")
+        # a predict head: its jaw on the model's own points, which the fitter's are
+        raw = raw.get("landmarks_68_3d") or raw.get("landmarks_68")
     if not isinstance(raw, list) or len(raw) != 68:
         raise InputError(f"{path}: expected 68 landmarks, got {type(raw).__name__}")
     pts = np.zeros((68, 2))

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..defaults import LANDMARK_SOURCES, SHIFT_RANGE
-from ._args import check_output_folder, float_in, int_at_least
+from ..errors import InputError
+from ._args import add_jaw_choice, check_output_folder, float_in, int_at_least
 
 if TYPE_CHECKING:
     import numpy as np
@@ -51,9 +52,15 @@ def register(verbs: Any) -> None:
     )
     lm.add_argument(
         "--protocol",
-        choices=["generic", "ibug", "aflw2000-3d"],
+        choices=["generic", "ibug", "aflw2000-3d", "aflw21"],
         default="generic",
         help="the files' layout, as dad3d dataset import-landmarks reads them (default generic)",
+    )
+    lm.add_argument(
+        "--split",
+        choices=["train", "val", "all"],
+        default="all",
+        help="--protocol aflw21: the split of its annotations file to score (default all)",
     )
     lm.add_argument("--checkpoint", help="a dad3d checkpoint or a shipped model's name (synthetic)")
     lm.add_argument("--gt-box", action="store_true", help="boxes from the GT landmarks")
@@ -86,6 +93,7 @@ def register(verbs: Any) -> None:
     lm.add_argument(
         "--batch-size", type=int_at_least(1), default=16, help="images per network call"
     )
+    add_jaw_choice(lm)
     lm.add_argument("--no-progress", action="store_true", help="no progress bar")
     lm.set_defaults(func=run_landmarks)
 
@@ -109,22 +117,27 @@ def _mirror_rotation(R: np.ndarray) -> np.ndarray:
 
 
 def _fitted_poses(samples: list[Any]) -> list[dict[str, float]]:
-    """The pose of the open head model fitted to each face's GT landmarks (jaw line at
-    weight 0.25: a 2D dataset's jaw follows the silhouette, the model's does not)."""
+    """The face-frame pose of the open head model fitted to each face's GT landmarks (jaw
+    line at weight 0.25: a 2D dataset's jaw follows the silhouette, the model's does not)."""
     import numpy as np
     import torch
 
     from ..fitting import fitted_rotations
     from ..headmodel import assets_from_model, load_head_model
+    from ..headmodel.frame import face_frame
 
     data = load_head_model("open")
+    assets = assets_from_model(data)
+    template = torch.as_tensor(np.asarray(data.v_template, np.float64))[None]
+    faces = torch.as_tensor(np.asarray(assets.faces, np.int64))
+    A = face_frame(assets.landmarks_68.apply(template, faces)[0].numpy())
     pts = torch.as_tensor(np.stack([s.landmarks for s in samples]))
     w = torch.ones(len(samples), 68, dtype=torch.float64)
     w[:, :17] = 0.25
     for i, s in enumerate(samples):
         if s.visible is not None:
             w[i] *= torch.as_tensor(s.visible, dtype=torch.float64)
-    return [_euler(R.numpy()) for R in fitted_rotations(data, assets_from_model(data), pts, w)]
+    return [_euler(R.numpy() @ A.T) for R in fitted_rotations(data, assets, pts, w)]
 
 
 def _jitter_boxes(box: tuple[float, ...], k: int, rng: np.random.Generator) -> list[tuple]:
@@ -147,7 +160,12 @@ def run_landmarks(args: argparse.Namespace) -> int:
     from ..inference import Predictor
 
     check_output_folder(args.out)
-    samples = load_landmark_dataset(args.protocol, args.gt, args.images)
+    samples = load_landmark_dataset(args.protocol, args.gt, args.images, args.split)
+    if args.gt_box and any(s.visible is not None and not s.visible.all() for s in samples):
+        raise InputError(
+            f"{args.gt}: --gt-box needs all 68 points of every face; this set has faces "
+            "with some points missing (their box is not the face's)"
+        )
     if args.limit:
         samples = samples[: args.limit]
     predictor = Predictor.load(
@@ -155,6 +173,7 @@ def run_landmarks(args: argparse.Namespace) -> int:
         flip=not args.no_flip,
         shift=args.shift,
         landmarks=args.landmarks,
+        jaw=args.jaw,
         batch_size=max(16, args.batch_size),
     )
     predictions, stab_rows = _predict_all(args, predictor, samples)
@@ -194,7 +213,7 @@ def _predict_all(
     use_view = args.pose_frame == "view"
 
     def rotation_of(head: Any) -> np.ndarray:
-        return head.rotation_view if use_view else head.rotation_matrix
+        return head.pose_rotation(view=use_view)  # the face frame's pose
 
     predictions: list[LandmarkPrediction | None] = []
     stab_rows: list[dict[str, float]] = []
@@ -213,13 +232,15 @@ def _predict_all(
         heads = []
         for s, found in zip(batch, results, strict=True):
             dets = [Detection(h.bbox, h.score) for h in found.heads]
-            det = match_face(dets, s.landmarks)
+            det = match_face(dets, s.landmarks, visible=s.visible)
             head = None if det is None else found.heads[dets.index(det)]
             heads.append(head)
             predictions.append(
                 None
                 if head is None
-                else LandmarkPrediction(head.landmarks_68, _euler(rotation_of(head)))
+                else LandmarkPrediction(
+                    head.landmarks_68, _euler(rotation_of(head)), head.landmarks_68_3d
+                )
             )
         if args.stability:
             stab_rows += _stability(predictor, images, heads, args.stability, rng, rotation_of)
@@ -234,9 +255,15 @@ def _reference_poses(
     refs: Sequence[dict[str, float] | None]
     if args.protocol == "aflw2000-3d" or all(s.pose_deg is not None for s in samples):
         refs, source = [s.pose_deg for s in samples], "dataset"
+    elif all(s.pose_deg is not None or s.yaw_deg is not None for s in samples):
+        refs, source = [s.pose_deg for s in samples], "dataset (yaw label alone)"
     else:
         refs, source = _fitted_poses(samples), "fit (open head model to the GT landmarks)"
     return refs, source
+
+
+def _pct(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f} %"
 
 
 def _print_summary(res: LandmarkBenchmarkResult, source: str, paths: list[Path]) -> None:
@@ -252,8 +279,9 @@ def _print_summary(res: LandmarkBenchmarkResult, source: str, paths: list[Path])
     for name, band in res.bands.items():
         if band["samples"]:
             print(
-                f"  |yaw| {name}: {int(band['samples'])} faces, NME 51 "
-                + (f"{band['nme51']:.2f} %" if band["nme51"] is not None else "n/a")
+                f"  |yaw| {name}: {int(band['samples'])} faces, NME 68 {_pct(band['nme68'])}, "
+                f"NME 51 {_pct(band['nme51'])}, yaw MAE "
+                + (f"{band['yaw_mae']:.2f} deg" if band["yaw_mae"] is not None else "n/a")
             )
     for block in res.extra.values():
         print("  " + ", ".join(f"{k} {v:.2f}" for k, v in block.items()))

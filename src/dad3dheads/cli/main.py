@@ -38,7 +38,7 @@ REPORT_URL = "the project's issue tracker"
 #: a ``section.key=value`` override, as ``dad3d train`` takes them
 _OVERRIDE = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)+=")
 #: options whose value may start with ``-`` (a negative number list)
-_NUMBER_LIST_OPTIONS = ("--bbox",)
+_NUMBER_LIST_OPTIONS = ("--bbox", "--yaw-steps", "--pitch-steps")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,6 +15,7 @@ from typing import Any
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, SPLITS, ZOOM_RANGE
 from ..errors import InputError
 from ._args import (
+    add_jaw_choice,
     add_score_threshold,
     check_output_file,
     check_output_folder,
@@ -125,6 +126,7 @@ def register(sub: Any) -> None:
         help="--bbox is a face box (as a detector gives; default) or a dataset-style head box",
     )
     _add_camera_and_flip(p)
+    add_jaw_choice(p)
     add_backend_arguments(p)
     p.add_argument(
         "--batch-size", type=int_at_least(1), default=8, help="images per batch (default 8)"
@@ -255,6 +257,7 @@ def run_predict(args: argparse.Namespace) -> int:
         checkpoint_for(args),
         detector=detector,
         focal_length=args.focal,
+        jaw=args.jaw,
         **backend_settings(args),
     )
     written: list[dict[str, Any]] = []

@@ -145,7 +145,7 @@ class _PoseWriter:
 
         from ..evaluations import biwi_matrix_to_angles, rotation_to_biwi_matrix
 
-        R = np.asarray(head.rotation_matrix, np.float64)
+        R = head.pose_rotation()  # the face frame's pose (headmodel/frame.py)
         angles = biwi_matrix_to_angles(rotation_to_biwi_matrix(R))
         self.entries[item.id] = {
             "rotation_matrix": np.round(R, 8).tolist(),
@@ -162,8 +162,8 @@ class _PoseWriter:
             {
                 "benchmark": "biwi",
                 "source": str(source),
-                "convention": "rotation_matrix: the vision-frame head rotation R "
-                "(docs/conventions.md); pitch_yaw_roll_deg: BIWI's angles of M = R F",
+                "convention": "rotation_matrix: the vision-frame rotation R of the head's "
+                "face frame (docs/conventions.md); pitch_yaw_roll_deg: BIWI's angles of M = R F",
                 "predictions": dict(sorted(entries.items())),
             },
         )

@@ -64,11 +64,77 @@ def register(sub: Any) -> None:
         help="replace the splits asked for when they exist (others are kept); the old "
         "split stays whole until the new one is complete",
     )
+    p.add_argument(
+        "--from-photos",
+        type=Path,
+        metavar="DIR",
+        help="instead of random heads: turn real photos to new poses (300W-LP's face "
+        "profiling, dad3dheads.synth.profile): the head model is fitted to each photo's 68 "
+        "landmarks (--landmarks), textured from the photo and rendered at each yaw / pitch "
+        "step, with exact labels",
+    )
+    p.add_argument(
+        "--landmarks",
+        type=Path,
+        metavar="FILE",
+        help="--from-photos: the photos' 68 landmarks, a JSON list of {image, landmarks_68} "
+        "(images relative to DIR; dad3d dataset import-landmarks writes this form)",
+    )
+    p.add_argument(
+        "--split", default="train", help="--from-photos: the split written (default train)"
+    )
+    p.add_argument(
+        "--yaw-steps",
+        type=_steps,
+        default=(15.0, 30.0, 45.0, 60.0),
+        metavar="DEG[,DEG...]",
+        help="--from-photos: yaw turns, away from the face's own yaw (default 15,30,45,60)",
+    )
+    p.add_argument(
+        "--pitch-steps",
+        type=_steps,
+        default=(-20.0, 20.0),
+        metavar="DEG[,DEG...]",
+        help="--from-photos: pitch turns, + looks down (default -20,20)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
+def _steps(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected degrees such as 15,30, got {text!r}") from None
+    if any(not (-90 <= v <= 90) or v == 0 for v in values):
+        raise argparse.ArgumentTypeError(f"each step must be non-zero, in [-90, 90]: {text!r}")
+    return values
+
+
+def run_from_photos(args: argparse.Namespace) -> int:
+    """``--from-photos DIR --landmarks FILE``: profiled real photos into ``--out``."""
+    from ..data.landmarks2d import read_landmark_json
+    from ..synth.profile import ProfileConfig, profile_photos
+
+    if args.landmarks is None:
+        raise InputError("--from-photos needs --landmarks FILE (the photos' 68 landmarks)")
+    if not args.from_photos.is_dir():
+        raise InputError(f"{args.from_photos}: --from-photos expects a folder of photos")
+    samples = read_landmark_json(args.landmarks, args.from_photos)
+    missing = [s.image for s in samples if not s.image.is_file()]
+    if missing:
+        raise InputError(f"{args.landmarks}: {len(missing)} images are missing, e.g. {missing[0]}")
+    cfg = ProfileConfig(yaw_steps=args.yaw_steps, pitch_steps=args.pitch_steps)
+    path = profile_photos(
+        samples, args.out, args.split, args.head_model, cfg, progress=not args.no_progress
+    )
+    print(f"wrote {path} (from {len(samples)} photos)")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.from_photos is not None:
+        return run_from_photos(args)
     require("synth", "dad3d synth")
     counts = {"train": args.train, "val": args.val, "test": args.test}
     if sum(counts.values()) <= 0:

@@ -62,7 +62,7 @@ __all__ = [
     "write_pts",
 ]
 
-PROTOCOLS = ("generic", "ibug", "aflw2000-3d")
+PROTOCOLS = ("generic", "ibug", "aflw2000-3d", "aflw21")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
 
@@ -81,6 +81,11 @@ class LandmarkSample:
         visible: ``(68,)`` bool, or ``None`` (all scored).
         pose_deg: ``{"pitch", "yaw", "roll"}`` in the AFLW2000-3D convention, or ``None``.
         subset: a free label (e.g. ``300w/helen/testset``).
+        yaw_deg: a yaw label alone (``aflw2000`` convention, degrees), for sets such
+            as AFLW that have no pitch or roll; ``None`` when absent (a full
+            ``pose_deg`` carries its own yaw).
+        yaw_beyond_90: the face is turned past 90 degrees and ``yaw_deg`` is only a
+            lower bound on the size of its yaw.
     """
 
     item_id: str
@@ -91,6 +96,8 @@ class LandmarkSample:
     subset: str = ""
     face_box: tuple[float, float, float, float] | None = None
     box_source: str = ""
+    yaw_deg: float | None = None
+    yaw_beyond_90: bool = False
 
 
 def _points(value: Any, where: str) -> np.ndarray:
@@ -261,6 +268,11 @@ def read_landmark_json(path: str | Path, images: str | Path | None = None) -> li
                 raise LandmarkDataError(
                     f"{where}: 'pose' must be {{pitch, yaw, roll}} in degrees"
                 ) from None
+        yaw = entry.get("yaw")
+        if yaw is not None and (
+            not isinstance(yaw, int | float) or isinstance(yaw, bool) or not math.isfinite(yaw)
+        ):
+            raise LandmarkDataError(f"{where}: 'yaw' must be a number of degrees")
         out.append(
             LandmarkSample(
                 item_id,
@@ -271,6 +283,8 @@ def read_landmark_json(path: str | Path, images: str | Path | None = None) -> li
                 subset=str(entry.get("subset", "")),
                 face_box=face_box,
                 box_source=str(entry.get("box_source", "")),
+                yaw_deg=None if yaw is None else float(yaw),
+                yaw_beyond_90=bool(entry.get("yaw_beyond_90", False)),
             )
         )
     return out
@@ -291,24 +305,37 @@ def sample_to_json(sample: LandmarkSample) -> dict[str, Any]:
     if sample.face_box is not None:
         out["face_box"] = [round(float(v), 2) for v in sample.face_box]
         out["box_source"] = sample.box_source
+    if sample.yaw_deg is not None:
+        out["yaw"] = round(float(sample.yaw_deg), 4)
+        out["yaw_beyond_90"] = bool(sample.yaw_beyond_90)
     return out
 
 
 def load_landmark_dataset(
-    protocol: str, gt: str | Path, images: str | Path | None = None
+    protocol: str, gt: str | Path, images: str | Path | None = None, split: str = "all"
 ) -> list[LandmarkSample]:
     """Samples of a ``protocol`` (:data:`PROTOCOLS`) dataset.
 
     ``generic``: ``gt`` is a JSON file (module docstring). ``ibug``: a JSON file
     of that form or a folder of ``.pts`` files. ``aflw2000-3d``: the folder of
-    ``.mat`` files (images beside them or in ``images``).
+    ``.mat`` files (images beside them or in ``images``). ``aflw21``: AFLW's
+    21-point JSON Lines file (:mod:`dad3dheads.data.aflw21`), its ``split``
+    (``train``, ``val`` or ``all``; the other protocols take only ``all``).
     """
     gt = Path(gt)
     if protocol not in PROTOCOLS:
         raise InputError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
     if not gt.exists():
         raise LandmarkDataError(f"{gt}: no such file or folder")
-    if protocol == "aflw2000-3d":
+    if split != "all" and protocol != "aflw21":
+        raise InputError(f"a split ({split!r}) is only chosen with --protocol aflw21")
+    if protocol == "aflw21":
+        from .aflw21 import read_aflw21
+
+        if gt.is_dir():
+            raise LandmarkDataError(f"{gt}: --protocol aflw21 expects its annotations file")
+        samples = read_aflw21(gt, split, images)
+    elif protocol == "aflw2000-3d":
         if not gt.is_dir():
             raise LandmarkDataError(
                 f"{gt}: --protocol aflw2000-3d expects the folder of .mat files"
@@ -346,7 +373,10 @@ class Landmark2DDataset:
     ``landmarks_crop`` ``(68, 2)`` crop pixels, ``landmarks_image`` ``(68, 2)``,
     ``point_weight`` ``(68,)``: the annotation's visibility times
     ``jaw_weight`` on the jaw line (points 0-16, which a 2D dataset draws on the
-    silhouette, not on fixed points of the skin as a head model's are).
+    silhouette, not on fixed points of the skin as a head model's are);
+    ``yaw`` (radians, our ``dad3d`` convention: minus the label's ``aflw2000``
+    yaw), ``yaw_weight`` (1 where the sample has a yaw label alone, else 0) and
+    ``yaw_beyond`` (1 for a face past 90 degrees, whose yaw is a lower bound).
     """
 
     def __init__(
@@ -386,7 +416,12 @@ class Landmark2DDataset:
         pts = torch.as_tensor(s.landmarks, dtype=torch.float64)
         weight = np.ones(68) if s.visible is None else np.asarray(s.visible, np.float64)
         weight[:17] *= self.jaw_weight
+        # a yaw label alone (AFLW): ours is about minus the aflw2000 yaw (docs/conventions.md §7)
+        yaw = 0.0 if s.yaw_deg is None else -math.radians(s.yaw_deg)
         return {
+            "yaw": torch.tensor(yaw, dtype=torch.float32),
+            "yaw_weight": torch.tensor(float(s.yaw_deg is not None)),
+            "yaw_beyond": torch.tensor(float(s.yaw_beyond_90)),
             "item_id": s.item_id,
             "image": torch.from_numpy(np.ascontiguousarray(crop)),
             "crop": crop_transform_to_tensor(T),

@@ -231,10 +231,28 @@ def match_face(
     min_iou: float = 0.3,
     scale: tuple[float, float] = LANDMARK_FACE_SCALE,
     shift: tuple[float, float] = LANDMARK_FACE_SHIFT,
+    visible: np.ndarray | None = None,
 ) -> Detection | None:
     """The detection of the face whose 68 landmarks ``(68, 2)`` are given: the one whose
     box overlaps the landmarks' face box (:func:`~dad3dheads.data.boxes.landmarks_to_face_box`)
-    most, if by at least ``min_iou``; else ``None`` (the detector missed that face)."""
+    most, if by at least ``min_iou``; else ``None`` (the detector missed that face).
+
+    With ``visible`` ``(68,)`` marking only some points (a partial annotation, such as
+    AFLW's, whose box says little about the face's), it is the detection whose box
+    holds the most of the visible points, at least half of them (ties: the higher
+    score)."""
+    if visible is not None and not np.all(visible):
+        pts = np.asarray(landmarks, np.float64)[np.asarray(visible, bool)]
+        best_key: tuple[int, float] | None = None
+        best = None
+        for d in detections:
+            x, y, w, h = d.bbox
+            in_x = (pts[:, 0] >= x) & (pts[:, 0] <= x + w)
+            inside = int(np.sum(in_x & (pts[:, 1] >= y) & (pts[:, 1] <= y + h)))
+            key = (inside, float(d.score))
+            if 2 * inside >= len(pts) and (best_key is None or key > best_key):
+                best, best_key = d, key
+        return best
     target = landmarks_to_face_box(landmarks, scale, shift)
     best, best_iou = None, min_iou
     for d in detections:

@@ -37,11 +37,12 @@ import numpy as np
 import torch
 
 from ..data.torch_dataset import EVAL_EXTENSION, crop_image, normalize_images
-from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES
+from ..defaults import DEFAULT_SHIFT, JAW_LINES, LANDMARK_SOURCES
 from ..errors import InputError
 from ..geometry.crop import CropBatch, CropTransform, extend_bbox, head_crop_transform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
+from ..headmodel.contour import JawContour
 from ..model.regressor import HeadRegressor, pose
 from .detector import (
     DETECT_MAX_PIXELS,
@@ -86,8 +87,13 @@ class HeadPrediction:
         head_box: the head box the crop was made from.
         landmarks_68, landmarks_191, landmarks_445: ``(N, 2)`` (``None`` when
             the head model has no such set). The 68 are the mean of the
-            mesh's and the landmark head's (``Predictor(landmarks=...)``); the
-            others come from the mesh.
+            mesh's and the landmark head's (``Predictor(landmarks=...)``), with
+            the jaw line (0-16) on the face's visible silhouette by default
+            (``Predictor(jaw="contour")``, :mod:`dad3dheads.headmodel.contour`);
+            the others come from the mesh.
+        landmarks_68_3d: ``(68, 2)`` the same 68 with the jaw line on the head
+            model's fixed skin points (3D-consistent, as the DAD-3DHeads
+            benchmark defines them), hidden or not.
         vertices: ``(V, 3)`` posed mesh, x / y in image pixels, z the depth
             in pixel units (larger is farther), the benchmark's frame.
         mesh_vertices: ``(V, 3)`` the posed mesh in head-model units in the
@@ -103,7 +109,11 @@ class HeadPrediction:
         focal_length: the focal length in image pixels used for that
             correction (the given one, or the network's estimate; ``None``
             for a camera-frame model).
-        euler_deg: ``{"yaw", "pitch", "roll"}`` in the ``dad3d`` convention.
+        euler_deg: ``{"yaw", "pitch", "roll"}`` in the ``dad3d`` convention, of the
+            face-frame pose ``rotation_matrix @ face_frame.T`` (0, 0, 0: the face's
+            inner-landmark plane parallel to the image, eyes level).
+        face_frame: ``(3, 3)`` the head model's face frame
+            (:mod:`dad3dheads.headmodel.frame`); :meth:`pose_rotation` applies it.
         translation, scale: the weak-perspective camera in crop units (as the
             network outputs them); ``crop`` maps crop pixels to the image.
         params: the unpacked head-model parameters.
@@ -125,6 +135,15 @@ class HeadPrediction:
     scale: float
     crop: CropTransform
     params: dict[str, list[float]] = field(default_factory=dict)
+    face_frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+    landmarks_68_3d: np.ndarray | None = None
+
+    def pose_rotation(self, view: bool = False) -> np.ndarray:
+        """The face-frame head pose ``(3, 3)``: ``rotation_matrix`` (or, with ``view``,
+        ``rotation_view``) times the transposed face frame; what ``euler_deg`` and the
+        pose benchmarks read."""
+        R = self.rotation_view if view else self.rotation_matrix
+        return np.asarray(R, np.float64) @ np.asarray(self.face_frame, np.float64).T
 
     def to_json(self) -> dict[str, Any]:
         def pts(a: np.ndarray | None) -> list[list[float]] | None:
@@ -135,6 +154,7 @@ class HeadPrediction:
             "score": round(float(self.score), 5),
             "head_box": [round(float(v), 2) for v in self.head_box],
             "landmarks_68": pts(self.landmarks_68),
+            "landmarks_68_3d": pts(self.landmarks_68_3d),
             "landmarks_191": pts(self.landmarks_191),
         }
         if self.landmarks_445 is not None:
@@ -142,6 +162,7 @@ class HeadPrediction:
         out.update(
             rotation_matrix=np.round(self.rotation_matrix, 7).tolist(),
             rotation_matrix_view=np.round(self.rotation_view, 7).tolist(),
+            rotation_matrix_face=np.round(self.pose_rotation(), 7).tolist(),
             euler_deg={k: round(v, 3) for k, v in self.euler_deg.items()},
             euler_convention=EULER_CONVENTION,
             focal_length=None if self.focal_length is None else round(self.focal_length, 2),
@@ -201,6 +222,9 @@ class Predictor:
             (test-time augmentation, twice the network time; default on).
         landmarks: the 68 landmarks' source, ``fused`` (default), ``mesh`` or
             ``head`` (:func:`~dad3dheads.inference.tta.infer`).
+        jaw: the jaw line of ``landmarks_68``: ``contour`` (default), on the
+            visible silhouette as 2D landmark sets draw it, or ``3d``, the head
+            model's fixed points (``landmarks_68_3d`` has them either way).
         zooms: test-time zooms of each crop about its centre, averaged with
             the flip (default ``(1.0,)``: one scale; ``(0.9, 1.0, 1.1)``
             triples the network time).
@@ -225,6 +249,7 @@ class Predictor:
         focal_length: float | None = None,
         flip: bool = True,
         landmarks: str = "fused",
+        jaw: str = "contour",
         zooms: Sequence[float] = (1.0,),
         shift: float | None = None,
         detect_max_pixels: int = DETECT_MAX_PIXELS,
@@ -240,6 +265,9 @@ class Predictor:
             raise InputError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
             )
+        if jaw not in JAW_LINES:
+            raise InputError(f"jaw must be one of {JAW_LINES}, got {jaw!r}")
+        self.jaw = jaw
         self.zooms = check_zooms(zooms)
         self.shift = DEFAULT_SHIFT if shift is None else float(shift)
         self.shifts = diagonal_shifts(self.shift)
@@ -258,6 +286,11 @@ class Predictor:
         faces = np.asarray(a.faces)
         self.faces = faces
         self._sets = {"191": a.keypoints_191, "445": a.keypoints_445}
+        self.face_frame = model.face_frame()
+        self._contour: JawContour | None = None
+        if jaw == "contour":
+            template = model.layer.v_template.T.double().cpu().numpy()
+            self._contour = JawContour.for_model(template, a)
         self.backend = backend
         self._network = (
             OnnxNetwork.for_model(model, onnx, onnx_threads) if backend == "onnx" else None
@@ -386,7 +419,8 @@ class Predictor:
         focal: list[float | None] = (
             [None] * len(jobs) if res.focal is None else [float(f) for f in res.focal]
         )
-        euler = torch.rad2deg(matrix_to_euler(R, EULER_CONVENTION))
+        A = torch.as_tensor(self.face_frame, dtype=R.dtype)
+        euler = torch.rad2deg(matrix_to_euler(R @ A.T, EULER_CONVENTION))
         flip = GRAPHICS_TO_VISION.to(torch.float64)
         heads = []
         for b, job in enumerate(jobs):
@@ -397,12 +431,18 @@ class Predictor:
                 k: (None if idx is None else pts[torch.as_tensor(idx)][:, :2].numpy())
                 for k, idx in self._sets.items()
             }
+            lm68_3d = job.transform.invert(res.landmarks[b].double()).numpy()
+            lm68 = lm68_3d
+            if self._contour is not None:
+                lm68 = lm68_3d.copy()
+                lm68[:17] = self._contour.march(pts.numpy(), R[b].numpy(), lm68_3d[:17])
             heads.append(
                 HeadPrediction(
                     bbox=job.detection.bbox,
                     score=job.detection.score,
                     head_box=job.head_box,
-                    landmarks_68=job.transform.invert(res.landmarks[b].double()).numpy(),
+                    landmarks_68=lm68,
+                    landmarks_68_3d=lm68_3d,
                     landmarks_191=sets["191"],
                     landmarks_445=sets["445"],
                     vertices=pts.numpy(),
@@ -418,6 +458,7 @@ class Predictor:
                         float(p.translation[b, 2]),
                     ],
                     scale=float(res.scale[b, 0]),
+                    face_frame=self.face_frame,
                     crop=job.transform,
                     params={
                         "shape": p.shape[b].tolist(),

@@ -20,6 +20,8 @@ __all__ = [
     "soft_iou_loss",
     "vertices_3d_loss",
     "weighted_mean",
+    "yaw_error_deg",
+    "yaw_loss",
 ]
 
 
@@ -121,3 +123,25 @@ def awing_loss(
     small = omega * torch.log1p((delta / epsilon) ** a)
     large = A * delta - C
     return _point_mean(torch.where(delta < theta, small, large).flatten(2).mean(-1), weights)
+
+
+def _yaw_errors(pred: Tensor, target: Tensor, beyond: Tensor) -> Tensor:
+    """Per sample, radians: ``|pred - target|`` wrapped to ``[0, pi]``; for a face
+    labelled past 90 degrees (``beyond`` 1), whose label is only a lower bound, how
+    far ``pred`` falls short of 90 degrees on the label's side (0 beyond it)."""
+    diff = torch.remainder(pred - target + torch.pi, 2 * torch.pi) - torch.pi
+    side = torch.sign(target)
+    short = torch.relu(torch.pi / 2 - side * pred)
+    return torch.where(beyond.to(torch.bool), short, diff.abs())
+
+
+def yaw_loss(pred: Tensor, target: Tensor, beyond: Tensor, weights: Tensor | None = None) -> Tensor:
+    """L1 of the yaw ``(B,)`` (radians) against a yaw label alone (AFLW), samples weighted
+    by ``weights`` (0 for those without a label); labels past 90 degrees (``beyond``)
+    are lower bounds (:func:`_yaw_errors`)."""
+    return weighted_mean(_yaw_errors(pred, target, beyond), weights)
+
+
+def yaw_error_deg(pred: Tensor, target: Tensor, beyond: Tensor) -> Tensor:
+    """The per-sample yaw error of :func:`yaw_loss`, in degrees."""
+    return torch.rad2deg(_yaw_errors(pred, target, beyond))

@@ -24,6 +24,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -155,6 +156,15 @@ class HeadRegressor(nn.Module):
     def landmarks68(self, points: Tensor) -> Tensor:
         """68 landmarks of ``(B, V, D)`` points (barycentric, any coordinates)."""
         return (points[:, self.lmk_idx] * self.lmk_w[None, :, :, None]).sum(2)
+
+    def face_frame(self) -> np.ndarray:
+        """The head model's face frame ``A`` ``(3, 3)`` (:mod:`dad3dheads.headmodel.frame`,
+        from the template's 68 landmarks): a rotation ``R`` in the model's axes is the
+        reported pose ``R A^T``."""
+        from ..headmodel.frame import face_frame
+
+        template = self.layer.v_template.T.double()[None]
+        return face_frame(self.landmarks68(template)[0].cpu().numpy())
 
     def crop_to_image(self, crop_points: Tensor, transform: CropTransform) -> tuple[Tensor, Tensor]:
         """One head's ``(V, 3)`` crop-pixel points -> image pixels, and its 68 landmarks."""

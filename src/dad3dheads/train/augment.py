@@ -134,6 +134,8 @@ def _mirror_head(mirror: _Mirroring, size: int, vmap: Tensor, lmap: Tensor) -> N
         mirror.put("point_weight", batch["point_weight"][pick][:, lmap])
     if "rotation" in batch:
         mirror.put("rotation", mirror.conjugate("rotation", _MIRROR4[:3]))
+    if "yaw" in batch:  # a yaw label alone: the mirror image turns the other way
+        mirror.put("yaw", -batch["yaw"][pick])
     if "model_view" in batch:
         mirror.put("model_view", mirror.conjugate("model_view", _MIRROR4))
 

@@ -23,7 +23,7 @@ import hashlib
 import logging
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
@@ -142,14 +142,15 @@ class CachedSplit(Dataset):
         optical axis). ``pose``, given, maps the images' landmarks ``(N, 68, 2)``
         and ``point_weight`` ``(N, 68)`` to rotations ``(N, 3, 3)`` (a head-model
         fit): they become the rotation targets, with ``rotation_weight =
-        pose_weight``; otherwise the rotation is the identity with weight 0.
+        pose_weight`` (0 for a sample with a yaw label, which the yaw loss
+        poses instead); otherwise the rotation is the identity with weight 0.
         ``key`` names what the cache depends on besides the samples (e.g. the
         jaw weight and the fitter).
         """
         path = None
         if cache_dir is not None:
             text = "|".join(
-                [*dataset.item_ids, str(dataset.image_size), key, str(pose_weight), "v3"]
+                [*dataset.item_ids, str(dataset.image_size), key, str(pose_weight), "v4"]
             )
             digest = hashlib.sha256(text.encode()).hexdigest()[:16]
             path = Path(cache_dir) / f"landmarks2d-{digest}.pt"
@@ -164,15 +165,22 @@ class CachedSplit(Dataset):
             images.append((batch["image"] * 255).round().clamp(0, 255).to(torch.uint8))
             for k in ("crop", "bbox", "image_size", "landmarks_crop", "landmarks_image"):
                 parts.setdefault(k, []).append(batch[k])
-            parts.setdefault("point_weight", []).append(batch["point_weight"])
+            for k in ("point_weight", "yaw", "yaw_weight", "yaw_beyond"):
+                parts.setdefault(k, []).append(batch[k])
             ids.extend(batch["item_id"])
         t = {k: torch.cat(v) for k, v in parts.items()}
         N = len(ids)
         size = t["image_size"]  # (N, 2) W, H
         centre = size / 2
         if pose is not None:
-            rotation = pose(t["landmarks_image"].double(), t["point_weight"].double()).float()
-            rotation_weight = torch.full((N,), float(pose_weight))
+            # a sample with a yaw label (AFLW) is posed by it, not by a fit to its few points
+            fitted = t["yaw_weight"] == 0
+            rotation = torch.eye(3).expand(N, 3, 3).clone()
+            if bool(fitted.any()):
+                rotation[fitted] = pose(
+                    t["landmarks_image"][fitted].double(), t["point_weight"][fitted].double()
+                ).float()
+            rotation_weight = float(pose_weight) * fitted.float()
         else:
             rotation = torch.eye(3).expand(N, 3, 3).clone()
             rotation_weight = torch.zeros(N)
@@ -192,13 +200,28 @@ class CachedSplit(Dataset):
             "sample_3d": torch.zeros(N),
             "point_weight": t["point_weight"],
             "rotation_weight": rotation_weight,
+            "yaw": t["yaw"],
+            "yaw_weight": t["yaw_weight"],
+            "yaw_beyond": t["yaw_beyond"],
         }
         _save(path, tensors, ids)
         return cls(tensors, ids)
 
+    #: per-sample targets that only some splits have, with the value that turns their
+    #: loss off for the others (a yaw label alone: AFLW's 2D samples)
+    OPTIONAL: ClassVar[dict[str, float]] = {"yaw": 0.0, "yaw_weight": 0.0, "yaw_beyond": 0.0}
+
+    def with_optional(self) -> CachedSplit:
+        """This split with every :data:`OPTIONAL` target it lacks, at its off value."""
+        N = len(self.item_ids)
+        extra = {k: torch.full((N,), v) for k, v in self.OPTIONAL.items() if k not in self.tensors}
+        return self if not extra else CachedSplit({**self.tensors, **extra}, self.item_ids)
+
     @classmethod
     def concat(cls, parts: list[CachedSplit]) -> CachedSplit:
-        """One split of several (same keys, shapes past the first dimension and dtypes)."""
+        """One split of several (same keys, shapes past the first dimension and dtypes;
+        an :data:`OPTIONAL` target that some parts lack is added to them at its off value)."""
+        parts = [p.with_optional() for p in parts]
         keys = set(parts[0].tensors)
         for p in parts[1:]:
             if set(p.tensors) != keys:

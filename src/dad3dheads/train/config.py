@@ -35,7 +35,13 @@ __all__ = [
     "OptimConfig",
     "TrainerConfig",
     "load_config",
+    "real_files",
 ]
+
+
+def real_files(text: str | None) -> list[str]:
+    """The files of ``data.real_train`` / ``real_val``: one path, or several joined by commas."""
+    return [p.strip() for p in (text or "").split(",") if p.strip()]
 
 
 @dataclass(frozen=True)
@@ -59,12 +65,16 @@ class DataConfig:
     # oversample: {atypical: 2.0}; empty: plain shuffling
     oversample_attribute: str = "pose"
     oversample: dict[str, float] = field(default_factory=dict)
-    # mixed supervision (cache: true): real photos with 2D landmarks only, a JSON of
-    # data/landmarks2d.py's form (dad3d dataset import-landmarks writes it, with the
-    # face detector's boxes); real_share of every training batch comes from it, and
-    # only the 2D losses (landmark head, heatmaps, the mesh's 68 landmarks) and a
-    # pose term (real_pose_weight, against the pose of the head model fitted to the
-    # landmarks) see those samples. real_val is validated beside data.val_split.
+    # mixed supervision (cache: true): real photos with 2D landmarks only, JSON files
+    # of data/landmarks2d.py's form (dad3d dataset import-landmarks writes them, with
+    # the face detector's boxes), several joined by commas (a.json,b.json);
+    # real_share of every training batch comes from them, and only the 2D losses
+    # (landmark head, heatmaps, the mesh's 68 landmarks, on the points each sample
+    # has), a pose term (real_pose_weight, against the pose of the head model fitted
+    # to the landmarks) and, for samples with a yaw label alone (AFLW), the yaw loss
+    # (loss.yaw) see those samples. real_val (one file or several, by commas) is
+    # validated beside data.val_split: the first file's figures are logged as
+    # val_real/..., the k-th's (k >= 2) as val_real<k>/...
     real_train: str | None = None
     real_val: str | None = None
     real_share: float = 0.25
@@ -84,6 +94,9 @@ class LossConfig:
     reprojection: float = 0.05
     heatmap: float = 1.0
     rotation: float = 0.0  # not in the paper: ||R_pred - R_gt||_F (losses.rotation_loss)
+    # not in the paper: |yaw_pred - yaw_label| (radians) of 2D samples with a yaw label
+    # alone (AFLW; a face past 90 degrees only where the prediction is short of 90)
+    yaw: float = 0.0
     focal: float = 1.0  # model.rotation_frame=view only: L1 of the log focal length
     # model.anchor_head only: L1 of the anchor (translation units, [-1, 1] over the
     # crop) against the projected rotation centre; the translation is not moved by it
@@ -296,8 +309,14 @@ def _check_data(cfg: ExperimentConfig, src: _Source) -> None:
             src.fail(f"data.{name}", "must be in [0, 1]")
     if d.real_pose_weight < 0:
         src.fail("data.real_pose_weight", "must be >= 0")
-    if cfg.trainer.monitor.startswith("val_real/") and not d.real_val:
-        src.fail("trainer.monitor", f"{cfg.trainer.monitor!r} needs data.real_val")
+    prefix = cfg.trainer.monitor.partition("/")[0]
+    if prefix.startswith("val_real"):
+        k = int(prefix[len("val_real") :] or 1) if prefix[len("val_real") :].isdigit() else 0
+        if not 1 <= k <= len(real_files(d.real_val)):
+            src.fail(
+                "trainer.monitor",
+                f"{cfg.trainer.monitor!r} needs data.real_val with at least {max(k, 1)} file(s)",
+            )
     if not 0.0 <= d.aug_flip <= 1.0:
         src.fail("data.aug_flip", "must be in [0, 1] (a share of the samples)")
 

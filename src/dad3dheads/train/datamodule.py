@@ -22,7 +22,7 @@ from .cache import (
     flip_batch,
     normalize_batch,
 )
-from .config import ExperimentConfig
+from .config import ExperimentConfig, real_files
 from .module import load_assets
 
 log = logging.getLogger(__name__)
@@ -75,8 +75,13 @@ class DAD3DDataModule(L.LightningDataModule):
 
         return fitted_rotations(self.head, self.assets, points, weights)
 
+    def _real_files(self, paths: str) -> CachedSplit:
+        """The 2D-only split of one or more landmark JSON files (``a.json,b.json``), joined."""
+        parts = [self._real(p) for p in real_files(paths)]
+        return CachedSplit.concat(parts)
+
     def _real(self, path: str) -> CachedSplit:
-        """The cached 2D-only split of a landmark JSON (data.real_train / real_val)."""
+        """The cached 2D-only split of a landmark JSON (one of data.real_train / real_val)."""
         if path not in self._cache:
             from ..data.landmarks2d import Landmark2DDataset, read_landmark_json
 
@@ -160,7 +165,7 @@ class DAD3DDataModule(L.LightningDataModule):
         if d.real_train:  # mixed batches: a fixed share of 2D-only real photos in each
             if d.oversample:
                 raise InputError("data.oversample and data.real_train cannot be combined")
-            real = self._real(d.real_train)
+            real = self._real_files(d.real_train)
             k = round(d.real_share * d.batch_size)
             mixed = MixedBatchSampler(len(ds), len(real), d.batch_size, k, self.cfg.trainer.seed)
             return torch.utils.data.DataLoader(
@@ -193,8 +198,11 @@ class DAD3DDataModule(L.LightningDataModule):
             )
             if not d.real_val:
                 return synthetic
-            real = torch.utils.data.DataLoader(self._real(d.real_val), batch_size=d.batch_size)
-            return [synthetic, real]
+            reals = [
+                torch.utils.data.DataLoader(self._real(p), batch_size=d.batch_size)
+                for p in real_files(d.real_val)
+            ]
+            return [synthetic, *reals]
         ds = self._dataset(self.cfg.data.val_split, False)
         return torch.utils.data.DataLoader(
             ds, batch_size=self.cfg.data.batch_size, num_workers=self.cfg.data.num_workers

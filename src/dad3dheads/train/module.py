@@ -20,6 +20,7 @@ from torch import Tensor
 
 from ..benchmark.metrics import nme_batch, zn_accuracy
 from ..geometry.crop import CropBatch
+from ..geometry.euler import matrix_to_euler
 from ..geometry.rotations import (
     rotation_6d_to_matrix,
     rotation_frobenius_error,
@@ -37,6 +38,8 @@ from ..losses import (
     soft_iou_loss,
     vertices_3d_loss,
     weighted_mean,
+    yaw_error_deg,
+    yaw_loss,
 )
 from ..model import DAD3DNet, DAD3DNetOutput, HeadParams, ParameterSpec, decode
 from ..model.checkpoint import checkpoint_meta, head_model_and_assets
@@ -51,6 +54,12 @@ __all__ = [
     "DAD3DLightning",
     "load_assets",
 ]
+
+
+def head_yaw(R: Tensor) -> Tensor:
+    """The yaw ``(B,)`` (radians, our ``dad3d`` convention, docs/conventions.md §7) of
+    rotations ``(B, 3, 3)``; differentiable."""
+    return matrix_to_euler(R, "dad3d")[..., 0]
 
 
 def load_assets(cfg: ExperimentConfig) -> tuple[Any, HeadAssets]:
@@ -222,6 +231,10 @@ class DAD3DLightning(L.LightningModule):
             R = rotation_6d_to_matrix(p.rotation)
             rw = batch.get("rotation_weight", ones).to(R.dtype)
             terms["rotation"] = rotation_loss(R, self._rotation_target(batch).to(R.dtype), rw)
+        if c.yaw > 0 and "yaw_weight" in batch:
+            yw = batch["yaw_weight"].to(v_crop.dtype)
+            yaw = head_yaw(rotation_6d_to_matrix(p.rotation))
+            terms["yaw"] = yaw_loss(yaw, batch["yaw"].to(yaw.dtype), batch["yaw_beyond"], yw)
         if out.log_focal is not None:
             fx, fy = batch["intrinsics"][:, 0], batch["intrinsics"][:, 1]
             crop_scale = CropBatch.from_packed(batch["crop"]).scale
@@ -253,8 +266,9 @@ class DAD3DLightning(L.LightningModule):
     def validation_step(
         self, batch: dict[str, Any], batch_idx: int, dataloader_idx: int = 0
     ) -> None:
-        if dataloader_idx == 1:  # data.real_val: real photos, 2D landmarks only
-            self._validate_2d(batch)
+        if dataloader_idx >= 1:  # data.real_val: real photos, 2D landmarks only
+            suffix = "" if dataloader_idx == 1 else str(dataloader_idx)
+            self._validate_2d(batch, f"val_real{suffix}")
             return
         terms, p, v_crop, out = self._losses(batch)
         B = batch["image"].shape[0]
@@ -305,29 +319,69 @@ class DAD3DLightning(L.LightningModule):
             **once,
         )
 
-    def _validate_2d(self, batch: dict[str, Any]) -> None:
+    def _validate_2d(self, batch: dict[str, Any], prefix: str) -> None:
         """Validation on 2D-only samples: their losses and the NME of all 68 and of the 51
-        inner points over the ground truth's 68-point box (one pass, the landmarks fused
-        from the mesh and the landmark head as ``dad3d predict`` does), in percent."""
+        inner points (the points each sample has) over the box of its ground-truth points
+        (one pass, the landmarks fused from the mesh and the landmark head as ``dad3d
+        predict`` does), in percent. Samples with a yaw label alone (AFLW) also give the
+        yaw's absolute error (degrees) and, per yaw band of the label, the NME and yaw
+        error (``{prefix}/nme68_30-60``, ...) with ``{prefix}/select``, the mean of the
+        bands' NME68, at the end of the epoch (:meth:`on_validation_epoch_end`)."""
         from ..benchmark.landmarks import landmark_nme
 
-        terms, _, v_crop, out = self._losses(batch)
+        terms, p, v_crop, out = self._losses(batch)
         B = batch["image"].shape[0]
         log = {
-            f"val_real/{k}": v
+            f"{prefix}/{k}": v
             for k, v in terms.items()
-            if k in ("loss", "landmarks", "mesh_landmarks", "heatmap", "bounds")
+            if k in ("loss", "landmarks", "mesh_landmarks", "heatmap", "bounds", "yaw")
         }
         S = batch["image"].shape[-1]
         fused = (self.landmarks68(v_crop[..., :2]) + out.landmarks * S) / 2
         gt = batch["landmarks_crop"]
+        vis = batch["point_weight"] > 0
         rows = [
-            landmark_nme(fused[b].detach().double().cpu().numpy(), gt[b].double().cpu().numpy())
+            landmark_nme(
+                fused[b].detach().double().cpu().numpy(),
+                gt[b].double().cpu().numpy(),
+                vis[b].cpu().numpy(),
+            )
             for b in range(B)
         ]
         for key in ("nme68", "nme51"):
-            log[f"val_real/{key}"] = torch.tensor(float(np.mean([r[key] for r in rows])))
+            log[f"{prefix}/{key}"] = torch.tensor(float(np.nanmean([r[key] for r in rows])))
         self.log_dict(log, batch_size=B, sync_dist=True, add_dataloader_idx=False)
+        if "yaw_weight" in batch and bool((batch["yaw_weight"] > 0).any()):
+            pred = head_yaw(rotation_6d_to_matrix(p.rotation).double())
+            err = yaw_error_deg(pred, batch["yaw"].double(), batch["yaw_beyond"])
+            acc = self._yaw_rows.setdefault(prefix, [])
+            for b in range(B):
+                if batch["yaw_weight"][b] > 0:
+                    label = math.degrees(abs(float(batch["yaw"][b])))
+                    acc.append((label, rows[b]["nme68"], float(err[b])))
+
+    def on_validation_epoch_start(self) -> None:
+        self._yaw_rows: dict[str, list[tuple[float, float, float]]] = {}
+
+    def on_validation_epoch_end(self) -> None:
+        """The per-yaw-band figures of the 2D validation sets with yaw labels."""
+        from ..benchmark.landmarks import YAW_BANDS
+
+        for prefix, rows in getattr(self, "_yaw_rows", {}).items():
+            arr = np.asarray(rows, dtype=np.float64)
+            log = {f"{prefix}/yaw_mae": float(np.mean(arr[:, 2]))}
+            band_nme = []
+            for k, (lo, hi) in enumerate(YAW_BANDS):
+                last = k == len(YAW_BANDS) - 1
+                sel = (arr[:, 0] >= lo) & ((arr[:, 0] < hi) | last)
+                if not sel.any():
+                    continue
+                name = f"{lo:g}-{hi:g}"
+                log[f"{prefix}/nme68_{name}"] = float(np.nanmean(arr[sel, 1]))
+                log[f"{prefix}/yaw_mae_{name}"] = float(np.mean(arr[sel, 2]))
+                band_nme.append(log[f"{prefix}/nme68_{name}"])
+            log[f"{prefix}/select"] = float(np.mean(band_nme))
+            self.log_dict({k: torch.tensor(v) for k, v in log.items()}, sync_dist=True)
 
     def configure_optimizers(self) -> Any:
         o = self.cfg.optim

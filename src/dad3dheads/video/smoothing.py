@@ -323,7 +323,8 @@ class HeadSmoother:
         camera = self._follow("camera", np.array([*head.translation, head.scale], np.float64), a)
         R = self._rotation.filter(t, head.rotation_matrix)
         R_view = self._rotation_view.filter(t, head.rotation_view)
-        euler = np.degrees(matrix_to_euler(torch.from_numpy(R), EULER_CONVENTION).numpy())
+        A = np.asarray(head.face_frame, np.float64)
+        euler = np.degrees(matrix_to_euler(torch.from_numpy(R @ A.T), EULER_CONVENTION).numpy())
         return replace(
             head,
             landmarks_68=lm68,
