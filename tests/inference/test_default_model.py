@@ -44,7 +44,9 @@ def test_both_models_are_shipped_and_labelled_with_their_terms():
         assert path.stat().st_size <= 25 * 2**20
         labels[name] = torch.load(path, map_location="cpu", weights_only=False)["dad3d"]["label"]
     assert "300-W" in labels["default"] and "research" in labels["default"]
+    assert all("AFLW" in labels[k] for k in ("default", "fast"))
     assert "synthetic data only" in labels["synthetic"] and "300-W" not in labels["synthetic"]
+    assert "AFLW" not in labels["synthetic"]
     assert "300-W" in labels["fast"] and "research" in labels["fast"] and "96 px" in labels["fast"]
     assert resolve_checkpoint("fast") == model_checkpoint("fast")
     with pytest.raises(ValueError, match="no shipped model"):
@@ -63,7 +65,7 @@ def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, sy
         (head,) = predictor.predict(image, boxes=[rec.bbox], box_kind="head").heads
         # the same numbers as the benchmark submission of predict-dataset
         np.testing.assert_allclose(
-            head.landmarks_68, np.asarray(sub[rec.item_id]["68_landmarks_2d"]), atol=2e-3
+            head.landmarks_68_3d, np.asarray(sub[rec.item_id]["68_landmarks_2d"]), atol=2e-3
         )
         ann = read_annotation(ds_dir / rec.annotation_path, m.assets.num_vertices)
         lmk3d = m.assets.landmarks68(torch.from_numpy(ann.vertices)[None])[0]
@@ -71,7 +73,7 @@ def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, sy
         gt, _ = project_to_image(
             lmk3d, torch.from_numpy(ann.model_view), torch.from_numpy(ann.projection), float(H)
         )
-        err = np.linalg.norm(head.landmarks_68 - gt.numpy(), axis=1).mean()
+        err = np.linalg.norm(head.landmarks_68_3d - gt.numpy(), axis=1).mean()
         nmes.append(100 * err / np.sqrt(rec.bbox[2] * rec.bbox[3]))
         R_gt = model_view_to_vision_rotation(torch.from_numpy(ann.model_view))
         poses.append(

@@ -63,7 +63,9 @@ class Suggester:
             width,
             height,
             # the jaw on the model's own points (the fit's), not on the silhouette
-            best.landmarks_68 if best.landmarks_68_3d is None else best.landmarks_68_3d,
+            fixed
+            if (fixed := getattr(best, "landmarks_68_3d", None)) is not None
+            else best.landmarks_68,
             model=self.model_name,
             score=round(float(best.score), 5),
             bbox=[round(float(v), 2) for v in best.bbox],

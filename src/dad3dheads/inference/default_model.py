@@ -2,8 +2,9 @@
 
 * ``default`` (``data/mobile_real.pt``): the ``mobile`` preset (MobileNetV2 at
   128 px, the open head model) trained on synthetic portraits (``dad3d
-  synth``) AND the 300-W real photos with their 68 human landmarks (2D-only
-  supervision). The 300-W annotations and photos are for research and
+  synth``) AND real photos: 300-W's with their 68 human landmarks and AFLW's
+  at every yaw with up to 21 landmarks and a yaw label (2D-only
+  supervision). Both sets' annotations and photos are for research and
   non-commercial use only, and a model trained on them carries those terms.
 * ``synthetic`` (``data/mobile_synth.pt``): the same preset trained on
   synthetic data only, free of those terms (and far less accurate on real
@@ -37,14 +38,16 @@ __all__ = [
 ]
 
 DEFAULT_MODEL_LABEL = (
-    "mobile preset, trained on synthetic portraits (dad3d synth) and the 300-W real photos "
-    "(68 landmarks, 2D supervision); carries 300-W's terms: research and non-commercial use only"
+    "mobile preset, trained on synthetic portraits (dad3d synth), the 300-W real photos "
+    "(68 landmarks) and the AFLW real photos at every yaw (up to 21 landmarks and a yaw "
+    "label), 2D supervision; carries 300-W's and AFLW's terms: research and non-commercial "
+    "use only"
 )
 SYNTHETIC_MODEL_LABEL = "mobile preset, trained on synthetic data only (dad3d synth)"
 FAST_MODEL_LABEL = (
-    "mobile preset at 96 px (the fast path's network): the default model fine-tuned at 96 px "
-    "on synthetic portraits and the 300-W real photos; carries 300-W's terms: research and "
-    "non-commercial use only"
+    "mobile preset at 96 px (the fast path's network): fine-tuned at 96 px on synthetic "
+    "portraits, the 300-W real photos and the AFLW real photos at every yaw; carries 300-W's "
+    "and AFLW's terms: research and non-commercial use only"
 )
 #: name -> (file in inference/data, label)
 MODELS = {
