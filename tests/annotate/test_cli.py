@@ -70,3 +70,23 @@ def test_serve_makes_a_token_off_loopback(project, monkeypatch, capsys):
 )  # fmt: skip
 def test_is_loopback(host, loopback):
     assert is_loopback(host) is loopback
+
+
+@pytest.mark.parametrize("token", ["", "short", " " * 20, "a" * 15, "a" * 15 + " "])
+def test_serve_refuses_an_empty_or_short_token(project, monkeypatch, capsys, token):
+    """An unset "$VAR" as --token must not serve an open API (issue 36, S1)."""
+    ran = []
+    monkeypatch.setitem(
+        sys.modules, "uvicorn", types.SimpleNamespace(run=lambda *a, **k: ran.append(1))
+    )
+    with pytest.raises(SystemExit) as exc:
+        main(["annotate", "serve", str(project), "--host", "0.0.0.0", "--token", token])
+    assert exc.value.code == 2 and not ran
+    assert "a token is at least 16" in capsys.readouterr().err
+
+
+def test_an_app_with_an_empty_token_is_refused(project):
+    from dad3dheads.annotate.server import create_app
+
+    with pytest.raises(ValueError, match="empty token"):
+        create_app(project, token="")

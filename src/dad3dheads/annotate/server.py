@@ -140,6 +140,8 @@ def create_app(
         allowed_hosts: the ``Host`` names accepted (default any; :func:`serve` passes the
             loopback names when bound to loopback).
     """
+    if token is not None and not token.strip():
+        raise InputError("an empty token would let every request in: give a token or None")
     proj = project if isinstance(project, Project) else Project.open(project)
     service = AnnotationService(proj, head_model=head_model, checkpoint=checkpoint)
 

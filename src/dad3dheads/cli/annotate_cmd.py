@@ -80,6 +80,20 @@ def _register_init(verbs: Any) -> None:
     i.set_defaults(func=run_init)
 
 
+#: the shortest ``--token`` accepted (``secrets.token_urlsafe(24)``, what serve makes, has 32)
+MIN_TOKEN_LENGTH = 16
+
+
+def _token(text: str) -> str:
+    """A ``--token``: an empty or short one (an unset ``"$VAR"``) would leave the server open."""
+    if len(text) < MIN_TOKEN_LENGTH or text.strip() != text or not text.isprintable():
+        raise argparse.ArgumentTypeError(
+            f"a token is at least {MIN_TOKEN_LENGTH} printable characters without surrounding "
+            f"spaces, got {len(text)} characters (leave --token out to have one made)"
+        )
+    return text
+
+
 def _register_serve(verbs: Any) -> None:
     s = verbs.add_parser(
         "serve",
@@ -91,7 +105,12 @@ def _register_serve(verbs: Any) -> None:
     s.add_argument("project", type=Path, help="the project folder")
     s.add_argument("--host", default="127.0.0.1", help="the address to bind (default 127.0.0.1)")
     s.add_argument("--port", type=_port, default=8765, help="the port (default 8765)")
-    s.add_argument("--token", help="the access token to require (default: made when not loopback)")
+    s.add_argument(
+        "--token",
+        type=_token,
+        help=f"the access token to require, at least {MIN_TOKEN_LENGTH} characters "
+        "(default: made when not loopback)",
+    )
     s.add_argument("--head-model", help="the head model to fit (default: the project's)")
     s.add_argument("--checkpoint", help=_CKPT_HELP)
     s.set_defaults(func=run_serve)
