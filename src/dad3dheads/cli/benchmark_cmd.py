@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..defaults import SPLITS
+from ..errors import InputError
 from ._args import check_output_file, check_output_folder, int_at_least
 
 
@@ -179,6 +180,9 @@ def run_convert(args: argparse.Namespace) -> int:
         save_submission_npz,
     )
 
+    if args.dst.suffix.lower() != ".npz":  # numpy would add .npz to any other name
+        raise InputError(f"{args.dst}: the converted file must end in .npz")
+    check_output_file(args.dst, (".npz",))
     if args.kind == "gt":
         save_ground_truth_npz(load_ground_truth(args.src), args.dst)
     else:

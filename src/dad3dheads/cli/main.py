@@ -98,6 +98,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     _configure_logging(args.verbose)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        raise  # the reader went away (| head): entry_point ends quietly, not an error
     except (Dad3dError, OSError) as exc:
         # the project's errors name the file and what was expected; show them as one line
         _flush_quietly()
@@ -107,8 +109,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         _flush_quietly()
         print(f"dad3d {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:
-        raise
     except Exception:
         # anything else is a bug: keep its traceback, and say where to report it
         _flush_quietly()

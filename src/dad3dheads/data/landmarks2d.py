@@ -347,6 +347,8 @@ def load_landmark_dataset(
         samples = read_ibug_folder(gt, images)
     else:
         samples = read_landmark_json(gt, images)
+    if not samples:
+        raise LandmarkDataError(f"{gt}: no faces (expected at least one annotated face)")
     missing = [s.image for s in samples if not s.image.is_file()]
     if missing:
         raise LandmarkDataError(f"{gt}: {len(missing)} images are missing, e.g. {missing[0]}")

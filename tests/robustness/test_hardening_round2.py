@@ -1,0 +1,61 @@
+"""Issue 36's probe, one test per defect fixed (the rest of its items: see the issue)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from dad3dheads.cli.main import main
+
+
+def test_an_empty_landmark_set_is_one_named_error(tmp_path, capsys):
+    """S11: an empty GT list crashed ``benchmark landmarks`` while formatting."""
+    gt = tmp_path / "gt.json"
+    gt.write_text("[]")
+    code = main(["benchmark", "landmarks", "--gt", str(gt), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 1 and "gt.json: no faces" in err and "Traceback" not in err
+
+
+def test_convert_refuses_a_name_numpy_would_change(tmp_path, capsys):
+    """M18: ``convert sub.json x.txt`` said "wrote x.txt" and wrote ``x.txt.npz``."""
+    sub = tmp_path / "sub.json"
+    sub.write_text(json.dumps({}))
+    code = main(["benchmark", "convert", str(sub), str(tmp_path / "x.txt")])
+    assert code == 1 and "must end in .npz" in capsys.readouterr().err
+    assert not list(tmp_path.glob("x.txt*"))
+
+
+def test_a_closed_pipe_is_not_an_error(tmp_path):
+    """M17: ``dad3d ... --json | head -1`` printed "error: broken pipe" and exited 1."""
+    code = (
+        "import sys\n"
+        "from dad3dheads.cli import main as m\n"
+        "def verb(args):\n"
+        "    for _ in range(100000):\n"
+        "        print('x' * 80)\n"
+        "    return 0\n"
+        "real = m.build_parser\n"
+        "def build():\n"
+        "    p = real()\n"
+        "    p.set_defaults(func=verb)\n"
+        "    return p\n"
+        "m.build_parser = build\n"
+        "sys.argv = ['dad3d', '--version']\n"
+        "sys.exit(m.entry_point())\n"
+    )
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    p = subprocess.Popen(
+        [sys.executable, "-c", code.replace("'--version'", "'assets', 'check'")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
+    p.stdout.readline()
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    p.wait(timeout=60)
+    assert "error" not in err and "Traceback" not in err, err
+    assert p.returncode in (0, 141)
