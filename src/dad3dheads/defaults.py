@@ -19,6 +19,9 @@ ASSETS_ENV = "DAD3D_ASSETS"
 #: where the network's 68 landmarks come from at inference: the mean of the mesh's and
 #: the landmark head's, the mesh's, or the landmark head's
 LANDMARK_SOURCES = ("fused", "mesh", "head")
+#: the largest fixed batch an ONNX export may have (every run of it is padded to that
+#: many crops: 256 at 128 px is 50 MB of input; a dynamic graph takes any batch)
+MAX_FIXED_BATCH = 256
 #: the jaw line of predict's 68 landmarks: on the visible silhouette, or the head model's
 #: fixed (3D-consistent) points (``dad3dheads.headmodel.contour``)
 JAW_LINES = ("contour", "3d")

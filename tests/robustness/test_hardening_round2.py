@@ -59,3 +59,18 @@ def test_a_closed_pipe_is_not_an_error(tmp_path):
     p.wait(timeout=60)
     assert "error" not in err and "Traceback" not in err, err
     assert p.returncode in (0, 141)
+
+
+def test_a_fixed_onnx_batch_is_bounded(tmp_path, capsys):
+    """S12: ``export onnx --batch 100000`` then predict tried 18 GiB."""
+    import pytest
+
+    from dad3dheads.defaults import MAX_FIXED_BATCH
+
+    with pytest.raises(SystemExit) as exc:
+        main(["export", "onnx", "--out", str(tmp_path / "m.onnx"), "--batch", "100000"])
+    assert exc.value.code == 2 and f"1 to {MAX_FIXED_BATCH}" in capsys.readouterr().err
+    from dad3dheads.model.onnx_export import export_onnx
+
+    with pytest.raises(ValueError, match="batch must be 1 to"):
+        export_onnx(None, tmp_path / "m.onnx", batch=MAX_FIXED_BATCH + 1)  # type: ignore[arg-type]

@@ -30,8 +30,12 @@ def _batch(text: str) -> int | None:
         raise argparse.ArgumentTypeError(
             f"expected dynamic or a whole number of crops, got {text!r}"
         ) from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"a batch must be at least 1 crop, got {text!r}")
+    from ..defaults import MAX_FIXED_BATCH
+
+    if not 1 <= value <= MAX_FIXED_BATCH:
+        raise argparse.ArgumentTypeError(
+            f"a fixed batch is 1 to {MAX_FIXED_BATCH} crops (dynamic: any), got {text!r}"
+        )
     return value
 
 

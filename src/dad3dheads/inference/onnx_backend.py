@@ -34,6 +34,7 @@ import torch
 from torch import Tensor
 
 from .. import __version__
+from ..defaults import MAX_FIXED_BATCH
 from ..errors import InputError
 from ..model.dad3dnet import DAD3DNetOutput
 from ..model.onnx_export import (
@@ -178,8 +179,11 @@ class OnnxNetwork:
         if missing:
             raise InputError(f"{path}: the graph lacks the outputs {missing}")
         batch = self.meta.get("batch", "dynamic")
-        if batch != "dynamic" and not (batch.isdigit() and int(batch) > 0):
-            raise InputError(f"{path}: metadata dad3d.batch = {batch!r}: not dynamic nor a size")
+        if batch != "dynamic" and not (batch.isdigit() and 0 < int(batch) <= MAX_FIXED_BATCH):
+            raise InputError(
+                f"{path}: metadata dad3d.batch = {batch!r}: expected dynamic or a size of 1 "
+                f"to {MAX_FIXED_BATCH} crops"
+            )
         self.batch = None if batch == "dynamic" else int(batch)
 
     @classmethod

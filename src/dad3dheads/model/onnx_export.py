@@ -360,8 +360,10 @@ def export_onnx(
     the test-time views need), or a fixed batch size. The metadata is :func:`contract`'s.
     torch's exporter chatters on stdout; that is kept out of the caller's output.
     """
-    if batch is not None and batch < 1:
-        raise InputError(f"batch must be a positive number of crops or dynamic, got {batch}")
+    from ..defaults import MAX_FIXED_BATCH
+
+    if batch is not None and not 1 <= batch <= MAX_FIXED_BATCH:
+        raise InputError(f"batch must be 1 to {MAX_FIXED_BATCH} crops or dynamic, got {batch}")
     opset = export_opset()
     out = Path(out)
     if out.suffix.lower() != ".onnx":
