@@ -16,3 +16,8 @@ class Dad3dError(Exception):
 
 class InputError(Dad3dError, ValueError):
     """Bad input: a file, an argument or a setting that is not what was expected."""
+
+
+class UsageError(InputError):
+    """A command line that asks for nothing to be done, or for options that do not go
+    together: ``dad3d`` reports it like argparse does, with exit status 2."""

@@ -86,5 +86,7 @@ def test_fit_refuses_bad_pins_naming_the_file(scene, tmp_path, capsys, content, 
 
 def test_fit_needs_targets(scene, tmp_path, capsys):
     d, _, _ = scene
-    assert main(["fit", str(d / "img.png"), "--out", str(tmp_path / "o")]) == 1
+    assert (
+        main(["fit", str(d / "img.png"), "--out", str(tmp_path / "o")]) == 2
+    )  # a usage error, as argparse reports them
     assert "give --pins, --landmarks or both" in capsys.readouterr().err

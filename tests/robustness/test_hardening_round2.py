@@ -74,3 +74,29 @@ def test_a_fixed_onnx_batch_is_bounded(tmp_path, capsys):
 
     with pytest.raises(ValueError, match="batch must be 1 to"):
         export_onnx(None, tmp_path / "m.onnx", batch=MAX_FIXED_BATCH + 1)  # type: ignore[arg-type]
+
+
+def test_fit_needs_something_to_fit_to(tmp_path, capsys):
+    """M13: empty pins or all-null landmarks "fitted 0 points" with exit 0; neither option
+    exited 1, not 2; 67 landmarks were reported as "got list"."""
+    import numpy as np
+    from PIL import Image
+
+    img = tmp_path / "face.png"
+    Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(img)
+    out = str(tmp_path / "out")
+    assert main(["fit", str(img), "--out", out]) == 2
+    assert "give --pins, --landmarks or both" in capsys.readouterr().err
+    pins = tmp_path / "pins.json"
+    pins.write_text("[]")
+    assert main(["fit", str(img), "--pins", str(pins), "--out", out]) == 1
+    assert "pins.json: no pin and no visible landmark" in capsys.readouterr().err
+    nulls = tmp_path / "nulls.json"
+    nulls.write_text(json.dumps([None] * 68))
+    assert main(["fit", str(img), "--landmarks", str(nulls), "--out", out]) == 1
+    assert "nulls.json: no pin and no visible landmark" in capsys.readouterr().err
+    short = tmp_path / "short.json"
+    short.write_text(json.dumps([[1.0, 2.0]] * 67))
+    assert main(["fit", str(img), "--landmarks", str(short), "--out", out]) == 1
+    assert "expected 68 landmarks, got 67 entries" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

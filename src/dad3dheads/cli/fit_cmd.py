@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..errors import InputError, UsageError
 from ._args import check_output_folder, float_in, int_at_least
 
 _focal = float_in(10.0, 1e6, "a number of pixels")
@@ -82,7 +82,8 @@ def read_landmarks(path: Path, head: int = 0) -> tuple[Any, Any]:
         # a predict head: its jaw on the model's own points, which the fitter's are
         raw = raw.get("landmarks_68_3d") or raw.get("landmarks_68")
     if not isinstance(raw, list) or len(raw) != 68:
-        raise InputError(f"{path}: expected 68 landmarks, got {type(raw).__name__}")
+        got = f"{len(raw)} entries" if isinstance(raw, list) else type(raw).__name__
+        raise InputError(f"{path}: expected 68 landmarks, got {got}")
     pts = np.zeros((68, 2))
     seen = np.ones(68)
     for i, p in enumerate(raw):
@@ -115,7 +116,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from ..io import atomic_write_bytes
 
     if args.pins is None and args.landmarks is None:
-        raise InputError("give --pins, --landmarks or both")
+        raise UsageError("give --pins, --landmarks or both")
     image = load_rgb(args.image)
     H, W = image.shape[:2]
     data = load_head_model(args.head_model)
@@ -130,6 +131,10 @@ def run_fit(args: argparse.Namespace) -> int:
             source=str(args.pins),
         )
     lm, vis = read_landmarks(args.landmarks, args.head) if args.landmarks else (None, None)
+    given = len(pins) + (0 if vis is None else int((np.asarray(vis) > 0).sum()))
+    if given == 0:
+        names = " and ".join(str(p) for p in (args.pins, args.landmarks) if p is not None)
+        raise InputError(f"{names}: no pin and no visible landmark to fit to")
     check_output_folder(args.out)  # after the inputs are read: a refused input leaves nothing
     prior = fitter.initial(W, H, focal=args.focal)
     result = fitter.fit(W, H, pins, lm, vis, prior=prior, fit_focal=args.fit_focal)

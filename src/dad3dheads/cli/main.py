@@ -17,7 +17,7 @@ import traceback
 from collections.abc import Sequence
 
 from .. import __version__
-from ..errors import Dad3dError
+from ..errors import Dad3dError, UsageError
 from . import (
     annotate_cmd,
     assets_cmd,
@@ -104,7 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the project's errors name the file and what was expected; show them as one line
         _flush_quietly()
         print(f"dad3d {args.command}: error: {_message(exc)}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(exc, UsageError) else 1
     except KeyboardInterrupt:
         _flush_quietly()
         print(f"dad3d {args.command}: interrupted", file=sys.stderr)
