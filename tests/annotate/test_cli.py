@@ -90,3 +90,27 @@ def test_an_app_with_an_empty_token_is_refused(project):
 
     with pytest.raises(ValueError, match="empty token"):
         create_app(project, token="")
+
+
+def test_serve_accepts_its_own_loopback_address_and_says_if_a_token_is_needed(
+    project, monkeypatch, capsys
+):
+    """M8: --host 127.0.0.2 refused every request; M9: /api/info lacked token_required and
+    the 0.0.0.0 URL was printed as such."""
+    from fastapi.testclient import TestClient
+
+    seen = {}
+    monkeypatch.setitem(
+        sys.modules, "uvicorn", types.SimpleNamespace(run=lambda app, **k: seen.update(app=app))
+    )
+    assert main(["annotate", "serve", str(project), "--host", "127.0.0.2"]) == 0
+    with TestClient(seen["app"], base_url="http://127.0.0.2:8765") as c:
+        r = c.get("/api/info")
+        assert r.status_code == 200 and r.json()["token_required"] is False
+    assert main(["annotate", "serve", str(project), "--host", "0.0.0.0"]) == 0
+    out = capsys.readouterr().out
+    assert "http://0.0.0.0" not in out
+    token = out.split("token: ", 1)[1].split()[0]
+    with TestClient(seen["app"]) as c:
+        info = c.get("/api/info", headers={"X-Dad3d-Token": token}).json()
+        assert info["token_required"] is True

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ipaddress
 import secrets
+import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -157,6 +158,7 @@ def create_app(
         lifespan=lifespan,
     )
     app.state.service = service
+    app.state.token_required = token is not None
     _add_error_handlers(app)
     app.include_router(_api(service, token))
     _add_front_end(app)
@@ -203,8 +205,8 @@ def _api(s: AnnotationService, token: str | None) -> APIRouter:
 
 def _read_routes(r: APIRouter, s: AnnotationService) -> None:
     @r.get("/info", summary="head model, vertex and face counts, tool version")
-    def info() -> Response:
-        return _json(s.info())
+    def info(request: Request) -> Response:
+        return _json({**s.info(), "token_required": request.app.state.token_required})
 
     @r.get("/topology", summary="faces, the 68-landmark embedding, the 191 keypoints")
     def topology() -> Response:
@@ -336,9 +338,13 @@ def serve(
         head_model=head_model,
         token=token,
         checkpoint=checkpoint,
-        allowed_hosts=LOOPBACK_HOSTS if loopback else None,
+        # on loopback: the loopback names, and the address bound (127.0.0.2 is loopback too)
+        allowed_hosts=sorted({*LOOPBACK_HOSTS, host, f"[{host}]"}) if loopback else None,
     )
-    shown = f"[{host}]" if ":" in host else host
+    shown = host
+    if host in ("0.0.0.0", "::"):  # every interface: a URL needs one of this machine's names
+        shown = socket.gethostname() or "localhost"
+    shown = f"[{shown}]" if ":" in shown else shown
     url = f"http://{shown}:{port}/"
     if token is not None:
         print(f"token: {token}  (send it as the {TOKEN_HEADER} header)", flush=True)
