@@ -231,3 +231,16 @@ def test_no_progress_flag(tmp_path, gt, topo, capsys):
     args += ["--submission", str(tmp_path / "sub.json"), "--head-model", "open"]
     assert main([*args, "--no-progress", "--workers", "1"]) == 0
     assert "score:" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cut", [0.3, 0.7, 0.95])
+def test_truncated_npz_files_are_named_errors(tmp_path, gt, topo, cut):
+    """Issue 36, S9: a truncated .npz GT or submission crashed score with BadZipFile."""
+    gt_path, sub_path = tmp_path / "gt.npz", tmp_path / "sub.npz"
+    save_ground_truth_npz(list(gt), gt_path)
+    save_submission_npz({g.id: perfect(g, topo) for g in gt}, sub_path)
+    for path, load in ((gt_path, load_ground_truth), (sub_path, load_submission)):
+        data = path.read_bytes()
+        path.write_bytes(data[: int(len(data) * cut)])
+        with pytest.raises(SubmissionError, match=rf"{path.name}: not a readable \.npz"):
+            load(path)

@@ -21,6 +21,8 @@ and within ``MAX_COORDINATE``. The reading and checks both kinds of file share
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from contextlib import suppress
 from dataclasses import dataclass
 from functools import partial
@@ -197,19 +199,25 @@ def _submission_part(part: Any) -> tuple[dict[str, Any], int]:
     return part, keys
 
 
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of a ``.npz``, read once; a truncated or damaged archive (a bad zip, a
+    cut-off member, a bad compressed stream) is a :class:`SubmissionError` naming it."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise SubmissionError(f"{path}: not a readable .npz ({exc})") from None
+
+
 def _load_submission_npz(path: Path) -> dict[str, Any]:
     """The entries of a ``.npz`` submission: every array present, one row per id, each
     id once."""
-    try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise SubmissionError(f"{path}: not a readable .npz ({exc})") from exc
-    with z:
-        missing = [k for k in ("id", *PRED_FIELDS) if k not in z.files]
-        if missing:
-            raise SubmissionError(f"{path}: missing arrays {missing}")
-        ids = [str(i) for i in np.atleast_1d(z["id"])]
-        arrays = {k: z[k] for k in PRED_FIELDS}
+    z = _read_npz(path)
+    missing = [k for k in ("id", *PRED_FIELDS) if k not in z]
+    if missing:
+        raise SubmissionError(f"{path}: missing arrays {missing}")
+    ids = [str(i) for i in np.atleast_1d(z["id"])]
+    arrays = {k: z[k] for k in PRED_FIELDS}
     refuse_duplicate_ids(ids, path)
     refuse_ragged(arrays, len(ids), path)
     return {i: {k: arrays[k][n] for k in PRED_FIELDS} for n, i in enumerate(ids)}
@@ -334,16 +342,10 @@ def _gt_part(part: Any, path: Path) -> list[GroundTruth]:
 def _load_ground_truth_npz(path: Path) -> list[GroundTruth]:
     """The entries of a GT ``.npz``: every array present, one row per id of the shape
     :data:`_GT_NPZ` gives, each id once, every entry's numbers checked."""
-    try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise SubmissionError(f"{path}: not a readable .npz ({exc})") from exc
-    with z:
-        missing = [k for k in _GT_NPZ if k not in z.files]
-        if missing:
-            raise SubmissionError(f"{path}: missing arrays {missing}")
-        # each z[key] access reads from the archive again: read every array once
-        a = {k: z[k] for k in z.files}
+    a = _read_npz(path)
+    missing = [k for k in _GT_NPZ if k not in a]
+    if missing:
+        raise SubmissionError(f"{path}: missing arrays {missing}")
     ids = [str(i) for i in np.atleast_1d(a["id"])]
     refuse_ragged({k: a[k] for k in _GT_NPZ if k != "id"}, len(ids), path)
     for key, shape in _GT_NPZ.items():
