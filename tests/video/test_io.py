@@ -75,3 +75,31 @@ def test_a_truncated_video_is_named(tmp_path):
     cut.write_bytes(path.read_bytes()[:2000])  # the MP4's index (at its end) is gone
     with pytest.raises(InputError, match=f"{cut}: cannot read as a video"):
         VideoReader(cut)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("where", ["scattered", "run"])
+def test_a_bit_flipped_video_is_named_never_a_crash(tmp_path, seed, where):
+    """Issue 36, S4: an mp4 with 200 bytes flipped raised AttributeError (no codec context):
+    200 bytes flipped, scattered or in one run (the header's end, 1,500 bytes in, did it)."""
+    path = tmp_path / "v.mp4"
+    with VideoWriter(path, 25.0, (64, 48)) as w:
+        for f in frames(20, 64, 48):
+            w.write(f)
+    data = bytearray(path.read_bytes())
+    rng = np.random.default_rng(seed)
+    if where == "run":
+        start = 1500 + 50 * seed if seed < 2 else int(rng.integers(0, len(data) - 200))
+        picks = range(start, min(start + 200, len(data)))
+    else:
+        picks = rng.choice(len(data), size=min(200, len(data)), replace=False)
+    for i in picks:
+        data[i] ^= 0xFF
+    bad = tmp_path / "flipped.mp4"
+    bad.write_bytes(bytes(data))
+    try:
+        with VideoReader(bad) as r:
+            n = sum(1 for _ in r)
+        assert n > 0  # some damage decodes, with some frames
+    except InputError as exc:
+        assert str(bad) in str(exc)

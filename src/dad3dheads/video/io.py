@@ -106,6 +106,9 @@ class VideoReader:
         fps = float(rate) if rate else 0.0
         self._fps = fps if math.isfinite(fps) and fps > 0 else FALLBACK_FPS
         ctx = self._stream.codec_context
+        if ctx is None:  # a damaged header: FFmpeg found no decoder for the stream
+            self._container.close()
+            raise InputError(f"{self.path}: cannot read as a video (no decoder for its stream)")
         width, height = int(ctx.width), int(ctx.height)
         if width <= 0 or height <= 0:
             self._container.close()
