@@ -100,3 +100,38 @@ def test_fit_needs_something_to_fit_to(tmp_path, capsys):
     assert main(["fit", str(img), "--landmarks", str(short), "--out", out]) == 1
     assert "expected 68 landmarks, got 67 entries" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_fit_refuses_overflowing_and_far_away_numbers(tmp_path, capsys):
+    """S8: coordinates of +-1e300, a 400-digit integer or a weight of 1e308 crashed fit
+    (OverflowError, "SVD did not converge")."""
+    import numpy as np
+    from PIL import Image
+
+    img = tmp_path / "face.png"
+    Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(img)
+    out = str(tmp_path / "out")
+    pins = tmp_path / "pins.json"
+    cases = [
+        ('[{"vertex": 1, "x": 1e300, "y": 5}]', "lies more than 10 image sizes"),
+        ('[{"vertex": 1, "x": ' + "9" * 400 + ', "y": 5}]', "'x' must be a finite number"),
+        ('[{"vertex": 1, "x": 3, "y": 5, "weight": 1e308}]', "'weight' must be at most"),
+        ('[{"vertex": 1, "x": 300000, "y": -300000}]', "lies more than 10 image sizes"),
+    ]
+    for text, message in cases:
+        pins.write_text(text)
+        assert main(["fit", str(img), "--pins", str(pins), "--out", out]) == 1
+        err = capsys.readouterr().err
+        assert "pins.json" in err and message in err and "Traceback" not in err, err
+    lm = tmp_path / "lm.json"
+    pts = [[30.0, 30.0]] * 68
+    lm.write_text(json.dumps([*pts[:67], [1e300, 1e300]]))
+    assert main(["fit", str(img), "--landmarks", str(lm), "--out", out]) == 1
+    assert "landmark 67 lies more than 10 image sizes" in capsys.readouterr().err
+    lm.write_text(json.dumps({"landmarks_68": pts, "visibility": [1e308] * 68}))
+    assert main(["fit", str(img), "--landmarks", str(lm), "--out", out]) == 1
+    assert "visibility must be 68 numbers from 0 to" in capsys.readouterr().err
+    lm.write_text("[[" + "9" * 400 + ", 1]" + ", [1, 1]" * 67 + "]")
+    assert main(["fit", str(img), "--landmarks", str(lm), "--out", out]) == 1
+    assert "landmark 0 must be [x, y]" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

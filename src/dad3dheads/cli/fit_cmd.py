@@ -62,6 +62,16 @@ def _read_json(path: Path) -> Any:
         raise InputError(f"{path}: not valid JSON ({e})") from None
 
 
+def _finite(v: Any) -> bool:
+    """A JSON number that is finite as a float (an integer of 400 digits is not)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
 def read_landmarks(path: Path, head: int = 0) -> tuple[Any, Any]:
     """``(68, 2)`` landmarks and ``(68,)`` visibility from the formats of ``--landmarks``."""
     import numpy as np
@@ -91,13 +101,17 @@ def read_landmarks(path: Path, head: int = 0) -> tuple[Any, Any]:
             seen[i] = 0.0
             continue
         ok = isinstance(p, list) and len(p) >= 2
-        if not ok or not all(isinstance(v, int | float) and math.isfinite(v) for v in p[:2]):
+        if not ok or not all(_finite(v) for v in p[:2]):
             raise InputError(f"{path}: landmark {i} must be [x, y] or null, got {p!r}")
         pts[i] = p[:2]
     if vis is not None:
+        from ..fitting.pins import MAX_PIN_WEIGHT
+
+        if not isinstance(vis, list) or not all(_finite(x) for x in vis):
+            raise InputError(f"{path}: visibility must be 68 finite numbers >= 0")
         v = np.asarray(vis, np.float64)
-        if v.shape != (68,) or not np.isfinite(v).all() or (v < 0).any():
-            raise InputError(f"{path}: visibility must be 68 numbers >= 0")
+        if v.shape != (68,) or (v < 0).any() or (v > MAX_PIN_WEIGHT).any():
+            raise InputError(f"{path}: visibility must be 68 numbers from 0 to {MAX_PIN_WEIGHT:g}")
         seen = seen * v
     return pts, seen
 
@@ -129,8 +143,20 @@ def run_fit(args: argparse.Namespace) -> int:
             num_vertices=data.num_vertices,
             num_faces=len(fitter.faces),
             source=str(args.pins),
+            image_size=(W, H),
         )
     lm, vis = read_landmarks(args.landmarks, args.head) if args.landmarks else (None, None)
+    if lm is not None:
+        from ..fitting.pins import PIN_RANGE
+
+        S = float(max(W, H))
+        far = np.abs(np.asarray(lm) - [W / 2, H / 2]).max(axis=1) > (PIN_RANGE + 0.5) * S
+        if (far & (np.asarray(vis) > 0)).any():
+            i = int(np.flatnonzero(far & (np.asarray(vis) > 0))[0])
+            raise InputError(
+                f"{args.landmarks}: landmark {i} lies more than {PIN_RANGE:g} image sizes "
+                f"outside the {W}x{H} image"
+            )
     given = len(pins) + (0 if vis is None else int((np.asarray(vis) > 0).sum()))
     if given == 0:
         names = " and ".join(str(p) for p in (args.pins, args.landmarks) if p is not None)

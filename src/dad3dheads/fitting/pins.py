@@ -45,11 +45,24 @@ class Pin:
         return out
 
 
+#: the most pins one fit takes, the largest pin weight, and how far outside the image a
+#: pin may lie (in image sizes: a pin 10 images away is a typo, not a target)
+MAX_PINS = 1000
+MAX_PIN_WEIGHT = 1000.0
+PIN_RANGE = 10.0
+
+
 def _number(item: dict, key: str, where: str) -> float:
     v = item.get(key)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise InputError(f"{where}: {key!r} must be a finite number, got {v!r}")
-    return float(v)
+    ok = not isinstance(v, bool) and isinstance(v, int | float)
+    try:
+        value = float(v) if ok else math.nan  # type: ignore[arg-type]
+    except OverflowError:  # an integer of hundreds of digits
+        value = math.nan
+    if not math.isfinite(value):
+        shown = repr(v) if len(repr(v)) <= 40 else f"{repr(v)[:37]}..."
+        raise InputError(f"{where}: {key!r} must be a finite number, got {shown}")
+    return value
 
 
 def _index(item: dict, key: str, n: int, where: str) -> int:
@@ -92,18 +105,42 @@ def _one_pin(item: Any, num_vertices: int, num_faces: int, where: str) -> Pin:
 
 
 def pins_from_json(
-    items: Any, *, num_vertices: int, num_faces: int, source: str = "pins"
+    items: Any,
+    *,
+    num_vertices: int,
+    num_faces: int,
+    source: str = "pins",
+    image_size: tuple[int, int] | None = None,
 ) -> list[Pin]:
     """Validate a JSON list of pins (or ``{"pins": [...]}``); errors name ``source`` and the
-    pin's position."""
+    pin's position. At most :data:`MAX_PINS` pins, weights at most :data:`MAX_PIN_WEIGHT`,
+    and with ``image_size`` ``(W, H)`` every pin within :data:`PIN_RANGE` image sizes of
+    the image."""
     if isinstance(items, dict) and "pins" in items:
         items = items["pins"]
     if not isinstance(items, list):
         raise InputError(f"{source}: expected a list of pins, got {type(items).__name__}")
-    return [
+    if len(items) > MAX_PINS:
+        raise InputError(f"{source}: {len(items)} pins, at most {MAX_PINS} are taken")
+    pins = [
         _one_pin(item, num_vertices, num_faces, f"{source}: pin {i}")
         for i, item in enumerate(items)
     ]
+    for i, p in enumerate(pins):
+        if p.weight > MAX_PIN_WEIGHT:
+            raise InputError(
+                f"{source}: pin {i}: 'weight' must be at most {MAX_PIN_WEIGHT:g}, got {p.weight:g}"
+            )
+        if image_size is not None:
+            W, H = image_size
+            S = float(max(W, H))
+            lo, hi = -PIN_RANGE * S, (PIN_RANGE + 1) * S
+            if not (lo <= p.x <= hi and lo <= p.y <= hi):
+                raise InputError(
+                    f"{source}: pin {i} at ({p.x:g}, {p.y:g}) lies more than {PIN_RANGE:g} "
+                    f"image sizes outside the {W}x{H} image"
+                )
+    return pins
 
 
 def pins_to_json(pins: Iterable[Pin]) -> list[dict[str, Any]]:
