@@ -130,3 +130,19 @@ def test_stirling_subject_without_scan_is_listed(tmp_path, head):
     with pytest.raises(InputError, match=r"views\.txt:1: expected '<image name> frontal\|side'"):
         (tmp_path / "views.txt").write_text("a.jpg up\n")
         read_views(tmp_path / "views.txt")
+
+
+def test_now_a_string_landmark_array_fails_its_sample_only(tmp_path, head):
+    """Issue 36, S10: one string-typed 7-landmark .npy aborted the whole NoW run."""
+    _, lines = write_now(tmp_path / "now", head)
+    images = read_image_list(
+        tmp_path / "now/NoW_Dataset/final_release_version/imagepathsvalidation.txt"
+    )
+    pred = tmp_path / "pred"
+    _now_predictions(pred, head, lines[:2])
+    bad = (pred / lines[0].rsplit(".", 1)[0]).with_suffix(".npy")
+    np.save(bad, np.array([["a", "b", "c"]] * 7))
+    res = score_now(tmp_path / "now", pred, images=images[:2], refine="none")
+    assert res.counts["failed"] == 1 and res.counts["scored"] == 1
+    assert "array of numbers, got dtype <U1" in res.excluded[0]["reason"]
+    assert str(bad) in res.excluded[0]["reason"]

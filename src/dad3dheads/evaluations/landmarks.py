@@ -147,6 +147,8 @@ def read_landmark_array(path: str | Path) -> np.ndarray:
             arr = np.load(p, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise InputError(f"{p}: not a readable .npy array ({exc})") from None
+        if arr.dtype.kind not in "biuf":  # strings, dates, ...: not coordinates
+            raise InputError(f"{p}: expected a (7, 3) array of numbers, got dtype {arr.dtype}")
         return _check7(np.asarray(arr, np.float64), p, "a (7, 3) array")
     rows = []
     for n, line in enumerate(_lines(p), 1):
