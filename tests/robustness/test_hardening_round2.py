@@ -135,3 +135,26 @@ def test_fit_refuses_overflowing_and_far_away_numbers(tmp_path, capsys):
     assert main(["fit", str(img), "--landmarks", str(lm), "--out", out]) == 1
     assert "landmark 0 must be [x, y]" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_landmark_sets_refuse_non_images_no_visible_point_and_degenerate_faces(tmp_path):
+    """M19: an absolute GT path such as /etc/passwd was read; all 'visible' false gave an
+    error without the file; 68 equal points counted as a missed face."""
+    import pytest
+
+    from dad3dheads.data.landmarks2d import LandmarkDataError, read_landmark_json
+
+    pts = [[10.0 + i, 20.0 + (i % 7)] for i in range(68)]
+    gt = tmp_path / "gt.json"
+    cases = [
+        ({"image": "/etc/passwd", "landmarks_68": pts}, "not an image file name"),
+        ({"image": "a.jpg", "landmarks_68": pts, "visible": [False] * 68}, "marks none"),
+        ({"image": "a.jpg", "landmarks_68": [[5.0, 5.0]] * 68}, "span no area"),
+    ]
+    for entry, message in cases:
+        gt.write_text(json.dumps([entry]))
+        with pytest.raises(LandmarkDataError, match=message) as exc:
+            read_landmark_json(gt)
+        assert "gt.json [0]" in str(exc.value)
+    gt.write_text(json.dumps([{"image": "a.jpg", "landmarks_68": pts}]))
+    assert len(read_landmark_json(gt)) == 1

@@ -243,6 +243,11 @@ def read_landmark_json(path: str | Path, images: str | Path | None = None) -> li
         image = (base / entry["image"]).resolve()
         if not Path(entry["image"]).is_absolute() and not image.is_relative_to(base.resolve()):
             raise LandmarkDataError(f"{where}: image {entry['image']!r} lies outside {base}")
+        if image.suffix.lower() not in IMAGE_SUFFIXES:  # an absolute path may name any file
+            raise LandmarkDataError(
+                f"{where}: image {entry['image']!r} is not an image file name "
+                f"({', '.join(IMAGE_SUFFIXES)})"
+            )
         face_box = entry.get("face_box")
         if face_box is not None:
             try:
@@ -260,6 +265,8 @@ def read_landmark_json(path: str | Path, images: str | Path | None = None) -> li
             vis = np.asarray(vis, dtype=bool)
             if vis.shape != (68,):
                 raise LandmarkDataError(f"{where}: 'visible' must be 68 booleans")
+            if not vis.any():
+                raise LandmarkDataError(f"{where}: 'visible' marks none of the 68 points")
         pose = entry.get("pose")
         if pose is not None:
             try:
@@ -273,11 +280,17 @@ def read_landmark_json(path: str | Path, images: str | Path | None = None) -> li
             not isinstance(yaw, int | float) or isinstance(yaw, bool) or not math.isfinite(yaw)
         ):
             raise LandmarkDataError(f"{where}: 'yaw' must be a number of degrees")
+        points = _points(entry.get("landmarks_68"), where)
+        shown = points if vis is None else points[vis]
+        if len(shown) > 1 and (np.ptp(shown, axis=0) <= 0).any():
+            raise LandmarkDataError(
+                f"{where}: the landmarks span no area (every point on one line or one pixel)"
+            )
         out.append(
             LandmarkSample(
                 item_id,
                 image,
-                _points(entry.get("landmarks_68"), where),
+                points,
                 visible=vis,
                 pose_deg=pose,
                 subset=str(entry.get("subset", "")),
