@@ -158,3 +158,27 @@ def test_landmark_sets_refuse_non_images_no_visible_point_and_degenerate_faces(t
         assert "gt.json [0]" in str(exc.value)
     gt.write_text(json.dumps([{"image": "a.jpg", "landmarks_68": pts}]))
     assert len(read_landmark_json(gt)) == 1
+
+
+def test_output_names_stay_unique_under_adversarial_inputs(tmp_path):
+    """S2: x/b.jpg was named x__b.jpg, the name of a real input x__b.jpg (beside x__b.png):
+    one result was lost. Names are unique by construction, also ignoring case."""
+    import random
+
+    from dad3dheads.cli.predict_cmd import output_names
+
+    t = tmp_path
+    files = [t / "x" / "b.jpg", t / "y" / "b.jpg", t / "x__b.jpg", t / "x__b.png"]
+    names = output_names(files)
+    assert len({n.lower() for n in names}) == 4, names
+    assert output_names([t / "A.jpg", t / "a.png"]) == ["A.jpg", "a.png"]
+    rng = random.Random(36)
+    parts = ["a", "A", "b", "x__b", "a-2", "x", "y"]
+    for _ in range(300):
+        fs = []
+        for _ in range(rng.randint(2, 7)):
+            folder = rng.choice(["", "x", "y", "x/y"])
+            fs.append(t / folder / f"{rng.choice(parts)}.{rng.choice(['jpg', 'png', 'JPG'])}")
+        fs = list(dict.fromkeys(fs))
+        names = output_names(fs)
+        assert len({n.lower() for n in names}) == len(fs), (fs, names)

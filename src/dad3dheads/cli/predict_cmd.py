@@ -219,19 +219,28 @@ def read_image(path: Path) -> Any:
 
 
 def output_names(files: list[Path]) -> list[str]:
-    """Each input's output name, unique within the run: its stem when no other input has
-    that stem, else its file name with the extension, else (same file name in several
-    folders) its path under the inputs' common folder with ``/`` as ``__``."""
-    stems = Counter(f.stem for f in files)
-    names = [f.stem if stems[f.stem] == 1 else f.name for f in files]
-    counts = Counter(names)
-    if len(counts) == len(names):
-        return names
-    resolved = [f.resolve() for f in files]
-    root = Path(os.path.commonpath([r.parent for r in resolved]))
+    """Each input's output name, unique within the run (ignoring case): its stem when no
+    other input has that stem, else its file name with the extension, else (same file name
+    in several folders) its path under the inputs' common folder with ``/`` as ``__``; a
+    name still taken by an earlier input gets ``-2``, ``-3``, ..."""
+    stems = Counter(f.stem.lower() for f in files)
+    names = [f.stem if stems[f.stem.lower()] == 1 else f.name for f in files]
+    counts = Counter(n.lower() for n in names)
+    if len(counts) < len(names):
+        resolved = [f.resolve() for f in files]
+        root = Path(os.path.commonpath([r.parent for r in resolved]))
+        for i, name in enumerate(names):
+            if counts[name.lower()] > 1:
+                names[i] = "__".join(resolved[i].relative_to(root).parts)
+    # unique by construction: a path-made name may be another input's own name (x/b.jpg
+    # and an input x__b.jpg), and file systems may ignore case: number the later ones
+    taken: set[str] = set()
     for i, name in enumerate(names):
-        if counts[name] > 1:
-            names[i] = "__".join(resolved[i].relative_to(root).parts)
+        cand, k = name, 2
+        while cand.lower() in taken:
+            cand, k = f"{name}-{k}", k + 1
+        taken.add(cand.lower())
+        names[i] = cand
     return names
 
 
