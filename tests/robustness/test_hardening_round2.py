@@ -182,3 +182,46 @@ def test_output_names_stay_unique_under_adversarial_inputs(tmp_path):
         fs = list(dict.fromkeys(fs))
         names = output_names(fs)
         assert len({n.lower() for n in names}) == len(fs), (fs, names)
+
+
+def test_a_box_off_the_image_is_refused_and_overlays_stay_bounded(tmp_path, capsys):
+    """S3: --bbox -500000,-500000,1000000,1000000 allocated without bound (the overlay's dot
+    size followed the box), after the JSON and OBJ were written."""
+    import numpy as np
+    from PIL import Image
+
+    from dad3dheads.inference.outputs import draw_head
+
+    img = tmp_path / "face.png"
+    Image.fromarray(np.full((64, 80, 3), 128, np.uint8)).save(img)
+    out = tmp_path / "out"
+    args = ["predict", str(img), "--out", str(out), "--no-progress"]
+    assert main([*args, "--bbox", "-500000,-500000,1000000,1000000"]) == 1
+    assert "does not lie on the 80x64 image" in capsys.readouterr().err
+    assert not list(out.glob("face*"))  # nothing of the refused image was written
+    # drawing a head whose box is a million pixels: bounded by the picture
+    canvas = np.zeros((64, 80, 3), np.uint8)
+    huge = (-5e5, -5e5, 1e6, 1e6)
+    pts = np.random.default_rng(0).uniform(-5e5, 5e5, (68, 2))
+    draw_head(canvas, pts, np.zeros((0, 3), int), huge, pts, np.eye(3), huge)
+    assert canvas.shape == (64, 80, 3)
+
+
+def test_a_failed_overlay_leaves_nothing_of_that_image(tmp_path, monkeypatch):
+    """S3 / M14: the JSON and OBJ were written before the overlay; now all or nothing."""
+    import numpy as np
+    import pytest
+
+    import dad3dheads.inference.outputs as outputs
+    from dad3dheads.inference.predictor import ImagePrediction
+
+    def boom(*a, **k):
+        raise MemoryError("no room for the overlay")
+
+    monkeypatch.setattr(outputs, "overlay_image", boom)
+    res = ImagePrediction(image="x.png", size=(8, 8), heads=[])
+    with pytest.raises(MemoryError):
+        outputs.write_prediction(
+            res, np.zeros((8, 8, 3), np.uint8), tmp_path, "x", np.zeros((0, 3))
+        )
+    assert list(tmp_path.iterdir()) == []

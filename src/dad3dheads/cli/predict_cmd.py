@@ -218,6 +218,26 @@ def read_image(path: Path) -> Any:
     return load_rgb(path)
 
 
+#: how far a given --bbox may reach beyond its image, in image sizes
+BOX_RANGE = 2.0
+
+
+def check_boxes_in_image(
+    boxes: list[tuple[float, float, float, float]], width: int, height: int, path: Path
+) -> None:
+    """Each ``--bbox`` must overlap the image and stay within :data:`BOX_RANGE` image
+    sizes of it (a box a million pixels wide is a typo, and would be drawn as one)."""
+    S = float(max(width, height))
+    for x, y, w, h in boxes:
+        overlaps = x < width and y < height and x + w > 0 and y + h > 0
+        near = min(x, y) >= -BOX_RANGE * S and max(x + w, y + h) <= (BOX_RANGE + 1) * S
+        if not (overlaps and near):
+            raise InputError(
+                f"{path}: --bbox {x:g},{y:g},{w:g},{h:g} does not lie on the {width}x{height} "
+                f"image (it must overlap it and reach at most {BOX_RANGE:g} image sizes beyond)"
+            )
+
+
 def output_names(files: list[Path]) -> list[str]:
     """Each input's output name, unique within the run (ignoring case): its stem when no
     other input has that stem, else its file name with the extension, else (same file name
@@ -287,7 +307,10 @@ def run_predict(args: argparse.Namespace) -> int:
         images, ok = [], []
         for i in chunk:
             try:
-                images.append(read_image(files[i]))
+                image = read_image(files[i])
+                if boxes:
+                    check_boxes_in_image(boxes, image.shape[1], image.shape[0], files[i])
+                images.append(image)
                 ok.append(i)
             except ValueError as exc:
                 say(f"dad3d predict: error: {exc}")

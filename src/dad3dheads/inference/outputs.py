@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import glob
+import os
 from pathlib import Path
 
 import numpy as np
 
-from ..data.format import atomic_write_bytes
 from ..headmodel.export import save_obj
 from ..render.overlay import draw_landmarks, draw_pose_axes, draw_wireframe
 from .predictor import ImagePrediction
@@ -49,8 +49,10 @@ def draw_head(
     ``head_box``. Drawn on the window of the image the drawing covers (plus a
     margin), so the working memory follows the head's size, not the photo's."""
     H, W = out.shape[:2]
-    size = max(head_box[2], head_box[3])
-    radius = max(1.5, size / 150)
+    # sized by the head, but never beyond the picture's own size: a box far outside it
+    # (or a fit gone astray) must not allocate discs and axes of millions of pixels
+    size = min(max(head_box[2], head_box[3]), 2.0 * max(W, H))
+    radius = max(1.5, min(size / 150, max(W, H) / 50))
     length = 0.35 * size
     nose = np.asarray(landmarks[30], np.float64)
     corners = _box_points(box)
@@ -80,26 +82,38 @@ def overlay_image(image: np.ndarray, result: ImagePrediction, faces: np.ndarray)
 def write_prediction(
     result: ImagePrediction, image: np.ndarray, out_dir: Path, stem: str, faces: np.ndarray
 ) -> list[Path]:
-    """Write the JSON, one OBJ per head and the overlay PNG; returns the paths written."""
+    """Write the JSON, one OBJ per head and the overlay PNG; returns the paths written.
+
+    All or nothing: every file is made first (the overlay drawn and encoded, the meshes
+    written) in a private folder inside ``out_dir``, then moved into place together, so
+    a failure (or an interrupt) before the move leaves an earlier run's files as they
+    were, never one image's files from two runs."""
+    import io
+    import shutil
+    import tempfile
+
     import orjson
     from PIL import Image
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / f"{stem}.json"]
-    atomic_write_bytes(paths[0], orjson.dumps(result.to_json(), option=orjson.OPT_INDENT_2))
-    for k, h in enumerate(result.heads):
-        p = out_dir / f"{stem}_{k}.obj"
-        save_obj(p, h.mesh_vertices, faces)
-        paths.append(p)
+    png = io.BytesIO()
+    Image.fromarray(overlay_image(image, result, faces)).save(png, format="PNG")
+    names = [f"{stem}.json", *(f"{stem}_{k}.obj" for k in range(len(result.heads)))]
+    names.append(f"{stem}_overlay.png")
+    staging = Path(tempfile.mkdtemp(prefix=".dad3d-partial-", dir=out_dir))
+    try:
+        (staging / names[0]).write_bytes(orjson.dumps(result.to_json(), option=orjson.OPT_INDENT_2))
+        for k, h in enumerate(result.heads):
+            save_obj(staging / names[1 + k], h.mesh_vertices, faces)
+        (staging / names[-1]).write_bytes(png.getvalue())
+        for name in names:
+            os.replace(staging / name, out_dir / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     # a previous run on the same image with more heads: its extra meshes would
     # contradict the new JSON, so they go (only this stem's numbered OBJ files)
     for old in out_dir.glob(f"{glob.escape(stem)}_*.obj"):
         number = old.stem[len(stem) + 1 :]
         if number.isdigit() and int(number) >= len(result.heads):
             old.unlink()
-    p = out_dir / f"{stem}_overlay.png"
-    tmp = p.with_name(p.name + ".tmp")
-    Image.fromarray(overlay_image(image, result, faces)).save(tmp, format="PNG")
-    tmp.replace(p)
-    paths.append(p)
-    return paths
+    return [out_dir / n for n in names]
