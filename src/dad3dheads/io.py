@@ -1,6 +1,6 @@
 """Writing files atomically: a reader never sees a half-written file.
 
-The ground floor of the package (standard library and numpy only): every layer
+The ground floor of the package (standard library at import, numpy when writing JSON): every layer
 that writes results (the dataset writer, the benchmark, the synthetic-data
 engine, the command line) writes through these.
 """
@@ -12,9 +12,13 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+__all__ = ["atomic_write_bytes", "atomic_write_json", "shown_path"]
 
-__all__ = ["atomic_write_bytes", "atomic_write_json"]
+
+def shown_path(path: str | os.PathLike[str]) -> str:
+    """``path`` as text every JSON writer and terminal takes: a file name's bytes that are
+    not UTF-8 (held by Python as lone surrogates) are written ``\\xNN``."""
+    return os.fsencode(path).decode("utf-8", "backslashreplace")
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -35,6 +39,8 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 def atomic_write_json(path: Path, obj: Any) -> None:
     """``obj`` as compact JSON (numpy scalars as numbers; NaN and infinity refused),
     written with :func:`atomic_write_bytes`."""
+
+    import numpy as np
 
     def default(o: Any) -> Any:
         if isinstance(o, np.generic):

@@ -225,3 +225,29 @@ def test_a_failed_overlay_leaves_nothing_of_that_image(tmp_path, monkeypatch):
             res, np.zeros((8, 8, 3), np.uint8), tmp_path, "x", np.zeros((0, 3))
         )
     assert list(tmp_path.iterdir()) == []
+
+
+def test_file_names_that_are_not_utf8(tmp_path, capsys):
+    """S5: predict, fit and annotate init crashed on a name with non-UTF-8 bytes ("surrogates
+    not allowed"); init left copied images without rows."""
+    import os
+
+    import numpy as np
+    from PIL import Image
+
+    folder = tmp_path / "in"
+    folder.mkdir()
+    name = os.fsdecode(b"face\xff.png")
+    Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(folder / name)
+    pins = tmp_path / os.fsdecode(b"pins\xfe.json")
+    pins.write_text(json.dumps([{"vertex": 1, "x": 30, "y": 30}] * 8))
+    assert main(["predict", str(folder), "--out", str(tmp_path / "p"), "--no-progress"]) == 0
+    written = json.loads(next((tmp_path / "p").glob("*.json")).read_text())
+    assert written["image"].endswith("face\\xff.png")
+    assert main(["fit", str(folder / name), "--pins", str(pins), "--out", str(tmp_path / "f")]) == 0
+    assert main(["annotate", "init", str(tmp_path / "proj"), "--images", str(folder)]) == 0
+    from dad3dheads.annotate.project import Project
+
+    rows = Project.open(tmp_path / "proj").store.images()
+    assert [r.original_name for r in rows] == ["face\\xff.png"]
+    assert "Traceback" not in capsys.readouterr().err

@@ -32,7 +32,7 @@ from typing import Any
 
 from .. import __version__
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json
+from ..io import atomic_write_bytes, atomic_write_json, shown_path
 from .store import ImageRow, Store, now
 
 __all__ = [
@@ -277,9 +277,18 @@ def init_project(
         _create(root, head_model)
         store = Project.open(root).store
     assert store is not None
-    rows = [stage_image(p.read_bytes(), p.name, root / IMAGES_DIR) for p in pending]
-    report.added = store.add_images(rows, suggestions)
-    store.close()
+    # a file name that is not UTF-8 is kept as text the store takes (\xNN for its bytes)
+    rows: list[ImageRow] = []
+    try:
+        for p in pending:
+            rows.append(stage_image(p.read_bytes(), shown_path(p.name), root / IMAGES_DIR))
+        report.added = store.add_images(rows, suggestions)
+    except BaseException:
+        for r in rows:  # no copied image without its row in the store
+            (root / IMAGES_DIR / Path(r.file).name).unlink(missing_ok=True)
+        raise
+    finally:
+        store.close()
     return report
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError, UsageError
+from ..io import shown_path
 from ._args import check_output_folder, float_in, int_at_least
 
 _focal = float_in(10.0, 1e6, "a number of pixels")
@@ -166,7 +167,7 @@ def run_fit(args: argparse.Namespace) -> int:
     result = fitter.fit(W, H, pins, lm, vis, prior=prior, fit_focal=args.fit_focal)
     head = fitted_head(fitter, result)
     out = {
-        "image": str(args.image),
+        "image": shown_path(args.image),
         "size": [W, H],
         "heads": [fit_head_json(fitter, result, head, pins)],
     }

@@ -14,6 +14,7 @@ from typing import Any
 
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, SPLITS, ZOOM_RANGE
 from ..errors import InputError
+from ..io import shown_path
 from ._args import (
     add_jaw_choice,
     add_score_threshold,
@@ -318,7 +319,7 @@ def run_predict(args: argparse.Namespace) -> int:
         results = predictor.predict_many(
             images,
             [boxes] * len(images) if boxes else None,
-            [str(files[i]) for i in ok],
+            [shown_path(files[i]) for i in ok],
             box_kind=args.box_type,
         )
         for i, image, res in zip(ok, images, results, strict=True):
