@@ -114,3 +114,61 @@ def test_serve_accepts_its_own_loopback_address_and_says_if_a_token_is_needed(
     with TestClient(seen["app"]) as c:
         info = c.get("/api/info", headers={"X-Dad3d-Token": token}).json()
         assert info["token_required"] is True
+
+
+def test_a_damaged_store_or_project_file_is_named(project, tmp_path, capsys):
+    """Issue 36, S7 / M10: a truncated or empty annotations.sqlite, or a project.json without
+    head_model, gave tracebacks (or, empty, a silently empty project)."""
+    import json
+    import shutil
+
+    for damage, message in [
+        (lambda d: (d / "annotations.sqlite").write_bytes(b""), "empty (0 bytes)"),
+        (
+            lambda d: (d / "annotations.sqlite").write_bytes(
+                (d / "annotations.sqlite").read_bytes()[:700]
+            ),
+            "not a readable annotation store",
+        ),
+        (
+            lambda d: (d / "project.json").write_text(
+                json.dumps({k: v for k, v in json.loads((d / "project.json").read_text()).items()
+                            if k != "head_model"})
+            ),
+            "'head_model' must name",
+        ),
+    ]:  # fmt: skip
+        d = tmp_path / f"copy{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(project, d)
+        for extra in ("annotations.sqlite-wal", "annotations.sqlite-shm"):
+            (d / extra).unlink(missing_ok=True)
+        damage(d)
+        assert main(["annotate", "quality", str(d)]) == 1
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+
+
+def test_a_read_only_project_reads_and_refuses_writes_by_name(
+    project, tmp_path, monkeypatch, capsys
+):
+    """Issue 36, S6: quality / export on a read-only project crashed ("unable to open
+    database file"); a write must say the project is read-only."""
+    import os
+    import shutil
+
+    d = tmp_path / "ro"
+    shutil.copytree(project, d)
+    real = os.access
+    monkeypatch.setattr(
+        os,
+        "access",
+        lambda p, mode, **k: False if mode == os.W_OK and str(d) in str(p) else real(p, mode, **k),
+    )
+    assert main(["annotate", "quality", str(d)]) == 0
+    capsys.readouterr()
+    from dad3dheads.annotate.project import Project
+
+    store = Project.open(d).store
+    assert store.read_only and store.images()
+    with pytest.raises(ValueError, match="is read-only"):
+        store.add_images([])

@@ -98,6 +98,8 @@ class Project:
                 f"{meta_path}: format version {meta.get('format_version')!r}; this dad3d "
                 f"reads version {FORMAT_VERSION}"
             )
+        if not isinstance(meta.get("head_model"), str) or not meta["head_model"]:
+            raise InputError(f"{meta_path}: 'head_model' must name the project's head model")
         return cls(root, meta, Store(root / STORE_FILE))
 
     @property

@@ -31,6 +31,7 @@ thread pool; a SQLite connection must not be shared between threads).
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import threading
 from collections.abc import Iterator
@@ -77,24 +78,46 @@ class Store:
         self.path = Path(path)
         if not create and not self.path.is_file():
             raise InputError(f"{self.path}: no annotation store (run dad3d annotate init)")
+        if not create and self.path.stat().st_size == 0:
+            raise InputError(
+                f"{self.path}: the annotation store is empty (0 bytes): it lost its data; "
+                "restore it from a copy"
+            )
+        #: a store (or its folder) this process may not write is opened read-only: reading
+        #: verbs work, and a write says so (:meth:`_write`)
+        self.read_only = not create and not (
+            os.access(self.path, os.W_OK) and os.access(self.path.parent, os.W_OK)
+        )
         self._local = threading.local()
         self._lock = threading.Lock()
         self._all: list[sqlite3.Connection] = []
-        self._conn().executescript("BEGIN IMMEDIATE;" + SCHEMA + "COMMIT;")
+        try:
+            conn = self._conn()
+            if not self.read_only:
+                conn.executescript("BEGIN IMMEDIATE;" + SCHEMA + "COMMIT;")
+            check = conn.execute("PRAGMA quick_check").fetchone()
+            if check is None or check[0] != "ok":
+                raise sqlite3.DatabaseError(f"integrity check: {check[0] if check else 'none'}")
+        except sqlite3.DatabaseError as exc:
+            self.close()
+            raise InputError(f"{self.path}: not a readable annotation store ({exc})") from None
 
     # ------------------------------------------------------------------ connections
     def _conn(self) -> sqlite3.Connection:
         conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
         if conn is None:
             # used by this thread only; close() may run in another, hence no same-thread check
+            target = self.path.resolve().as_uri() + "?mode=ro&immutable=1"
             conn = sqlite3.connect(
-                self.path,
+                target if self.read_only else str(self.path),
                 isolation_level=None,
                 timeout=BUSY_TIMEOUT_MS / 1000,
                 check_same_thread=False,
+                uri=self.read_only,
             )
             conn.row_factory = sqlite3.Row
-            conn.execute("PRAGMA journal_mode=WAL")
+            if not self.read_only:
+                conn.execute("PRAGMA journal_mode=WAL")
             conn.execute("PRAGMA foreign_keys=ON")
             conn.execute("PRAGMA synchronous=FULL")
             conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
@@ -107,6 +130,8 @@ class Store:
     def _write(self) -> Iterator[sqlite3.Connection]:
         """One write transaction (``BEGIN IMMEDIATE``: the write lock from the start, so
         the version read inside it is the one the write replaces)."""
+        if self.read_only:
+            raise InputError(f"{self.path.parent} is read-only: this needs to write to it")
         conn = self._conn()
         conn.execute("BEGIN IMMEDIATE")
         try:
