@@ -257,3 +257,15 @@ def test_suggest_route_stores_a_new_prior(client, head, monkeypatch):
     assert m["source"] == "prior"
     # the prior turned the head: its landmarks lie on the suggested points
     np.testing.assert_allclose(s["fit"]["landmarks_68"], lm, atol=1.0)
+
+
+def test_huge_ids_and_overflowing_pins_are_client_errors(client):
+    """Issue 36: an image id >= 2**63 was a 500 (M2); pins of 10**400 or 1e300 were a
+    plain-text 500 (M1)."""
+    for path in ("/api/images/9223372036854775808", "/api/images/99999999999999999999/mesh"):
+        r = client.get(path)
+        assert r.status_code == 404, (path, r.status_code, r.text)
+    big = '{"pins": [{"vertex": 1, "x": 1' + "0" * 400 + ', "y": 5}], "base_version": 0}'
+    r = client.put("/api/images/1/pins", content=big, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and r.headers["content-type"].startswith("application/json")
+    assert len(r.text) < 2000  # the reason, not the body echoed back

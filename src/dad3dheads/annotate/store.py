@@ -172,6 +172,8 @@ class Store:
         return added
 
     def image(self, image_id: int) -> ImageRow:
+        if not 0 <= image_id < 2**63:  # beyond SQLite's integers: no such image either
+            raise NotFoundError(f"no image {image_id}")
         row = self._conn().execute("SELECT * FROM images WHERE id = ?", (image_id,)).fetchone()
         if row is None:
             raise NotFoundError(f"no image {image_id}")
