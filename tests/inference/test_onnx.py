@@ -364,3 +364,28 @@ def test_predict_dataset_on_the_onnx_backend_writes_the_torch_submission(exporte
         rc = main(["predict-dataset", "--dataset", str(root), "--out", str(tmp_path / "x.json"),
                    "--backend", "torch", "--onnx", str(exported)])  # fmt: skip
     assert rc == 1 and "needs --backend onnx" in err.getvalue()
+
+
+def test_a_damaged_cache_entry_is_exported_again(model, exported, tmp_path, monkeypatch, caplog):
+    """Issue 36, M16: a cut-short cache file broke --fast and --backend onnx until deleted."""
+    from dad3dheads.inference import onnx_backend
+
+    monkeypatch.setenv("DAD3D_CACHE", str(tmp_path))
+    path = onnx_backend.cache_path(model)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(exported.read_bytes()[:5000])
+    made = []
+
+    def export(m, out, *a, **k):
+        made.append(out)
+        shutil.copy(exported, out)
+
+    monkeypatch.setattr(onnx_backend, "export_onnx", export)
+    net = onnx_backend.OnnxNetwork.for_model(model)
+    assert made == [path] and net.path == path
+    assert "damaged" in caplog.text
+    given = tmp_path / "mine.onnx"
+    given.write_bytes(b"not onnx")
+    with pytest.raises(InputError, match="mine.onnx: not a readable ONNX model"):
+        onnx_backend.OnnxNetwork.for_model(model, given)
+    assert given.read_bytes() == b"not onnx"  # a file the user gave is never replaced

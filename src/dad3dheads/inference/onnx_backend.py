@@ -190,8 +190,18 @@ class OnnxNetwork:
     def for_model(
         cls, model: HeadRegressor, path: str | Path | None = None, threads: int | None = None
     ) -> OnnxNetwork:
-        """The network of ``path``, or of the model's cached export (:func:`cached_export`)."""
-        return cls(model, cached_export(model) if path is None else path, threads)
+        """The network of ``path``, or of the model's cached export (:func:`cached_export`).
+        A cached file that does not load (cut short, damaged) is exported again, once, with
+        a warning; a file the caller gave is never replaced."""
+        if path is not None:
+            return cls(model, path, threads)
+        cached = cached_export(model)
+        try:
+            return cls(model, cached, threads)
+        except InputError as exc:
+            log.warning("the ONNX cache entry %s is damaged (%s): exporting it again", cached, exc)
+            cached.unlink(missing_ok=True)
+            return cls(model, cached_export(model), threads)
 
     def _check(self, model: HeadRegressor) -> None:
         """An ``InputError`` naming the file unless it is ``model``'s network."""
