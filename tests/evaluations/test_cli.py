@@ -219,3 +219,18 @@ def test_predict_for_each_benchmark_then_score(tmp_path, head, tiny_checkpoint, 
         == 1
     )
     assert "--for now takes one input" in capsys.readouterr().err
+
+
+def test_benchmark_now_with_nothing_scorable_says_why_and_fails(tmp_path, head, capsys):
+    """Issue 36, M20: a broken NoW .pp failed every sample with exit 0, the reason only in
+    per_sample.csv."""
+    _, lines = write_now(tmp_path / "now", head)
+    for line in lines:
+        subj, ch, name = line.split("/")
+        write_prediction(tmp_path / "pn" / subj / ch, name[:-4], head)
+    for pp in (tmp_path / "now").rglob("*.pp"):
+        pp.write_text("<not a picked-points file")
+    argv = ["benchmark", "now", "--dataset", str(tmp_path / "now"), "--predictions"]
+    assert main([*argv, str(tmp_path / "pn"), "--workers", "1"]) == 1
+    err = capsys.readouterr().err
+    assert "not scored:" in err and ".pp" in err and "no sample could be scored" in err

@@ -386,6 +386,6 @@ def test_a_damaged_cache_entry_is_exported_again(model, exported, tmp_path, monk
     assert "damaged" in caplog.text
     given = tmp_path / "mine.onnx"
     given.write_bytes(b"not onnx")
-    with pytest.raises(InputError, match="mine.onnx: not a readable ONNX model"):
+    with pytest.raises(InputError, match=r"mine\.onnx: not a readable ONNX model"):
         onnx_backend.OnnxNetwork.for_model(model, given)
     assert given.read_bytes() == b"not onnx"  # a file the user gave is never replaced

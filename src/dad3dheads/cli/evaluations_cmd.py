@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -142,6 +143,14 @@ def _finish(res: Any, args: argparse.Namespace) -> int:
         print(evaluation_summary(res))
         for p in paths:
             print(f"wrote {p}")
+    # why samples were not scored: the first reasons on stderr, not only in per_sample.csv
+    for e in res.excluded[:3]:
+        print(f"  not scored: {e.get('id')}: {e.get('reason')}", file=sys.stderr)
+    if len(res.excluded) > 3:
+        print(f"  ... and {len(res.excluded) - 3} more (per_sample.csv)", file=sys.stderr)
+    if res.counts.get("scored", 1) == 0:
+        print("error: no sample could be scored", file=sys.stderr)
+        return 1
     return 0
 
 
