@@ -269,3 +269,19 @@ def test_huge_ids_and_overflowing_pins_are_client_errors(client):
     r = client.put("/api/images/1/pins", content=big, headers={"content-type": "application/json"})
     assert r.status_code == 422 and r.headers["content-type"].startswith("application/json")
     assert len(r.text) < 2000  # the reason, not the body echoed back
+
+
+def test_an_image_whose_copy_was_deleted_is_a_404_that_names_no_server_path(client, caplog):
+    """Issue 36, M6: a deleted copy gave a 500."""
+    service = client.app.state.service
+    row = service.store.image(1)
+    path = service.project.image_path(row)
+    data = path.read_bytes()
+    path.unlink()
+    try:
+        r = client.get("/api/images/1/file")
+        assert r.status_code == 404 and str(path.parent) not in r.text
+        assert "missing from the project" in r.json()["detail"]
+        assert str(path) in caplog.text  # the server's log names it
+    finally:
+        path.write_bytes(data)

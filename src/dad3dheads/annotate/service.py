@@ -15,6 +15,7 @@ version is checked again inside it.
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import threading
 from collections import OrderedDict
@@ -29,8 +30,10 @@ from ..errors import InputError
 from ..fitting import pins_to_json
 from .head import shared_head
 from .project import IMAGES_DIR, Project, stage_image
-from .store import STATUSES, ConflictError, Head, ImageRow
+from .store import STATUSES, ConflictError, Head, ImageRow, NotFoundError
 from .suggest import Suggester
+
+log = logging.getLogger(__name__)
 
 __all__ = ["MEDIA_TYPES", "AnnotationService"]
 
@@ -155,8 +158,14 @@ class AnnotationService:
         return out
 
     def image_file(self, image_id: int) -> tuple[Path, str]:
+        """The image's copy in the project and its media type; a copy deleted from the
+        project is a 404 whose message does not name the server's folders (the log does)."""
         row = self.store.image(image_id)
-        return self.project.image_path(row), MEDIA_TYPES.get(Path(row.file).suffix, "image")
+        path = self.project.image_path(row)
+        if not path.is_file():
+            log.error("image %d: its copy %s is missing from the project", image_id, path)
+            raise NotFoundError(f"image {image_id}: its file is missing from the project")
+        return path, MEDIA_TYPES.get(Path(row.file).suffix, "image")
 
     def history(self, image_id: int, track: str, states: bool = False) -> list[dict[str, Any]]:
         return self.store.history(image_id, track, with_states=states)
