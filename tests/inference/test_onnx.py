@@ -332,7 +332,7 @@ def test_export_and_backend_flags_are_checked_before_any_work(tmp_path, capsys):
     assert rc == 1 and "expected a .onnx file" in err.getvalue()
     with pytest.raises(SystemExit):
         main(["export", "onnx", "--out", str(tmp_path / "m.onnx"), "--batch", "0"])
-    assert "a batch must be at least 1 crop" in capsys.readouterr().err
+    assert "a fixed batch is 1 to 256 crops" in capsys.readouterr().err
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         rc = main(["predict", str(tmp_path), "--out", str(tmp_path / "o"), "--for", "now",
@@ -389,3 +389,18 @@ def test_a_damaged_cache_entry_is_exported_again(model, exported, tmp_path, monk
     with pytest.raises(InputError, match=r"mine\.onnx: not a readable ONNX model"):
         onnx_backend.OnnxNetwork.for_model(model, given)
     assert given.read_bytes() == b"not onnx"  # a file the user gave is never replaced
+
+
+def test_outputs_of_the_wrong_shape_name_the_file(model, exported):
+    """Issue 36, M15: --onnx with wrong output shapes gave an error without the file."""
+    import torch
+
+    from dad3dheads.inference.onnx_backend import OnnxNetwork
+
+    net = OnnxNetwork(model, exported)
+    x = torch.zeros(2, 3, model.image_size, model.image_size)
+    outs = {k: torch.from_numpy(v) for k, v in net.run_array(x.numpy()).items()}
+    net._as_pass(outs)  # its own outputs pass
+    outs["vertices"] = outs["vertices"][:, :100]
+    with pytest.raises(InputError, match=r"\.onnx: its output 'vertices' has shape \(2, 100, 3\)"):
+        net._as_pass(outs)

@@ -266,10 +266,23 @@ class OnnxNetwork:
             passes.append(self._as_pass(part))
         return passes
 
+    def _check_shapes(self, o: dict[str, Tensor]) -> None:
+        """An ``InputError`` naming the file when an output's shape is not the one this
+        checkpoint's network gives (a graph edited or exported from something else)."""
+        batch = int(o["params"].shape[0]) if "params" in o else 0
+        for key, want in _expected_shapes(self.model, batch).items():
+            got = tuple(o[key].shape) if key in o else None
+            if got != want:
+                raise InputError(
+                    f"{self.path}: its output {key!r} has shape {got}, the checkpoint's "
+                    f"network gives {want}: export this checkpoint with dad3d export onnx"
+                )
+
     def _as_pass(self, o: dict[str, Tensor]) -> Pass:
         """A :class:`Pass` of the graph's outputs for one batch of crops. ``out`` holds
         the parameters and the landmark head's points (the heatmaps, which inference
         never reads, are not outputs of the graph: an empty tensor)."""
+        self._check_shapes(o)
         log_focal = o.get("log_focal") if self.model.view_frame else None
         head = o["landmarks_head"]
         out = DAD3DNetOutput(
@@ -289,6 +302,17 @@ class OnnxNetwork:
             log_focal=log_focal,
             anchor=o["anchor"],
         )
+
+
+def _expected_shapes(model: HeadRegressor, batch: int) -> dict[str, tuple[int, ...]]:
+    """The shapes the graph's main outputs must have for ``batch`` crops of ``model``."""
+    V = int(model.layer.v_template.shape[-1])
+    return {
+        "params": (batch, int(model.spec.size)),
+        "landmarks_head": (batch, 68, 2),
+        "vertices": (batch, V, 3),
+        "rotation": (batch, 3, 3),
+    }
 
 
 def _json_entry(meta: dict[str, str], key: str, path: Path) -> Any:
