@@ -84,3 +84,22 @@ def test_project_quality_per_mode_and_the_cli(project, head, capsys):
     assert main(["annotate", "quality", str(project), "--json", "--track", "ann1"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["pins"]["fq"] is None and data["pins"]["single_labelled_images"] == 2
+
+
+def test_unknown_tracks_and_degenerate_labellings_are_said(project, head, capsys):
+    """Issue 36, M11: --track nobody was silently ignored, and labellings that share no
+    point were reported as "no image in >= 2 tracks"."""
+    from dad3dheads.annotate.quality import annotation_quality
+
+    s = AnnotationService(Project.open(project))
+    truth = known_head(head)
+    s.put_pins(1, "ann1", pins_of(head, truth, 10), 0, "ann1")
+    assert main(["annotate", "quality", str(project), "--track", "nobody"]) == 1
+    err = capsys.readouterr().err
+    assert "no track named 'nobody'" in err and "ann1" in err
+    a = np.full((68, 2), np.nan)
+    b = np.full((68, 2), np.nan)
+    a[:34], b[34:] = 10.0, 20.0  # two labellings with no point in common
+    r = annotation_quality({"img.png": {"x": a, "y": b}})
+    assert r.fq is None and r.degenerate == 1 and r.single == 0
+    assert "share no point or span no area" in r.why_none()

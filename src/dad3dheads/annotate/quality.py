@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = ["ImageQuality", "QualityReport", "annotation_quality", "project_quality"]
 
 #: the annotation modes whose labels :func:`project_quality` compares
@@ -65,6 +67,18 @@ class QualityReport:
     images: dict[str, ImageQuality] = field(default_factory=dict)
     #: images with fewer than two usable labellings (not in ``fq``)
     single: int = 0
+    #: images with two or more labellings that cannot be compared: their points share no
+    #: point or span no area (not in ``fq``)
+    degenerate: int = 0
+
+    def why_none(self) -> str:
+        """Why ``fq`` is ``None``, in words."""
+        if self.degenerate:
+            return (
+                f"{self.degenerate} image(s) labelled in >= 2 tracks, but their labellings "
+                "share no point or span no area"
+            )
+        return "no image in >= 2 tracks"
 
     @property
     def num_images(self) -> int:
@@ -75,6 +89,7 @@ class QualityReport:
             "fq": self.fq,
             "num_images": self.num_images,
             "single_labelled_images": self.single,
+            "degenerate_images": self.degenerate,
             "images": {
                 k: {
                     "value": v.value,
@@ -131,10 +146,18 @@ def annotation_quality(labels: Mapping[str, Mapping[str, np.ndarray]]) -> Qualit
     report = QualityReport(fq=None)
     for image in sorted(labels):
         q = _image_quality(labels[image])
-        if q is None:
-            report.single += 1
-        else:
+        if q is not None:
             report.images[image] = q
+            continue
+        usable = [
+            k
+            for k, v in labels[image].items()
+            if np.isfinite(np.asarray(v, np.float64).reshape(68, 2)).all(1).any()
+        ]
+        if len(usable) >= 2:
+            report.degenerate += 1
+        else:
+            report.single += 1
     if report.images:
         report.fq = float(np.mean([q.value for q in report.images.values()]))
     return report
@@ -166,7 +189,14 @@ def project_quality(
         only_done: count only annotations whose status is ``done``.
     """
     store = project.store
-    names = list(tracks) if tracks is not None else store.tracks()
+    known = store.tracks()
+    names = list(tracks) if tracks is not None else known
+    unknown = sorted(set(names) - set(known))
+    if unknown:
+        raise InputError(
+            f"{project.root}: no track named {', '.join(map(repr, unknown))}; its tracks: "
+            f"{', '.join(known) or 'none yet'}"
+        )
     files = {row.id: row.file for row in store.images()}
     out = {}
     for mode in MODES:

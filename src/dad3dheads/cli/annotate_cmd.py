@@ -231,6 +231,6 @@ def run_quality(args: argparse.Namespace) -> int:
         print(json.dumps({mode: r.to_json() for mode, r in reports.items()}, indent=2))
         return 0
     for mode, r in reports.items():
-        value = "n/a (no image in >= 2 tracks)" if r.fq is None else f"{r.fq:.4f}"
+        value = f"n/a ({r.why_none()})" if r.fq is None else f"{r.fq:.4f}"
         print(f"{mode}: F_Q {value} over {r.num_images} image(s)")
     return 0
