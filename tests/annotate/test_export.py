@@ -70,3 +70,24 @@ def test_only_done_overwrite_and_nothing_to_export(fitted, tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and len(out["written"]) == 1 and len(out["skipped"]) == 2
     assert main(["dataset", "check", str(root), "--head-model", "open"]) == 0
+
+
+def test_a_failed_export_leaves_no_empty_dataset_and_names_the_users_path(
+    fitted, tmp_path, monkeypatch
+):
+    """Issue 36, M12: a failed export left an empty DAD-3DHeadsDataset/ and named internal
+    temp paths (.dad3d-partial/new)."""
+    import dad3dheads.annotate.export as export
+
+    project, _ = fitted
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device", str(tmp_path / "x/.dad3d-partial/new/a.png"))
+
+    monkeypatch.setattr(export, "write_sample", full)
+    root = tmp_path / "x"
+    with pytest.raises(InputError) as exc:
+        export_project(project, root, "train")
+    assert str(exc.value).startswith(f"{root}: cannot write the export (No space left")
+    assert ".dad3d-partial" not in str(exc.value)
+    assert not root.exists()

@@ -14,6 +14,8 @@ interrupted export leaves the dataset as it was. ``dad3d dataset check ROOT
 
 from __future__ import annotations
 
+import contextlib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
@@ -74,16 +76,44 @@ def export_project(
     if not todo:
         _nothing(proj, track, report)
     head = shared_head(head_model or proj.head_model)
-    with StagedSplits(out_root, [split], overwrite=overwrite) as staged:
-        records = []
-        for row, state in todo:
-            record = _sample(proj, head, staged.dir, split, row, state, report)
-            if record is not None:
-                records.append(record)
-        if not records:
-            _nothing(proj, track, report)
-        report.split_file = staged.commit({split: records})[split]
+    out_root = Path(out_root)
+    _check_writable(out_root)
+    made = [p for p in (out_root, out_root / "DAD-3DHeadsDataset") if not p.exists()]
+    try:
+        with StagedSplits(out_root, [split], overwrite=overwrite) as staged:
+            records = []
+            for row, state in todo:
+                record = _sample(proj, head, staged.dir, split, row, state, report)
+                if record is not None:
+                    records.append(record)
+            if not records:
+                _nothing(proj, track, report)
+            report.split_file = staged.commit({split: records})[split]
+    except OSError as exc:  # the staging folder's name is ours, not the user's: name theirs
+        _remove_empty(made)
+        raise InputError(f"{out_root}: cannot write the export ({exc.strerror or exc})") from None
+    except BaseException:
+        _remove_empty(made)  # a failed export leaves no empty dataset folder behind
+        raise
     return report
+
+
+def _check_writable(out_root: Path) -> None:
+    """``out_root`` (or the nearest folder above it that exists) must be writable."""
+    probe = out_root
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"{out_root}: {probe} is not a folder")
+    if not os.access(probe, os.W_OK):
+        raise InputError(f"{out_root}: {probe} is not writable")
+
+
+def _remove_empty(made: list[Path]) -> None:
+    """The folders an export made, removed again if they are empty (deepest first)."""
+    for p in sorted(made, key=lambda q: len(q.parts), reverse=True):
+        with contextlib.suppress(OSError):
+            p.rmdir()
 
 
 def _sample(
