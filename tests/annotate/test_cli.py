@@ -44,7 +44,7 @@ def test_bad_input_is_one_line(tmp_path, capsys):
 def test_serve_makes_a_token_off_loopback(project, monkeypatch, capsys):
     seen = {}
 
-    def fake_run(app, host, port, log_level):
+    def fake_run(app, host, port, log_level, **kw):
         seen.update(app=app, host=host, port=port)
 
     monkeypatch.setitem(sys.modules, "uvicorn", types.SimpleNamespace(run=fake_run))
@@ -172,3 +172,26 @@ def test_a_read_only_project_reads_and_refuses_writes_by_name(
     assert store.read_only and store.images()
     with pytest.raises(ValueError, match="is read-only"):
         store.add_images([])
+
+
+def test_a_busy_port_is_said_before_anything_is_printed(project, monkeypatch, capsys):
+    """Issue 36, M7: serve printed its URL and token before binding; a port in use then
+    exited 3, a code the docs do not list."""
+    import socket
+
+    ran = []
+    monkeypatch.setitem(
+        sys.modules, "uvicorn", types.SimpleNamespace(run=lambda *a, **k: ran.append(k))
+    )
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen(1)
+    port = busy.getsockname()[1]
+    try:
+        assert main(["annotate", "serve", str(project), "--port", str(port)]) == 1
+    finally:
+        busy.close()
+    out, err = capsys.readouterr()
+    assert f"127.0.0.1:{port}: cannot listen there" in err and "serving" not in out and not ran
+    assert main(["annotate", "serve", str(project), "--port", str(port)]) == 0  # now free
+    assert ran and "fd" in ran[0]

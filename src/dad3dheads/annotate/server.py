@@ -346,8 +346,34 @@ def serve(
         shown = socket.gethostname() or "localhost"
     shown = f"[{shown}]" if ":" in shown else shown
     url = f"http://{shown}:{port}/"
+    sock = _listen(host, port)  # bound before anything is printed: a busy port says so
     if token is not None:
         print(f"token: {token}  (send it as the {TOKEN_HEADER} header)", flush=True)
         url += f"?token={token}"
     print(f"dad3d annotate: serving {Path(project)} at {url}", flush=True)
-    uvicorn.run(app, host=host, port=port, log_level="warning")
+    try:
+        uvicorn.run(app, host=host, port=port, fd=sock.fileno(), log_level="warning")
+    finally:
+        sock.close()
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    """A socket bound to ``host:port``; an address in use or not this machine's is an
+    ``InputError`` saying so (exit 1), not a server that exits later with its own code."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise InputError(
+            f"--host {host}: not an address of this machine ({exc.strerror})"
+        ) from None
+    family, kind, proto, _, address = infos[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(address)
+        sock.listen(128)
+    except OSError as exc:
+        sock.close()
+        raise InputError(f"{host}:{port}: cannot listen there ({exc.strerror})") from None
+    sock.set_inheritable(True)
+    return sock
