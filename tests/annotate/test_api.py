@@ -202,6 +202,9 @@ def test_uploads(client, monkeypatch):
     assert raw.status_code == 201 and raw.json()["original_name"] == "raw.png"
     bad = client.post("/api/images", files={"file": ("x.png", b"nope", "image/png")})
     assert bad.status_code == 422 and "x.png" in bad.json()["detail"]
+    # the server's folders stay its own (issue 36, M5: the staging copy's path leaked)
+    root = str(client.app.state.service.project.root.resolve())
+    assert root not in bad.text and ".incoming-" not in bad.text
     assert client.post("/api/images", content=b"").status_code == 422
     from dad3dheads.annotate import server
 

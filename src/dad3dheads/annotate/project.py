@@ -149,7 +149,9 @@ def check_image(path: Path, name: str | None = None) -> tuple[int, int, str]:
         with Image.open(path) as im:
             fmt = im.format or ""
     except Exception as exc:  # every PIL refusal of a file: load_rgb below says it too
-        raise InputError(f"{label}: cannot read as an image ({exc})") from None
+        # PIL names the file it read: an upload's is a staging copy on the server
+        why = str(exc).replace(str(path), label)
+        raise InputError(f"{label}: cannot read as an image ({why})") from None
     if fmt not in _SUFFIX_OF_FORMAT:
         known = ", ".join(_SUFFIX_OF_FORMAT)
         raise InputError(f"{label}: a {fmt or 'unknown'} image; a project takes {known}")
