@@ -195,3 +195,34 @@ def test_a_busy_port_is_said_before_anything_is_printed(project, monkeypatch, ca
     assert f"127.0.0.1:{port}: cannot listen there" in err and "serving" not in out and not ran
     assert main(["annotate", "serve", str(project), "--port", str(port)]) == 0  # now free
     assert ran and "fd" in ran[0]
+
+
+def test_a_damaged_annotation_row_is_named_and_the_others_still_serve(project, tmp_path, head):
+    """Issue 36, S7: a bad JSON row made GET /api/images a 500."""
+    import shutil
+    import sqlite3
+
+    from fastapi.testclient import TestClient
+
+    from dad3dheads.annotate.project import Project
+    from dad3dheads.annotate.server import create_app
+    from dad3dheads.annotate.service import AnnotationService
+    from tests.annotate.conftest import known_head, pins_of
+
+    d = tmp_path / "p"
+    shutil.copytree(project, d)
+    s = AnnotationService(Project.open(d))
+    truth = known_head(head)
+    s.put_pins(1, "main", pins_of(head, truth, 10), 0, "ann")
+    s.put_pins(2, "main", pins_of(head, truth, 10), 0, "ann")
+    s.store.close()
+    with sqlite3.connect(d / "annotations.sqlite") as conn:
+        conn.execute("UPDATE annotations SET state = '{broken' WHERE image_id = 1")
+    with TestClient(create_app(d), base_url="http://127.0.0.1:8765") as c:
+        listing = c.get("/api/images")
+        assert listing.status_code == 200
+        by_id = {im["id"]: im for im in listing.json()}
+        assert by_id[1]["status"] == "damaged" and by_id[2]["status"] != "damaged"
+        one = c.get("/api/images/1")
+        assert one.status_code == 422 and "image 1" in one.json()["detail"]
+        assert c.get("/api/images/2").status_code == 200

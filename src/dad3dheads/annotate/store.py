@@ -31,6 +31,7 @@ thread pool; a SQLite connection must not be shared between threads).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sqlite3
 import threading
@@ -52,6 +53,8 @@ from .schema import (
     initial_state,
     now,
 )
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "STATUSES",
@@ -224,14 +227,35 @@ class Store:
         ).fetchone()
         if row is None:
             return Head(image_id, track, 0, initial_state())
-        return Head(image_id, track, row[0], json.loads(row[1]), row[2], row[3])
+        return Head(image_id, track, row[0], self._state(row[1], image_id, track), row[2], row[3])
+
+    def _state(self, text: Any, image_id: int, track: str) -> dict[str, Any]:
+        """A stored state; a damaged row is an ``InputError`` naming the store and row."""
+        try:
+            state = json.loads(text)
+        except (TypeError, ValueError):
+            state = None
+        if not isinstance(state, dict):
+            raise InputError(
+                f"{self.path}: the annotation of image {image_id} in track {track!r} is "
+                "damaged (not a JSON object); restore the store from a copy"
+            )
+        return state
 
     def heads(self, track: str) -> dict[int, tuple[int, dict[str, Any]]]:
-        """``{image_id: (version, state)}`` of the annotations ``track`` has."""
+        """``{image_id: (version, state)}`` of the annotations ``track`` has. A damaged
+        row is listed with status ``damaged`` (and its error) so the others still serve."""
         rows = self._conn().execute(
             "SELECT image_id, version, state FROM annotations WHERE track = ?", (track,)
         )
-        return {r[0]: (r[1], json.loads(r[2])) for r in rows}
+        out: dict[int, tuple[int, dict[str, Any]]] = {}
+        for image_id, version, text in rows:
+            try:
+                out[image_id] = (version, self._state(text, image_id, track))
+            except InputError as exc:
+                log.error("%s", exc)
+                out[image_id] = (version, {"status": "damaged", "error": str(exc)})
+        return out
 
     def tracks(self) -> list[str]:
         """Every track with at least one edit, sorted."""
