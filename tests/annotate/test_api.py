@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import io
+import json
 
 import numpy as np
 import pytest
@@ -288,3 +289,19 @@ def test_an_image_whose_copy_was_deleted_is_a_404_that_names_no_server_path(clie
         assert str(path) in caplog.text  # the server's log names it
     finally:
         path.write_bytes(data)
+
+
+def test_bodies_are_bounded_and_never_echoed(client):
+    """Issue 36, M3: no limit on pin count or body size, and a 422 echoed the whole body."""
+    from dad3dheads.annotate.server import MAX_JSON_BODY
+
+    huge = {"pins": [{"vertex": 1, "x": 1.0, "y": 2.0}] * 40_000, "base_version": 0}
+    r = client.put("/api/images/1/pins", json=huge)
+    assert r.status_code == 413 and len(r.text) < 500
+    many = {"pins": [{"vertex": 1, "x": 1.0, "y": 2.0}] * 1500, "base_version": 0}
+    assert len(json.dumps(many)) < MAX_JSON_BODY
+    r = client.put("/api/images/1/pins", json=many)
+    assert r.status_code == 422 and "at most 1000" in r.text
+    junk = {"pins": "x" * 200_000, "base_version": 0}
+    r = client.put("/api/images/1/pins", json=junk)
+    assert r.status_code == 422 and len(r.text) < 5000 and "xxxx" not in r.text

@@ -32,6 +32,7 @@ from ..extras import require
 require("annotate", "dad3dheads.annotate.server")
 
 from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Query, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
@@ -125,6 +126,45 @@ class _OriginGuard:
         await self.app(scope, receive, send)
 
 
+#: the largest request body of a JSON route (1,000 pins are about 60 kB); uploads have
+#: their own limit, the photo's
+MAX_JSON_BODY = 1_000_000
+
+
+class _BodyLimit:
+    """A request body larger than its route allows is a 413 before it is read whole."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS"):
+            await self.app(scope, receive, send)
+            return
+        upload = scope["method"] == "POST" and scope["path"].rstrip("/") == "/api/images"
+        limit = MAX_IMAGE_BYTES + 65536 if upload else MAX_JSON_BODY
+        headers = dict(scope["headers"])
+        try:
+            declared = int(headers.get(b"content-length", b"0"))
+        except ValueError:
+            declared = 0
+        too_big = _json({"detail": f"the request body is larger than {limit:,} bytes"}, 413)
+        if declared > limit:
+            await too_big(scope, receive, send)
+            return
+        seen = 0
+
+        async def counted() -> Any:
+            nonlocal seen
+            message = await receive()
+            seen += len(message.get("body", b""))
+            if seen > limit:
+                raise TooLargeError(f"the request body is larger than {limit:,} bytes")
+            return message
+
+        await self.app(scope, counted, send)
+
+
 def create_app(
     project: str | Path | Project,
     head_model: str | None = None,
@@ -165,6 +205,7 @@ def create_app(
     if allowed_hosts is not None:
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=allowed_hosts)
     app.add_middleware(_OriginGuard)
+    app.add_middleware(_BodyLimit)
     return app
 
 
@@ -180,9 +221,19 @@ def _add_error_handlers(app: FastAPI) -> None:
         code = 413 if isinstance(exc, TooLargeError) else 422
         return _json({"detail": " ".join(str(exc).split())}, code)
 
+    async def invalid(request: Request, exc: Exception) -> Response:
+        # what was wrong and where, never the body itself (it may be megabytes)
+        assert isinstance(exc, RequestValidationError)
+        errors = [
+            {"loc": list(e.get("loc", ()))[:6], "msg": str(e.get("msg", ""))[:200]}
+            for e in exc.errors()[:20]
+        ]
+        return _json({"detail": errors}, 422)
+
     app.add_exception_handler(NotFoundError, not_found)
     app.add_exception_handler(ConflictError, conflict)
     app.add_exception_handler(InputError, bad_input)
+    app.add_exception_handler(RequestValidationError, invalid)
 
 
 def _token_check(token: str | None) -> Any:
