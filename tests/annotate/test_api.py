@@ -305,3 +305,19 @@ def test_bodies_are_bounded_and_never_echoed(client):
     junk = {"pins": "x" * 200_000, "base_version": 0}
     r = client.put("/api/images/1/pins", json=junk)
     assert r.status_code == 422 and len(r.text) < 5000 and "xxxx" not in r.text
+
+
+def test_a_full_disk_is_a_json_answer(project, monkeypatch):
+    """Issue 36, M4: disk full gave a plain-text 500."""
+    import errno
+
+    from dad3dheads.annotate.service import AnnotationService
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", "/srv/secret/annotations.sqlite")
+
+    monkeypatch.setattr(AnnotationService, "put_pins", full)
+    with TestClient(create_app(project), raise_server_exceptions=False) as c:
+        r = c.put("/api/images/1/pins", json={"pins": [], "base_version": 0})
+    assert r.status_code == 507 and "disk is full" in r.json()["detail"]
+    assert "/srv/secret" not in r.text

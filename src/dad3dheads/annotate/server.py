@@ -17,7 +17,9 @@ another site is refused (403) either way.
 
 from __future__ import annotations
 
+import errno
 import ipaddress
+import logging
 import secrets
 import socket
 from collections.abc import AsyncIterator
@@ -45,6 +47,8 @@ from .project import MAX_IMAGE_BYTES, Project
 from .service import AnnotationService
 from .store import ConflictError, NotFoundError
 from .uploads import TooLargeError, parse_upload, read_limited
+
+log = logging.getLogger(__name__)
 
 __all__ = ["LOOPBACK_HOSTS", "STATIC_DIR", "TOKEN_HEADER", "create_app", "is_loopback", "serve"]
 
@@ -234,6 +238,18 @@ def _add_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ConflictError, conflict)
     app.add_exception_handler(InputError, bad_input)
     app.add_exception_handler(RequestValidationError, invalid)
+
+    async def system(request: Request, exc: Exception) -> Response:
+        # a full disk, a permission lost: JSON that says what, the path only in the log
+        assert isinstance(exc, OSError)
+        log.error("%s %s: %s", request.method, request.url.path, exc)
+        full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+        what = "the server's disk is full" if full else "the server could not read or write"
+        return _json(
+            {"detail": f"{what} ({exc.strerror or type(exc).__name__})"}, 507 if full else 500
+        )
+
+    app.add_exception_handler(OSError, system)
 
 
 def _token_check(token: str | None) -> Any:
