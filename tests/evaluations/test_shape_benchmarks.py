@@ -146,3 +146,18 @@ def test_now_a_string_landmark_array_fails_its_sample_only(tmp_path, head):
     assert res.counts["failed"] == 1 and res.counts["scored"] == 1
     assert "array of numbers, got dtype <U1" in res.excluded[0]["reason"]
     assert str(bad) in res.excluded[0]["reason"]
+
+
+def test_now_refuses_a_mesh_that_is_not_a_surface(tmp_path, head):
+    """Issue 36, M21: an adversarial mesh (50k vertices, random triangles) ran for minutes."""
+    from dad3dheads.errors import InputError
+    from dad3dheads.evaluations.now import check_surface_mesh
+
+    rng = np.random.default_rng(0)
+    v = rng.uniform(-0.1, 0.1, (50_000, 3))
+    f = rng.integers(0, len(v), (100_000, 3))
+    with pytest.raises(InputError, match="not a surface mesh"):
+        check_surface_mesh(v, f, tmp_path / "m.obj")
+    check_surface_mesh(head.vertices, head.faces, tmp_path / "ok.obj")  # a head passes
+    with pytest.raises(InputError, match="more than the 500,000"):
+        check_surface_mesh(np.zeros((500_001, 3)), f, tmp_path / "big.obj")

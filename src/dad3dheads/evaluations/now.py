@@ -204,12 +204,42 @@ class _Job:
     settings: ShapeSettings
 
 
+#: the most vertices a predicted mesh may have (FLAME has 5,023, a dense scan-like
+#: prediction a few hundred thousand), and how long its median edge may be against the
+#: mesh's own extent: a surface's triangles are small, random triangles span the mesh
+MAX_MESH_VERTICES = 500_000
+MAX_MEDIAN_EDGE = 0.1
+
+
+def check_surface_mesh(vertices: np.ndarray, faces: np.ndarray, path: Path) -> None:
+    """An ``InputError`` naming ``path`` for a mesh that is not a surface the exact
+    distances can be measured to in reasonable time: too many vertices, or triangles
+    that span the mesh (their median edge over a tenth of its bounding-box diagonal)."""
+    if len(vertices) > MAX_MESH_VERTICES:
+        raise InputError(
+            f"{path}: {len(vertices):,} vertices, more than the {MAX_MESH_VERTICES:,} a "
+            "predicted face mesh may have"
+        )
+    if len(faces) == 0:
+        raise InputError(f"{path}: the mesh has no triangles")
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces)
+    diag = float(np.linalg.norm(v.max(0) - v.min(0)))
+    edges = np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1)
+    if diag > 0 and float(np.median(edges)) > MAX_MEDIAN_EDGE * diag:
+        raise InputError(
+            f"{path}: not a surface mesh: its median triangle edge is "
+            f"{np.median(edges) / diag:.0%} of the mesh's size (a face mesh's is about 1 %)"
+        )
+
+
 def _score_one(job: _Job) -> tuple[NowImage, np.ndarray | None, dict[str, Any]]:
     """One image: (its item, the distances or None, its row or its error)."""
     try:
         scan = read_mesh(job.scan)
         scan_lm = read_pp(job.scan_landmarks)
         mesh = read_mesh(job.mesh)
+        check_surface_mesh(mesh.vertices, mesh.faces, job.mesh)
         if job.landmarks is not None:
             lm = read_landmark_array(job.landmarks)
         elif job.embedding is not None:
@@ -292,7 +322,11 @@ def score_now(
     rows: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
     pooled: dict[str, list[np.ndarray]] = {}
-    for item, dist, row in parallel_map(_score_one, jobs, workers):
+    from tqdm import tqdm
+
+    done = parallel_map(_score_one, jobs, workers)
+    # a progress bar on a terminal (stderr): a large prediction mesh takes a while
+    for item, dist, row in tqdm(done, total=len(jobs), desc="NoW", unit="image", disable=None):
         if dist is None:
             failed.append({"id": item.id, "reason": str(row["error"])})
             continue
