@@ -1,0 +1,75 @@
+"""Each verb's file inputs, truncated, bit-flipped, emptied and of the wrong type (seeded):
+exit 1 with the file named, never a traceback (exit 70) (issue 36)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dad3dheads.cli.main import main
+
+KINDS = ("truncated", "flipped", "empty", "wrong_type")
+
+
+def _damage(data: bytes, kind: str, seed: int) -> bytes:
+    rng = np.random.default_rng(seed)
+    if kind == "truncated":
+        return data[: max(1, int(len(data) * rng.uniform(0.1, 0.9)))]
+    if kind == "flipped":
+        out = bytearray(data)
+        for i in rng.choice(len(out), size=min(len(out), max(1, len(out) // 20)), replace=False):
+            out[i] ^= int(rng.integers(1, 256))
+        return bytes(out)
+    if kind == "empty":
+        return b""
+    return b"\x89PNG\r\n\x1a\n" + bytes(rng.integers(0, 256, 64, dtype=np.uint8))  # not JSON
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    from PIL import Image
+
+    from tests.benchmark.test_benchmark import make_gt
+
+    d = tmp_path_factory.mktemp("fuzz")
+    Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(d / "face.png")
+    (d / "pins.json").write_text(json.dumps([{"vertex": 1, "x": 30, "y": 30}] * 8))
+    (d / "lm.json").write_text(json.dumps([[10.0 + i % 9, 10.0 + i // 9] for i in range(68)]))
+    pts = [[10.0 + i % 9, 10.0 + i // 9] for i in range(68)]
+    (d / "gt2d.json").write_text(json.dumps([{"image": "face.png", "landmarks_68": pts}]))
+    from dad3dheads.benchmark import save_ground_truth_npz
+
+    gt = make_gt(2)
+    save_ground_truth_npz(gt, d / "gt.npz")
+    return d
+
+
+def _cases(d):
+    out, js = str(d / "out"), str(d / "out.json")
+    return [
+        ("pins.json", lambda p: ["fit", str(d / "face.png"), "--pins", str(p), "--out", out]),
+        ("lm.json", lambda p: ["fit", str(d / "face.png"), "--landmarks", str(p), "--out", out]),
+        ("gt2d.json", lambda p: ["dataset", "import-landmarks", "--gt", str(p), "--out", js]),
+        ("gt2d.json", lambda p: ["benchmark", "landmarks", "--gt", str(p), "--out", out]),
+        ("gt.npz", lambda p: ["benchmark", "convert", str(p), out + ".npz", "--kind", "gt"]),
+        ("face.png", lambda p: ["fit", str(p), "--pins", str(d / "pins.json"), "--out", out]),
+        ("face.png", lambda p: ["predict", str(p), "--out", out, "--no-progress"]),
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_damaged_inputs_are_named_errors(files, kind, tmp_path, capsys):
+    for name, argv in _cases(files):
+        for seed in range(2):
+            src = files / name
+            bad = tmp_path / f"{seed}_{name}"
+            bad.write_bytes(_damage(src.read_bytes(), kind, seed))
+            if name.endswith(".json") and "gt2d" in name:  # images relative to the file
+                (tmp_path / "face.png").write_bytes((files / "face.png").read_bytes())
+            code = main(argv(bad))
+            err = capsys.readouterr().err
+            assert code != 70 and "Traceback" not in err, (name, kind, seed, err)
+            if code != 0:  # some damage leaves a valid file: then it is simply read
+                assert code in (1, 2) and bad.name in err, (name, kind, seed, code, err)
