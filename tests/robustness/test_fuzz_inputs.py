@@ -43,11 +43,16 @@ def files(tmp_path_factory):
 
     gt = make_gt(2)
     save_ground_truth_npz(gt, d / "gt.npz")
+    (d / "gt.json").write_text(json.dumps({g.id: {"vertices": g.vertices.tolist()} for g in gt}))
+    (d / "config.yaml").write_text("data:\n  batch_size: 4\ntrainer:\n  max_epochs: 1\n")
+    from dad3dheads.inference.default_model import model_checkpoint
+
+    (d / "model.pt").write_bytes(model_checkpoint("synthetic").read_bytes())
     return d
 
 
 def _cases(d):
-    out, js = str(d / "out"), str(d / "out.json")
+    out, js, face = str(d / "out"), str(d / "out.json"), d / "face.png"
     return [
         ("pins.json", lambda p: ["fit", str(d / "face.png"), "--pins", str(p), "--out", out]),
         ("lm.json", lambda p: ["fit", str(d / "face.png"), "--landmarks", str(p), "--out", out]),
@@ -56,6 +61,11 @@ def _cases(d):
         ("gt.npz", lambda p: ["benchmark", "convert", str(p), out + ".npz", "--kind", "gt"]),
         ("face.png", lambda p: ["fit", str(p), "--pins", str(d / "pins.json"), "--out", out]),
         ("face.png", lambda p: ["predict", str(p), "--out", out, "--no-progress"]),
+        ("model.pt", lambda p: ["predict", str(face), "--checkpoint", str(p), "--out", out]),
+        ("config.yaml", lambda p: ["train", "--config", str(p), f"data.root={d}"]),
+        ("gt.npz", lambda p: ["benchmark", "score", "--gt", str(p), "--submission", str(p),
+                              "--head-model", "open"]),
+        ("gt.json", lambda p: ["benchmark", "convert", str(p), out + ".npz", "--kind", "gt"]),
     ]  # fmt: skip
 
 
@@ -71,5 +81,6 @@ def test_damaged_inputs_are_named_errors(files, kind, tmp_path, capsys):
             code = main(argv(bad))
             err = capsys.readouterr().err
             assert code != 70 and "Traceback" not in err, (name, kind, seed, err)
-            if code != 0:  # some damage leaves a valid file: then it is simply read
-                assert code in (1, 2) and bad.name in err, (name, kind, seed, code, err)
+            if code != 0:  # some damage leaves a valid file: then another input may be named
+                named = bad.name in err or (name == "config.yaml" and "not a DAD-3DHeads" in err)
+                assert code in (1, 2) and named, (name, kind, seed, code, err)

@@ -387,9 +387,11 @@ def load_config(path: str | Path | None, overrides: Sequence[str] = ()) -> Exper
     where = str(path) if path else "defaults"
     if path:
         try:
-            raw = yaml.safe_load(Path(path).read_text())
+            raw = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
         except OSError as exc:
             raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+        except UnicodeDecodeError as exc:
+            raise InputError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
         except yaml.YAMLError as exc:
             raise InputError(f"{path}: invalid YAML ({exc})") from exc
         if raw is None:
