@@ -79,16 +79,17 @@ def test_landmarks_in_image_pixels_match_gt_and_the_benchmark_path(predictor, sy
         poses.append(
             float(rotation_frobenius_error(torch.from_numpy(head.rotation_matrix), R_gt.double()))
         )
-    # Measured on these 8 images (seed 777) with the shipped default model: NME 2.1800,
-    # pose error 0.0658, printed by
+    # Measured on these 8 images (seed 777) with the shipped default model (issue 35's,
+    # trained with AFLW's large-pose photos): NME 2.6981, pose error 0.0900 (the model
+    # before it: 2.1800, 0.0658; the synthetic heads are where it lost), printed by
     #   pytest -s tests/inference/test_default_model.py -k benchmark_path
     # The bounds are ~1.17x those, so a 20 % regression fails. (docs/results.md and
-    # docs/experiments.md give the model's figures on larger splits, e.g. NME 2.58.)
+    # docs/experiments.md give the model's figures on larger splits.)
     print(
         f"default model on 8 synthetic images: NME {np.mean(nmes):.4f}, pose {np.mean(poses):.4f}"
     )
-    assert np.mean(nmes) < 2.55, nmes
-    assert np.mean(poses) < 0.077, poses
+    assert np.mean(nmes) < 3.16, nmes
+    assert np.mean(poses) < 0.105, poses
 
 
 def _four_crops(predictor, synth_test):
@@ -143,6 +144,7 @@ def test_shift_averaging_maps_each_pass_back_to_the_crop(predictor, synth_test):
     expect = base.crop_points[..., :2] + torch.tensor(d)
     err = (back.crop_points[..., :2] - expect).norm(dim=-1).mean()
     assert err < 0.01 * S, err
-    # a wrong sign would put the mesh 2 |d| (11.7 px) away
+    # a wrong sign would put the mesh 2 |d| (11.7 px) away; the rotation moves with the
+    # network's own shift sensitivity (0.054 for issue 35's default, 0.03 before it)
     cam = rotation_frobenius_error(back.rotation, base.rotation)
-    assert cam.mean() < 0.05, cam
+    assert cam.mean() < 0.1, cam
