@@ -46,8 +46,12 @@ def test_frontal_and_mirrored_heads_are_symmetric(head):
     v, lm, contour = head
     pts, jaw, R = _posed(v, lm, 0.0)
     out = contour.march(pts, R, jaw)
-    assert np.all(np.linalg.norm(out - jaw, axis=1) < 6.0)  # frontal: at most a few mm
-    np.testing.assert_allclose(out[:8, 0], -out[16:8:-1, 0], atol=0.5)
+    np.testing.assert_allclose(out, jaw)  # frontal: the model's own points
+    p3, j3, R3 = _posed(v, lm, 15.0)  # between 5 and 25 degrees: part way out
+    part = np.linalg.norm(contour.march(p3, R3, j3) - j3, axis=1)
+    full = contour.march(p3, R3, j3 * 0 + j3)  # the same call twice: deterministic
+    np.testing.assert_allclose(part, np.linalg.norm(full - j3, axis=1))
+    assert part[10:].max() > 0 and np.all(part[:8] == 0)
     p1, j1, R1 = _posed(v, lm, 50.0)
     p2, j2, R2 = _posed(v, lm, -50.0)
     a, b = contour.march(p1, R1, j1), contour.march(p2, R2, j2)

@@ -13,13 +13,17 @@ module moves them there, from the posed mesh:
 * on a posed head, the silhouette point of ``j`` is the strip's vertex (or ``j``
   itself) that lies farthest outward in the image, along the projected direction
   of the model's x axis on ``j``'s side. On the side turned toward the camera the
-  landmark itself stays outermost, on the far side the strip's outline wins.
+  landmark itself stays outermost, on the far side the strip's outline wins;
+* only a side turned away moves: by 5 degrees or less its points stay, from 25
+  degrees on they are the silhouette's, blended in between (:data:`BLEND_DEG`).
 
 The 3D-consistent points stay the model's own (``landmarks_68_3d`` of a
 prediction); docs/conventions.md §9 says which output uses which.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -29,6 +33,10 @@ __all__ = ["JawContour"]
 _NOT_SKIN = ("eyeballs", "mouth_cavity", "eye_cavities")
 CHIN = 8
 MIN_BAND = 0.003  # metres
+#: the turn of a side away from the camera (degrees) over which its jaw points go from the
+#: fixed skin points to the silhouette: frontal faces keep theirs (300-W's frontal jaw
+#: lines are the model's points; the silhouette cost 9 % NME there, docs/experiments.md)
+BLEND_DEG = (5.0, 25.0)
 
 
 class JawContour:
@@ -85,12 +93,21 @@ class JawContour:
         if norm < 1e-9:  # the model's x axis points at the camera: no outward direction
             return out
         axis = axis / norm
+        # how far each side is turned away: the model's x axis's depth component; a side
+        # turned toward the camera, or within 5 degrees of frontal, keeps its points,
+        # one turned away by 25 degrees or more takes the silhouette, and between the
+        # two they blend (no jump from frame to frame in a video)
+        away = float(np.asarray(rotation, np.float64)[2, 0])
+        lo, hi = math.sin(math.radians(BLEND_DEG[0])), math.sin(math.radians(BLEND_DEG[1]))
         for j, strip in enumerate(self.strips):
             if len(strip) == 0:
+                continue
+            w = min(max((self.sides[j] * away - lo) / (hi - lo), 0.0), 1.0)
+            if w == 0.0:
                 continue
             direction = axis * self.sides[j]
             cand = pts[strip]
             k = int(np.argmax(cand @ direction))
             if cand[k] @ direction > jaw[j] @ direction:
-                out[j] = cand[k]
+                out[j] = (1 - w) * jaw[j] + w * cand[k]
         return out
