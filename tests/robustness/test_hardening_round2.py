@@ -251,3 +251,26 @@ def test_file_names_that_are_not_utf8(tmp_path, capsys):
     rows = Project.open(tmp_path / "proj").store.images()
     assert [r.original_name for r in rows] == ["face\\xff.png"]
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_write_failures_name_the_users_path_not_a_temporary_one(tmp_path, monkeypatch):
+    """M12: errors named .newproj.xxxx, /proc/.m.onnx.NNNN.tmp and m.obj.tmp."""
+    import numpy as np
+    import pytest
+
+    from dad3dheads.annotate import project as project_mod
+    from dad3dheads.errors import InputError
+    from dad3dheads.headmodel.export import save_obj
+
+    blocked = tmp_path / "file"
+    blocked.write_text("x")
+    with pytest.raises(InputError) as exc:
+        save_obj(blocked / "m.obj", np.zeros((3, 3)), np.array([[0, 1, 2]]))
+    assert str(exc.value).startswith(f"{blocked / 'm.obj'}: cannot write") and ".tmp" not in str(
+        exc.value
+    )
+    with pytest.raises(InputError) as exc:
+        project_mod._new_project(blocked / "proj", "open", 10)
+    assert str(exc.value).startswith(f"{blocked / 'proj'}: cannot make") and ".proj." not in str(
+        exc.value
+    )

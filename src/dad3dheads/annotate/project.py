@@ -220,8 +220,11 @@ def stage_image(data: bytes, original_name: str, images_dir: Path) -> ImageRow:
 def _new_project(root: Path, head_model: str, num_vertices: int) -> None:
     """Write ``project.json`` and the empty store into a new folder, moved into place
     whole (a failed init leaves no half-made project)."""
-    root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
+    try:
+        root.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
+    except OSError as exc:
+        raise InputError(f"{root}: cannot make the project there ({exc.strerror or exc})") from None
     try:
         meta = {
             "format": FORMAT,
@@ -235,6 +238,9 @@ def _new_project(root: Path, head_model: str, num_vertices: int) -> None:
         (tmp / IMAGES_DIR).mkdir()
         Store(tmp / STORE_FILE, create=True).close()
         os.rename(tmp, root)
+    except OSError as exc:  # the staging folder's name is ours: name the user's
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise InputError(f"{root}: cannot make the project there ({exc.strerror or exc})") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -403,6 +403,8 @@ def export_onnx(
     try:
         program.save(tmp, external_data=False)
         os.replace(tmp, out)
+    except OSError as exc:  # the temporary file's name is ours: name the user's
+        raise InputError(f"{out}: cannot write the ONNX file ({exc.strerror or exc})") from None
     finally:
         if tmp.exists():
             tmp.unlink()
