@@ -66,6 +66,8 @@ def _cases(d):
         ("gt.npz", lambda p: ["benchmark", "score", "--gt", str(p), "--submission", str(p),
                               "--head-model", "open"]),
         ("gt.json", lambda p: ["benchmark", "convert", str(p), out + ".npz", "--kind", "gt"]),
+        ("face.png", lambda p: ["annotate", "init", str(p.parent / f"proj_{p.stem}"),
+                                "--images", str(p), "--no-suggest"]),
     ]  # fmt: skip
 
 
