@@ -19,6 +19,8 @@ ASSETS_ENV = "DAD3D_ASSETS"
 #: where the network's 68 landmarks come from at inference: the mean of the mesh's and
 #: the landmark head's, the mesh's, or the landmark head's
 LANDMARK_SOURCES = ("fused", "mesh", "head")
+#: the splits of AFLW's 21-point annotations file (``--protocol aflw21 --split``)
+LANDMARK_SPLITS = ("train", "val", "all")
 #: the largest fixed batch an ONNX export may have (every run of it is padded to that
 #: many crops: 256 at 128 px is 50 MB of input; a dynamic graph takes any batch)
 MAX_FIXED_BATCH = 256

@@ -84,6 +84,19 @@ def add_score_threshold(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_aflw_split(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--split``: the split of an AFLW-21 annotations file (``--protocol aflw21``) that the
+    verb ``what``s (import, score)."""
+    from ..defaults import LANDMARK_SPLITS
+
+    parser.add_argument(
+        "--split",
+        choices=LANDMARK_SPLITS,
+        default="all",
+        help=f"--protocol aflw21: the split of its annotations file to {what} (default all)",
+    )
+
+
 def add_jaw_choice(parser: argparse.ArgumentParser) -> None:
     """``--jaw``: where the 68 landmarks' jaw line goes (``Predictor(jaw=...)``)."""
     from ..defaults import JAW_LINES

@@ -9,7 +9,7 @@ from typing import Any
 
 from ..defaults import SPLITS
 from ..errors import InputError
-from ._args import add_score_threshold, check_output_file, int_at_least
+from ._args import add_aflw_split, add_score_threshold, check_output_file, int_at_least
 
 
 def register(sub: Any) -> None:
@@ -85,12 +85,7 @@ def register(sub: Any) -> None:
         "(300-W's folders of image + .pts), aflw2000-3d (its .mat files), aflw21 (AFLW's "
         "21-point JSON Lines with yaw labels); default generic",
     )
-    im.add_argument(
-        "--split",
-        choices=["train", "val", "all"],
-        default="all",
-        help="--protocol aflw21: the split of its annotations file to import (default all)",
-    )
+    add_aflw_split(im, "import")
     im.add_argument(
         "--gt", type=Path, required=True, help="a JSON file, or a folder of .pts / .mat"
     )

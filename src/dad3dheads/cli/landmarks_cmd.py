@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..defaults import LANDMARK_SOURCES, SHIFT_RANGE
 from ..errors import InputError
-from ._args import add_jaw_choice, check_output_folder, float_in, int_at_least
+from ._args import add_aflw_split, add_jaw_choice, check_output_folder, float_in, int_at_least
 
 if TYPE_CHECKING:
     import numpy as np
@@ -56,12 +56,7 @@ def register(verbs: Any) -> None:
         default="generic",
         help="the files' layout, as dad3d dataset import-landmarks reads them (default generic)",
     )
-    lm.add_argument(
-        "--split",
-        choices=["train", "val", "all"],
-        default="all",
-        help="--protocol aflw21: the split of its annotations file to score (default all)",
-    )
+    add_aflw_split(lm, "score")
     lm.add_argument("--checkpoint", help="a dad3d checkpoint or a shipped model's name (synthetic)")
     lm.add_argument("--gt-box", action="store_true", help="boxes from the GT landmarks")
     lm.add_argument("--no-flip", action="store_true", help="no mirror-image averaging")

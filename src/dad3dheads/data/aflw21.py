@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ..defaults import LANDMARK_SPLITS
 from ..errors import InputError
 from .landmarks2d import LandmarkDataError, LandmarkSample
 
@@ -53,7 +54,7 @@ AFLW21_TO_IBUG68: dict[int, int] = {
     20: 8,
 }
 
-SPLITS = ("train", "val", "all")
+SPLITS = LANDMARK_SPLITS
 
 
 def _record(line: str, where: str) -> dict[str, Any]:
