@@ -21,6 +21,9 @@ ASSETS_ENV = "DAD3D_ASSETS"
 LANDMARK_SOURCES = ("fused", "mesh", "head")
 #: the splits of AFLW's 21-point annotations file (``--protocol aflw21 --split``)
 LANDMARK_SPLITS = ("train", "val", "all")
+#: the layouts of real-photo landmark files (``dad3d dataset import-landmarks`` and
+#: ``dad3d benchmark landmarks --protocol``; ``data.landmarks2d`` reads them)
+LANDMARK_PROTOCOLS = ("generic", "ibug", "aflw2000-3d", "aflw21")
 #: the largest fixed batch an ONNX export may have (every run of it is padded to that
 #: many crops: 256 at 128 px is 50 MB of input; a dynamic graph takes any batch)
 MAX_FIXED_BATCH = 256

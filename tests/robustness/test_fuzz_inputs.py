@@ -48,11 +48,21 @@ def files(tmp_path_factory):
     from dad3dheads.inference.default_model import model_checkpoint
 
     (d / "model.pt").write_bytes(model_checkpoint("synthetic").read_bytes())
+    (d / "params.json").write_text(json.dumps({"shape": [0.5, -0.2], "jaw_pose": [0.1, 0, 0]}))
+    from dad3dheads.headmodel import load_head_model
+    from dad3dheads.headmodel.formats import save_npz
+
+    save_npz(load_head_model("open"), d / "head.npz", float_dtype=np.float32)
+    pts21 = [[30.0 + i, 20.0 + i] for i in range(21)]
+    rec = {"image": "face.png", "split": "train", "points_21": pts21, "yaw_deg": 10.0,
+           "yaw_over_90": False, "source_index": 0}  # fmt: skip
+    (d / "aflw.json").write_text(json.dumps(rec) + "\n")
+    assert main(["export", "onnx", "--out", str(d / "model.onnx"), "--batch", "1"]) == 0
     return d
 
 
 def _cases(d):
-    out, js, face = str(d / "out"), str(d / "out.json"), d / "face.png"
+    out, js, ply, face = str(d / "out"), str(d / "out.json"), str(d / "out.ply"), d / "face.png"
     return [
         ("pins.json", lambda p: ["fit", str(d / "face.png"), "--pins", str(p), "--out", out]),
         ("lm.json", lambda p: ["fit", str(d / "face.png"), "--landmarks", str(p), "--out", out]),
@@ -66,6 +76,15 @@ def _cases(d):
         ("gt.npz", lambda p: ["benchmark", "score", "--gt", str(p), "--submission", str(p),
                               "--head-model", "open"]),
         ("gt.json", lambda p: ["benchmark", "convert", str(p), out + ".npz", "--kind", "gt"]),
+        ("params.json", lambda p: ["headmodel", "export", "--model", "open", "--params", str(p),
+                                   "--out", out + ".obj"]),
+        ("head.npz", lambda p: ["headmodel", "export", "--model", f"npz:{p}", "--out", ply]),
+        ("head.npz", lambda p: ["fit", str(face), "--pins", str(d / "pins.json"), "--head-model",
+                                f"npz:{p}", "--out", out]),
+        ("aflw.json", lambda p: ["dataset", "import-landmarks", "--protocol", "aflw21", "--gt",
+                                 str(p), "--out", js, "--no-progress"]),
+        ("model.onnx", lambda p: ["predict", str(face), "--onnx", str(p), "--out", out,
+                                  "--no-progress"]),
         ("face.png", lambda p: ["annotate", "init", str(p.parent / f"proj_{p.stem}"),
                                 "--images", str(p), "--no-suggest"]),
     ]  # fmt: skip
@@ -78,7 +97,7 @@ def test_damaged_inputs_are_named_errors(files, kind, tmp_path, capsys):
             src = files / name
             bad = tmp_path / f"{seed}_{name}"
             bad.write_bytes(_damage(src.read_bytes(), kind, seed))
-            if name.endswith(".json") and "gt2d" in name:  # images relative to the file
+            if name in ("gt2d.json", "aflw.json"):  # images relative to the file
                 (tmp_path / "face.png").write_bytes((files / "face.png").read_bytes())
             code = main(argv(bad))
             err = capsys.readouterr().err

@@ -21,8 +21,6 @@ and within ``MAX_COORDINATE``. The reading and checks both kinds of file share
 from __future__ import annotations
 
 import json
-import zipfile
-import zlib
 from contextlib import suppress
 from dataclasses import dataclass
 from functools import partial
@@ -31,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ..io import NPY_ERRORS
 from .fastjson import gc_paused, parse_in_parts
 from .filechecks import (
     MAX_COORDINATE,
@@ -205,7 +204,7 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+    except NPY_ERRORS as exc:
         raise SubmissionError(f"{path}: not a readable .npz ({exc})") from None
 
 

@@ -84,6 +84,20 @@ def add_score_threshold(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_landmark_protocol(parser: argparse.ArgumentParser) -> None:
+    """``--protocol``: the layout of a set of real-photo landmark files."""
+    from ..defaults import LANDMARK_PROTOCOLS
+
+    parser.add_argument(
+        "--protocol",
+        choices=LANDMARK_PROTOCOLS,
+        default="generic",
+        help="the files' layout: generic (a JSON file, or a folder of 68-point .pts), ibug "
+        "(300-W's folders of image + .pts), aflw2000-3d (its .mat files), aflw21 (AFLW's "
+        "21-point JSON Lines with yaw labels); default generic",
+    )
+
+
 def add_aflw_split(parser: argparse.ArgumentParser, what: str) -> None:
     """``--split``: the split of an AFLW-21 annotations file (``--protocol aflw21``) that the
     verb ``what``s (import, score)."""

@@ -9,7 +9,13 @@ from typing import Any
 
 from ..defaults import SPLITS
 from ..errors import InputError
-from ._args import add_aflw_split, add_score_threshold, check_output_file, int_at_least
+from ._args import (
+    add_aflw_split,
+    add_landmark_protocol,
+    add_score_threshold,
+    check_output_file,
+    int_at_least,
+)
 
 
 def register(sub: Any) -> None:
@@ -77,14 +83,7 @@ def register(sub: Any) -> None:
         "detected box of the set relative to the image size (box_source: median; AFLW's crops "
         "all frame the face alike). Misses are counted. Images are referenced by absolute path.",
     )
-    im.add_argument(
-        "--protocol",
-        choices=["generic", "ibug", "aflw2000-3d", "aflw21"],
-        default="generic",
-        help="the files' layout: generic (a JSON file, or a folder of 68-point .pts), ibug "
-        "(300-W's folders of image + .pts), aflw2000-3d (its .mat files), aflw21 (AFLW's "
-        "21-point JSON Lines with yaw labels); default generic",
-    )
+    add_landmark_protocol(im)
     add_aflw_split(im, "import")
     im.add_argument(
         "--gt", type=Path, required=True, help="a JSON file, or a folder of .pts / .mat"

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..io import read_text
 from ._args import int_at_least
 
 
@@ -52,9 +53,7 @@ def read_params(path: Path, num_shape: int, num_expression: int) -> dict[str, An
     from ..headmodel.layer import LAYER_INPUTS as PARAM_KEYS
 
     try:
-        raw = json.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+        raw = json.loads(read_text(path, "a params.json"))
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(raw, dict):

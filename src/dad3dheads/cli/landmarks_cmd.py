@@ -19,7 +19,14 @@ from typing import TYPE_CHECKING, Any
 
 from ..defaults import LANDMARK_SOURCES, SHIFT_RANGE
 from ..errors import InputError
-from ._args import add_aflw_split, add_jaw_choice, check_output_folder, float_in, int_at_least
+from ._args import (
+    add_aflw_split,
+    add_jaw_choice,
+    add_landmark_protocol,
+    check_output_folder,
+    float_in,
+    int_at_least,
+)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -50,12 +57,7 @@ def register(verbs: Any) -> None:
         required=True,
         help="output folder: results.json, per_sample.csv, tables.md, plots",
     )
-    lm.add_argument(
-        "--protocol",
-        choices=["generic", "ibug", "aflw2000-3d", "aflw21"],
-        default="generic",
-        help="the files' layout, as dad3d dataset import-landmarks reads them (default generic)",
-    )
+    add_landmark_protocol(lm)
     add_aflw_split(lm, "score")
     lm.add_argument("--checkpoint", help="a dad3d checkpoint or a shipped model's name (synthetic)")
     lm.add_argument("--gt-box", action="store_true", help="boxes from the GT landmarks")

@@ -202,6 +202,12 @@ def _load_json(path: Path) -> Any:
         raise DatasetFormatError(path, "file not found") from None
     except OSError as exc:
         raise DatasetFormatError(path, f"cannot read ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise DatasetFormatError(
+            path,
+            f"expected JSON as UTF-8 text, got byte 0x{exc.object[exc.start]:02x} "
+            f"at offset {exc.start}",
+        ) from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from ..defaults import LANDMARK_PROTOCOLS
 from ..errors import InputError
 
 __all__ = [
@@ -62,7 +63,7 @@ __all__ = [
     "write_pts",
 ]
 
-PROTOCOLS = ("generic", "ibug", "aflw2000-3d", "aflw21")
+PROTOCOLS = LANDMARK_PROTOCOLS
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
 

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..io import NPY_ERRORS, read_text
 
 __all__ = [
     "FLIP",
@@ -153,10 +154,7 @@ class BiwiDataset:
 
 def _blocks(path: Path) -> list[list[list[float]]]:
     """Blocks of numeric rows separated by blank lines."""
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    lines = read_text(path, "a BIWI text file of numbers").splitlines()
     blocks: list[list[list[float]]] = [[]]
     for n, line in enumerate(lines, 1):
         parts = line.split()
@@ -251,7 +249,7 @@ def _read_npz(path: Path) -> BiwiDataset:
                 )
             pose = np.asarray(z["pose"], np.float64)
             n_images = int(z["image"].shape[0])
-    except (OSError, ValueError) as exc:
+    except NPY_ERRORS as exc:
         raise InputError(f"{path}: not a readable .npz file ({exc})") from None
     if pose.ndim != 2 or pose.shape[1] != 3 or pose.shape[0] != n_images:
         raise InputError(

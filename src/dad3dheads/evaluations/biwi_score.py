@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..io import read_text
 from .biwi import (
     BiwiDataset,
     angles_to_biwi_matrix,
@@ -58,9 +59,7 @@ def read_biwi_predictions(path: str | Path) -> dict[str, np.ndarray | str]:
     if p.is_dir():
         p = p / "biwi_predictions.json"
     try:
-        data = json.loads(p.read_text())
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read the predictions ({exc.strerror})") from None
+        data = json.loads(read_text(p, "the predictions"))
     except json.JSONDecodeError as exc:
         raise InputError(f"{p}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
     preds = data.get("predictions") if isinstance(data, dict) else None

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..io import NPY_ERRORS
 
 __all__ = [
     "NOW_LANDMARKS_68",
@@ -145,8 +146,8 @@ def read_landmark_array(path: str | Path) -> np.ndarray:
     if p.suffix.lower() == ".npy":
         try:
             arr = np.load(p, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise InputError(f"{p}: not a readable .npy array ({exc})") from None
+        except NPY_ERRORS as exc:
+            raise InputError(f"{p}: not a readable .npy array ({exc or 'empty'})") from None
         if arr.dtype.kind not in "biuf":  # strings, dates, ...: not coordinates
             raise InputError(f"{p}: expected a (7, 3) array of numbers, got dtype {arr.dtype}")
         return _check7(np.asarray(arr, np.float64), p, "a (7, 3) array")

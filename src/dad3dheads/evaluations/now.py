@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..io import read_text
 from .landmarks import landmarks_from_embedding, read_landmark_array, read_pp
 from .meshio import read_mesh
 from .report import EvaluationResult
@@ -160,10 +161,7 @@ class NowLayout:
 def read_image_list(path: str | Path) -> list[NowImage]:
     """The images of a NoW list file (``.../<subject>/<challenge>/<image>`` per line)."""
     p = Path(path)
-    try:
-        lines = p.read_text().splitlines()
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read the image list ({exc.strerror})") from None
+    lines = read_text(p, "the image list").splitlines()
     out = []
     for n, line in enumerate(lines, 1):
         parts = [s for s in line.strip().replace("\\", "/").split("/") if s]

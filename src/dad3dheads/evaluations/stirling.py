@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..io import read_text
 from .landmarks import read_landmark_array, read_lnd
 from .meshio import read_mesh
 from .report import EvaluationResult
@@ -140,10 +141,7 @@ def read_views(path: str | Path) -> dict[str, str]:
     """A views file: ``<image name> <frontal|side>`` per line (comma or space separated;
     the name with or without its extension)."""
     p = Path(path)
-    try:
-        lines = p.read_text().splitlines()
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read the views file ({exc.strerror})") from None
+    lines = read_text(p, "the views file").splitlines()
     out = {}
     for n, line in enumerate(lines, 1):
         parts = line.replace(",", " ").split()

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ import scipy.sparse
 
 from ..defaults import FLAME_ENV
 from ..errors import InputError
+from ..io import NPY_ERRORS
 from .errors import HeadModelFileError
 from .modeldata import FLAME_JOINT_NAMES, HeadModelData, content_hash
 from .safe_pickle import safe_load_pickle
@@ -171,7 +171,7 @@ def load_npz(path: str | Path) -> HeadModelData:
     try:
         with np.load(path, allow_pickle=False) as z:
             raw = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+    except NPY_ERRORS as exc:
         raise HeadModelFileError(path, f"not a readable .npz file ({exc})") from exc
     if "meta_json" not in raw:
         raise HeadModelFileError(path, "missing 'meta_json': not a dad3dheads head-model file")

@@ -192,5 +192,5 @@ def load_npy_pickle(path: str | Path) -> Any:
         raise
     except OSError as exc:
         raise HeadModelFileError(path, f"cannot read the file ({exc.strerror})") from exc
-    except ValueError as exc:
-        raise HeadModelFileError(path, f"not a valid .npy file ({exc})") from exc
+    except (ValueError, EOFError) as exc:  # EOFError: an empty or cut-off file
+        raise HeadModelFileError(path, f"not a valid .npy file ({exc or 'no data'})") from exc

@@ -34,40 +34,41 @@ def dataset_sheet(
     dataset_dir = resolve_root(root)
     rows = (count + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.6 * rows), dpi=100)
-    axes = np.atleast_2d(axes)
-    for ax in axes.ravel():
-        ax.axis("off")
-    for k, (rec, ann) in enumerate(iter_samples(dataset_dir, split, assets.num_vertices)):
-        if k >= count:
-            break
-        img = load_rgb(dataset_dir / rec.img_path, exif_orientation=False)
-        H = img.shape[0]
-        ax = axes.ravel()[k]
-        if ann is not None:
-            v = torch.from_numpy(ann.vertices)
-            lmk = assets.landmarks68(v[None])[0]
-            px, _ = project_to_image(
-                lmk, torch.from_numpy(ann.model_view), torch.from_numpy(ann.projection), float(H)
-            )
-            img = draw_landmarks(img, px.numpy(), color=(255, 40, 40), radius=1.5)
-            R = model_view_to_vision_rotation(torch.from_numpy(ann.model_view)).numpy()
+    try:  # closed on an error too: a long-lived process must not keep its figures
+        axes = np.atleast_2d(axes)
+        for ax in axes.ravel():
+            ax.axis("off")
+        for k, (rec, ann) in enumerate(iter_samples(dataset_dir, split, assets.num_vertices)):
+            if k >= count:
+                break
+            img = load_rgb(dataset_dir / rec.img_path, exif_orientation=False)
+            H = img.shape[0]
+            ax = axes.ravel()[k]
+            if ann is not None:
+                v = torch.from_numpy(ann.vertices)
+                lmk = assets.landmarks68(v[None])[0]
+                mv, proj = torch.from_numpy(ann.model_view), torch.from_numpy(ann.projection)
+                px, _ = project_to_image(lmk, mv, proj, float(H))
+                img = draw_landmarks(img, px.numpy(), color=(255, 40, 40), radius=1.5)
+                R = model_view_to_vision_rotation(torch.from_numpy(ann.model_view)).numpy()
+                x, y, w, h = rec.bbox
+                img = draw_pose_axes(img, R, (x + w / 2, y + h / 2), 0.35 * max(w, h))
+            ax.imshow(img)
             x, y, w, h = rec.bbox
-            img = draw_pose_axes(img, R, (x + w / 2, y + h / 2), 0.35 * max(w, h))
-        ax.imshow(img)
-        x, y, w, h = rec.bbox
-        ax.add_patch(plt.Rectangle((x, y), w, h, fill=False, color="#ffd700", lw=1))
-        attrs = rec.attributes or {}
-        text = ", ".join(f"{_SHORT.get(a, a)}={str(v).lower()}" for a, v in attrs.items())
-        words, lines, line = text.split(", "), [], ""
-        for word in words:
-            if len(line) + len(word) > 34:
-                lines.append(line)
-                line = ""
-            line = f"{line}, {word}" if line else word
-        lines.append(line)
-        ax.set_title("\n".join([rec.item_id, *lines]), fontsize=6.5)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
+            ax.add_patch(plt.Rectangle((x, y), w, h, fill=False, color="#ffd700", lw=1))
+            attrs = rec.attributes or {}
+            text = ", ".join(f"{_SHORT.get(a, a)}={str(v).lower()}" for a, v in attrs.items())
+            words, lines, line = text.split(", "), [], ""
+            for word in words:
+                if len(line) + len(word) > 34:
+                    lines.append(line)
+                    line = ""
+                line = f"{line}, {word}" if line else word
+            lines.append(line)
+            ax.set_title("\n".join([rec.item_id, *lines]), fontsize=6.5)
+        fig.tight_layout()
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out)
+    finally:
+        plt.close(fig)
     return out
