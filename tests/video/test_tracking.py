@@ -141,3 +141,86 @@ def test_the_command_lines_defaults_are_the_trackers():
 
     assert (TrackerParams().detect_every, TrackerParams().max_missed) == (DETECT_EVERY, MAX_MISSED)
     assert VIDEO_SUFFIXES == SUFFIXES
+
+
+# ---------------------------------------------------------------- verified tracks (issue 37)
+def test_a_track_that_drifts_off_its_face_ends_and_the_face_keeps_its_id():
+    """Real footage: a followed 'head' drifts onto the ceiling. Nothing there confirms it,
+    so it is missed; the whole-frame detector (running while a track is missed) finds the
+    face again, which the drifted track takes back: one id, never two heads."""
+    tracker = Tracker(TrackerParams(detect_every=5, max_missed=6))
+    real = face(300, 240)
+    ids, _ = step(tracker, 0, [real])
+    assert ids == {1: True}
+    no_face = lambda box: None  # noqa: E731  (the region holds no face)
+    seen = []
+    for i in range(1, 12):
+        jobs = tracker.plan(i, SIZE, None if i < 4 else [detection(real)], no_face)
+        # the 'network' draws a face 60 px higher each frame: off the head, onto the ceiling
+        drift = [face(300, 240 - 60 * min(i, 3)) for _ in jobs]
+        keep = tracker.observe(i, jobs, drift)
+        seen.append(sorted(jobs[k].track.id for k in keep))
+    assert all(s in ([1], []) for s in seen) and [1] in seen[3:]
+    assert [t["track_id"] for t in tracker.summaries()] == [1]
+
+
+def test_an_unconfirmed_track_ends_after_max_missed_frames():
+    tracker = Tracker(TrackerParams(detect_every=100, max_missed=3))
+    step(tracker, 0, [face(300, 240)])
+    alive = []
+    for i in range(1, 8):
+        jobs = tracker.plan(i, SIZE, [] if tracker.needs_detection(i) else None, lambda b: None)
+        tracker.observe(i, jobs, [face(300, 240) for _ in jobs])
+        alive.append(len(jobs))
+    assert alive == [1, 1, 1, 0, 0, 0, 0]
+
+
+def test_region_confirmation_keeps_a_track_without_whole_frame_detections():
+    tracker = Tracker(TrackerParams(detect_every=100, max_missed=2))
+    step(tracker, 0, [face(300, 240)])
+    for i in range(1, 30):
+        jobs = tracker.plan(i, SIZE, None, lambda b: (b, 0.6))
+        assert [j.track.id for j in jobs] == [1] and jobs[0].detected
+        tracker.observe(i, jobs, [face(300, 240)])
+    assert tracker.tracks[0].missed == 0 and not tracker.needs_detection(30)
+
+
+def test_a_detection_on_a_followed_head_never_starts_a_second_track():
+    """A detection that matches poorly (a profile's box, shifted and smaller) but lies on
+    the followed head is dropped, not a new head."""
+    tracker = Tracker()
+    step(tracker, 0, [face(300, 240)])
+    (tx, ty, tw, th) = tracker.tracks[0].box
+    off = ((tx + 0.55 * tw, ty + 0.3 * th, 0.3 * tw, 0.3 * th), 0.95, None)
+    jobs = tracker.plan(1, SIZE, [off])
+    assert [j.track.id for j in jobs] == [1] and len(tracker.tracks) == 1
+
+
+def test_two_heads_side_by_side_stay_two():
+    tracker = Tracker()
+    for i in range(10):
+        ids, _ = step(tracker, i, [face(150, 240), face(450, 240)])
+        assert sorted(ids) == [1, 2]
+
+
+# ------------------------------------------------------------------- pose continuity
+def _yaw(deg: float) -> np.ndarray:
+    t = np.radians(deg)
+    return np.array([[np.cos(t), 0, np.sin(t)], [0, 1, 0], [-np.sin(t), 0, np.cos(t)]])
+
+
+def test_a_flip_to_the_mirror_profile_is_repaired_and_a_real_turn_is_not():
+    from dad3dheads.video.smoothing import PoseContinuity, rotation_angle_deg
+
+    check = PoseContinuity(max_held=3)
+    dt = 1 / 30
+    assert check.check(0.0, _yaw(80.0))[1] is None
+    R, how = check.check(dt, _yaw(-78.0))  # the other profile: 158 degrees in 33 ms
+    assert how == "mirror" and rotation_angle_deg(R, _yaw(78.0)) < 1e-6
+    assert check.check(2 * dt, _yaw(70.0))[1] is None  # 8 degrees a frame: a real turn
+    R, how = check.check(3 * dt, _yaw(70.0) @ np.diag([1.0, -1.0, -1.0]))  # 180 degrees
+    assert how == "held" and rotation_angle_deg(R, _yaw(70.0)) < 1e-6
+    for k in range(4, 6):
+        assert check.check(k * dt, _yaw(-170.0))[1] == "held"
+    # after max_held faults in a row the frame's own rotation is accepted again
+    assert check.check(6 * dt, _yaw(-170.0))[1] is None

@@ -102,9 +102,9 @@ def test_track_ids_stay_and_a_head_entering_gets_a_new_one(runs, clip):
         b_ids = {i for ids in b[found:] for i in ids}
         assert all(len(ids) == 1 for ids in b[found:]) and len(b_ids) == 1
         assert b_ids.isdisjoint(a_ids)
-        # the detector ran every DETECT_EVERY frames (and on B's arrival when it was lost)
-        detected = [i for i, h in enumerate(_head_a(records)) if h["detected"]]
-        assert detected[:4] == [0, 5, 10, 15]
+        # the detector confirmed A on every frame (its region), so nothing was missed
+        assert all(h["detected"] and h["missed"] == 0 for h in _head_a(records))
+        assert all(h["pose_repaired"] is None for h in _head_a(records))
 
 
 def test_smoothing_cuts_jitter_with_a_small_lag(runs, clip):

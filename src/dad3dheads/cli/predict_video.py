@@ -73,14 +73,14 @@ def add_video_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _seed_boxes(args: argparse.Namespace) -> tuple[tuple[float, float, float, float], ...]:
-    """``--bbox`` as face boxes for the first frame (head boxes mapped back)."""
+    """``--bbox`` as head boxes for the first frame (face boxes mapped to head boxes)."""
     if not args.bbox:
         return ()
-    if args.box_type == "face":
+    if args.box_type == "head":
         return tuple(tuple(b) for b in args.bbox)
-    from ..video.tracking import face_box_of_head_box
+    from ..data.boxes import face_to_head_box
 
-    return tuple(face_box_of_head_box(tuple(b)) for b in args.bbox)
+    return tuple(face_to_head_box(tuple(b)) for b in args.bbox)
 
 
 def run_videos(

@@ -53,7 +53,7 @@ from ..render.camera import PerspectiveCamera
 from ..render.rasterize import render_mesh
 from .scene import pose_category
 
-__all__ = ["ProfileConfig", "Profiler", "fill_holes"]
+__all__ = ["ProfileConfig", "Profiler", "TexturedHead", "TurnedView", "fill_holes"]
 
 #: the jaw line's weight in the fit (a 2D set draws it on the silhouette)
 JAW_WEIGHT = 0.25
@@ -134,6 +134,31 @@ def _sample(image: np.ndarray, px: np.ndarray) -> np.ndarray:
     top = image[y0, x0] * (1 - fx) + image[y0, x1] * fx
     bottom = image[y1, x0] * (1 - fx) + image[y1, x1] * fx
     return top * (1 - fy) + bottom * fy
+
+
+@dataclass(frozen=True)
+class TexturedHead:
+    """A photo's fitted head (:class:`~dad3dheads.fitting.HeadFit`), its per-vertex colours
+    ``(V, 3)`` in [0, 1], and the photo with the head removed and filled ``(H, W, 3)``."""
+
+    fit: Any
+    colors: np.ndarray
+    background: np.ndarray
+
+
+@dataclass(frozen=True)
+class TurnedView:
+    """One render of a turned head: the image ``(H, W, 3)`` uint8, its fit (pose and
+    camera), mesh ``(V, 3)`` model units, exact 68 landmarks ``(68, 2)`` and head points
+    ``(N, 2)`` in pixels, and the face-frame pose ``(yaw, pitch, roll)`` in degrees
+    (``dad3d`` convention)."""
+
+    image: np.ndarray
+    fit: Any
+    mesh: np.ndarray
+    landmarks_68: np.ndarray
+    head_points: np.ndarray
+    pose_deg: tuple[float, float, float]
 
 
 def _turn(axis: str, degrees: float) -> np.ndarray:
@@ -232,47 +257,89 @@ class Profiler:
         angles = matrix_to_euler(torch.as_tensor(rotation @ self.frame.T), "dad3d").numpy()
         return tuple(float(a) for a in np.degrees(angles))  # type: ignore[return-value]
 
+    def prepare(
+        self, image: np.ndarray, landmarks: np.ndarray, visible: np.ndarray | None = None
+    ) -> TexturedHead:
+        """Fit the head model to a photo's 68 landmarks (``image`` ``(H, W, 3)`` uint8 or
+        floats in [0, 1]), take its colours and fill the background behind it."""
+        if image.dtype == np.uint8:
+            image = image.astype(np.float64) / 255.0
+        H, W = image.shape[:2]
+        weight = np.ones(68) if visible is None else np.asarray(visible, np.float64)
+        weight[:17] *= JAW_WEIGHT
+        fit = self.fitter.fit(W, H, landmarks=landmarks, visibility=weight).fit
+        colors, _, silhouette = self.texture(image, fit)
+        background = fill_holes(image, _dilate(silhouette, self.config.dilate_px))
+        return TexturedHead(fit, colors, background)
+
+    def turned(
+        self,
+        head: TexturedHead,
+        yaw_deg: float,
+        pitch_deg: float,
+        shift_px: tuple[float, float] = (0.0, 0.0),
+    ) -> TurnedView:
+        """``head`` turned by ``yaw_deg`` (about the camera's vertical axis; + turns the
+        face toward image right) and then ``pitch_deg`` (about its horizontal axis; +
+        looks down), through its rotation centre, and moved by ``shift_px`` (image
+        pixels at the head's depth): the render and its exact labels."""
+        # vision frame: +yaw of ours turns the face toward image right (about -y of the
+        # camera, y down); +pitch looks down (about +x)
+        fit = head.fit
+        R_turn = _turn("x", pitch_deg) @ _turn("y", -yaw_deg)
+        t = np.asarray(fit.translation, np.float64).copy()
+        t[:2] += np.asarray(shift_px, np.float64) * t[2] / fit.focal
+        turned = replace(fit, rotation=R_turn @ fit.rotation, translation=t)
+        image = self._render(turned, head.colors, head.background).image
+        mesh = self.fitter.mesh(turned)
+        import torch
+
+        lm3 = self.assets.landmarks_68.apply(
+            torch.as_tensor(mesh)[None], torch.as_tensor(self.faces)
+        )[0].numpy()
+        landmarks, _ = turned.project(lm3)
+        box_px, _ = turned.project(mesh[self.box_vertices])
+        return TurnedView(
+            image=np.clip(np.round(image * 255), 0, 255).astype(np.uint8),
+            fit=turned,
+            mesh=mesh,
+            landmarks_68=landmarks,
+            head_points=box_px,
+            pose_deg=self.face_pose_deg(turned.rotation),
+        )
+
     def profile(
         self, sample: LandmarkSample, dataset_dir: Path, split: str, prefix: str
     ) -> list[Any]:
         """Fit, texture and turn one photo; write each turn as ``<prefix>_<k>``; the
         records written (the original pose first, as ``<prefix>_0``)."""
-        image = load_rgb(sample.image, exif_orientation=False).astype(np.float64) / 255.0
+        image = load_rgb(sample.image, exif_orientation=False)
         H, W = image.shape[:2]
-        weight = np.ones(68) if sample.visible is None else sample.visible.astype(np.float64)
-        weight[:17] *= JAW_WEIGHT
-        result = self.fitter.fit(W, H, landmarks=sample.landmarks, visibility=weight)
-        fit = result.fit
-        colors, _, silhouette = self.texture(image, fit)
-        hole = _dilate(silhouette, self.config.dilate_px)
-        background = fill_holes(image, hole)
-        yaw0, _, _ = self.face_pose_deg(fit.rotation)
+        head = self.prepare(image, sample.landmarks, sample.visible)
+        yaw0, _, _ = self.face_pose_deg(head.fit.rotation)
         side = 1.0 if yaw0 >= 0 else -1.0
         turns: list[tuple[str, float]] = [("y", 0.0)]
         turns += [("y", side * s) for s in self.config.yaw_steps]
         turns += [("x", s) for s in self.config.pitch_steps]
         records = []
         for k, (axis, deg) in enumerate(turns):
-            # vision frame: +yaw of ours turns the face toward image right (about -y
-            # of the camera, y down); +pitch looks down (about +x)
             R_turn = _turn("y", -deg) if axis == "y" else _turn("x", deg)
-            turned = replace(fit, rotation=R_turn @ fit.rotation)
-            yaw, pitch, roll = self.face_pose_deg(turned.rotation)
+            yaw, pitch, roll = self.face_pose_deg(R_turn @ head.fit.rotation)
             if abs(yaw) > self.config.max_yaw_deg:
                 continue
-            out = self._render(turned, colors, background).image
-            mesh = self.fitter.mesh(turned)
-            annotation = Annotation(mesh, turned.model_view(), turned.projection())
-            px, _ = turned.project(mesh[self.box_vertices])
-            x0, y0 = np.clip(px.min(0), 0, [W, H])
-            x1, y1 = np.clip(px.max(0), 0, [W, H])
+            view = self.turned(head, deg if axis == "y" else 0.0, deg if axis == "x" else 0.0)
+            turned = view.fit
+            annotation = Annotation(view.mesh, turned.model_view(), turned.projection())
+            x0, y0 = np.clip(view.head_points.min(0), 0, [W, H])
+            x1, y1 = np.clip(view.head_points.max(0), 0, [W, H])
             if not (x1 > x0 and y1 > y0):
                 continue
             box = (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
             attrs = {"pose": pose_category(yaw, pitch, roll), "quality": "hq"}
-            img8 = np.clip(np.round(out * 255), 0, 255).astype(np.uint8)
             records.append(
-                write_sample(dataset_dir, split, f"{prefix}_{k}", img8, annotation, box, attrs)
+                write_sample(
+                    dataset_dir, split, f"{prefix}_{k}", view.image, annotation, box, attrs
+                )
             )
         return records
 

@@ -5,14 +5,17 @@ into ``DIR``:
 
 * ``NAME.jsonl``: one JSON object per frame, in order:
   ``{"frame": i, "time": seconds, "heads": [...]}``, each head
-  ``{"track_id": k, "detected": bool, "missed": n, ...}`` followed by the keys
-  ``predict`` writes for a head of an image
+  ``{"track_id": k, "detected": bool, "missed": n, "pose_repaired": r, ...}``
+  followed by the keys ``predict`` writes for a head of an image
   (:meth:`~dad3dheads.inference.HeadPrediction.to_json`): boxes, landmarks,
   rotation, Euler angles, camera, crop, parameters. ``detected`` says whether
-  the detector found the head on that frame (else it was followed from the
-  previous frame's landmarks); ``missed`` counts the detection frames in a row
-  on which the detector did not find it (0 normally: a head it keeps missing is
-  still followed, and ends after ``max_missed``; :mod:`.tracking`). With smoothing on
+  the detector confirmed the head on that frame (on its region or the whole
+  frame; else it was followed from the previous frame's mesh); ``missed`` counts
+  the frames in a row on which nothing confirmed it (0 normally: a head it keeps
+  missing is still followed, and ends after ``max_missed``; :mod:`.tracking`);
+  ``pose_repaired`` is ``null``, or ``"mirror"`` / ``"held"`` when the frame's
+  rotation jumped further than a head turns and was repaired
+  (:class:`~dad3dheads.video.smoothing.PoseContinuity`). With smoothing on
   (the default) the landmarks, rotation, Euler angles, translation and scale
   are the smoothed ones (:mod:`dad3dheads.video.smoothing`).
 * ``NAME_overlay.mp4``: the video with each head's mesh wireframe, landmarks,
@@ -36,10 +39,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
+import numpy as np
+
 from ..errors import InputError
 from .io import Frame
-from .smoothing import DEFAULT_SMOOTHING, HeadSmoother, SmoothingParams
+from .smoothing import DEFAULT_SMOOTHING, HeadSmoother, PoseContinuity, SmoothingParams
 from .tracking import Box, Track, Tracker, TrackerParams
+from .verify import RegionVerifier
 
 __all__ = ["VideoOptions", "VideoResult", "predict_video"]
 
@@ -55,7 +61,7 @@ class VideoOptions:
         overlay: write ``NAME_overlay.mp4``.
         meshes: write ``NAME_meshes/FRAME_TRACK.obj``.
         progress: a progress bar with frames per second on stderr (only on a terminal).
-        seed_boxes: face boxes ``[x, y, w, h]`` of the heads on the first frame
+        seed_boxes: head boxes ``[x, y, w, h]`` of the heads on the first frame
             (``--bbox``): they are tracked from there instead of detected.
         torch_threads: torch's intra-op threads while the video runs (restored after;
             ``None``: left as they are). One by default: a frame is one crop per head,
@@ -188,17 +194,55 @@ def predict_video(
 
 
 class _Reported(NamedTuple):
-    """A head reported on a frame: its track, whether the detector found it there, and
-    its (smoothed) prediction."""
+    """A head reported on a frame: its track, whether the detector confirmed it there, its
+    (smoothed) prediction, and the repair of its rotation (``None``, ``"mirror"`` or
+    ``"held"``: :class:`~dad3dheads.video.smoothing.PoseContinuity`)."""
 
     track: Track
     detected: bool
     head: Any
+    repaired: str | None = None
+
+
+def _head_vertex_index(predictor: Any) -> np.ndarray | None:
+    """The head model's head vertices (the dataset's head box is their extent), if any."""
+    assets = getattr(getattr(predictor, "model", None), "assets", None)
+    head = getattr(assets, "vertex_sets", {}).get("head") if assets is not None else None
+    return None if head is None else np.asarray(head, np.int64)
+
+
+def _mesh_head_box(head: Any, index: np.ndarray | None) -> Box:
+    """The head box of a prediction: the extent of its mesh's head vertices in the image."""
+    v = np.asarray(head.vertices, np.float64)[:, :2]
+    if index is not None:
+        v = v[index]
+    lo, hi = v.min(0), v.max(0)
+    return (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
+
+
+def _repair(head: Any, R: np.ndarray) -> Any:
+    """``head`` with its rotation replaced by ``R`` (the view rotation corrected alike, the
+    Euler angles recomputed)."""
+    import torch
+
+    from ..geometry.euler import matrix_to_euler
+    from ..inference.predictor import EULER_CONVENTION
+
+    C = R @ np.asarray(head.rotation_matrix, np.float64).T
+    A = np.asarray(head.face_frame, np.float64)
+    euler = np.degrees(matrix_to_euler(torch.from_numpy(R @ A.T), EULER_CONVENTION).numpy())
+    return replace(
+        head,
+        rotation_matrix=R,
+        rotation_view=C @ np.asarray(head.rotation_view, np.float64),
+        euler_deg=dict(zip(("yaw", "pitch", "roll"), map(float, euler), strict=True)),
+    )
 
 
 class _Follow:
-    """One frame's heads: detection when due, the tracker's jobs, one predictor call for
-    all of them, the tracker's update, each track's smoothing; seconds per stage added to
+    """One frame's heads: whole-frame detection when due, each followed head confirmed on
+    its region, the tracker's jobs, one predictor call for all of them, the tracker's
+    update, each track's pose check and smoothing; seconds per stage added to
     ``timings``."""
 
     def __init__(self, predictor: Any, options: VideoOptions, timings: dict[str, float]) -> None:
@@ -208,6 +252,9 @@ class _Follow:
         self.tracker = Tracker(options.tracker)
         self.tracker.seed(options.seed_boxes)
         self.smoothers: dict[int, HeadSmoother] = {}
+        self.continuity: dict[int, PoseContinuity] = {}
+        self.verifier = RegionVerifier(predictor.detector) if options.tracker.verify else None
+        self.head_index = _head_vertex_index(predictor)
 
     def __call__(self, frame: Frame) -> list[_Reported]:
         image, index = frame.image, frame.index
@@ -215,24 +262,32 @@ class _Follow:
         detections = None
         if self.tracker.needs_detection(index):
             detections = [(d.bbox, d.score, d.keypoints) for d in self.predictor.detect(image)]
+        verify = None if self.verifier is None else self.verifier.for_frame(image)
+        size = (int(image.shape[1]), int(image.shape[0]))
+        jobs = self.tracker.plan(index, size, detections, verify)
         t1 = time.perf_counter()
-        jobs = self.tracker.plan(index, (int(image.shape[1]), int(image.shape[0])), detections)
         boxes = [j.box for j in jobs]
-        found = self.predictor.predict(image, boxes=boxes, box_kind="face").heads if jobs else []
-        keep = self.tracker.observe(index, jobs, [h.landmarks_68 for h in found])
+        found = self.predictor.predict(image, boxes=boxes, box_kind="head").heads if jobs else []
+        head_boxes = [_mesh_head_box(h, self.head_index) for h in found]
+        keep = self.tracker.observe(index, jobs, [h.landmarks_68 for h in found], head_boxes)
         t2 = time.perf_counter()
         heads = []
         for k in keep:
             track = jobs[k].track
             head = replace(found[k], score=track.score)  # the detector's, not the box's 1.0
+            check = self.continuity.setdefault(track.id, PoseContinuity())
+            R, repaired = check.check(frame.time, head.rotation_matrix)
+            if repaired is not None:
+                head = _repair(head, R)
             if self.options.smoothing is not None:
                 if track.id not in self.smoothers:
                     self.smoothers[track.id] = HeadSmoother(self.options.smoothing)
                 head = self.smoothers[track.id](frame.time, head)
-            heads.append(_Reported(track, jobs[k].detected, head))
+            heads.append(_Reported(track, jobs[k].detected, head, repaired))
         live = {t.id for t in self.tracker.tracks}
-        for gone in [k for k in self.smoothers if k not in live]:
-            del self.smoothers[gone]
+        for state in (self.smoothers, self.continuity):
+            for gone in [k for k in state if k not in live]:
+                del state[gone]
         self.timings["detect"] += t1 - t0
         self.timings["predict"] += t2 - t1
         self.timings["smooth"] += time.perf_counter() - t2
@@ -245,7 +300,12 @@ def _record(frame: Frame, heads: list[_Reported]) -> dict[str, Any]:
         "frame": frame.index,
         "time": round(frame.time, 6),
         "heads": [
-            {"track_id": r.track.id, "detected": r.detected, "missed": r.track.missed}
+            {
+                "track_id": r.track.id,
+                "detected": r.detected,
+                "missed": r.track.missed,
+                "pose_repaired": r.repaired,
+            }
             | r.head.to_json()
             for r in heads
         ],

@@ -56,6 +56,7 @@ __all__ = [
     "HeadSmoother",
     "OneEuroFilter",
     "OneEuroParams",
+    "PoseContinuity",
     "RotationFilter",
     "SmoothingParams",
     "low_pass_alpha",
@@ -338,3 +339,60 @@ class HeadSmoother:
             translation=[float(v) for v in camera[:-1]],
             scale=float(camera[-1]),
         )
+
+
+#: the fastest head turn taken as real, degrees per second: voluntary head turns peak at
+#: a few hundred degrees per second; a step faster than this plus ``JUMP_MARGIN_DEG`` is
+#: a fault of the frame's prediction, not motion
+MAX_TURN_DEG_PER_S = 600.0
+#: degrees a single frame's rotation may differ from the last accepted one beyond the
+#: turn speed (the network's own frame-to-frame spread near profile)
+JUMP_MARGIN_DEG = 30.0
+#: the mirror of a rotation in the vision frame (x right): yaw and roll change sign
+_MIRROR = np.diag([-1.0, 1.0, 1.0])
+
+
+def rotation_angle_deg(A: np.ndarray, B: np.ndarray) -> float:
+    """The angle of the rotation taking ``A`` to ``B``, degrees."""
+    c = (float(np.trace(np.asarray(A).T @ np.asarray(B))) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+class PoseContinuity:
+    """One track's check that its head rotation moves as a head can.
+
+    A frame whose rotation differs from the last accepted one by more than
+    ``MAX_TURN_DEG_PER_S * dt + JUMP_MARGIN_DEG`` is a fault (a profile read as the
+    other profile, a 180 degree flip of yaw), repaired, not smoothed:
+
+    * ``"mirror"``: its mirror-ambiguous solution ``F R F`` (``F = diag(-1, 1, 1)``:
+      yaw and roll negated, what a network confusing the two sides of a face gives)
+      is within the bound: that one is used;
+    * ``"held"``: else the last accepted rotation is kept.
+
+    After ``max_held`` faults in a row the frame's own rotation is accepted again
+    (the head did turn, while the track was not confirmed). :meth:`check` returns the
+    rotation to use and the repair made (``None``: none).
+    """
+
+    def __init__(self, max_held: int = 8) -> None:
+        self.max_held = max_held
+        self._last: tuple[float, np.ndarray] | None = None
+        self._held = 0
+
+    def check(self, t: float, R: np.ndarray) -> tuple[np.ndarray, str | None]:
+        R = np.asarray(R, np.float64)
+        if self._last is None:
+            self._last = (t, R)
+            return R, None
+        t0, R0 = self._last
+        bound = MAX_TURN_DEG_PER_S * max(t - t0, MIN_DT) + JUMP_MARGIN_DEG
+        if rotation_angle_deg(R0, R) <= bound or self._held >= self.max_held:
+            self._last, self._held = (t, R), 0
+            return R, None
+        self._held += 1
+        mirrored = _MIRROR @ R @ _MIRROR
+        if rotation_angle_deg(R0, mirrored) <= bound:
+            self._last = (t, mirrored)
+            return mirrored, "mirror"
+        return R0, "held"

@@ -1,46 +1,50 @@
 """Heads followed from frame to frame, each with an id that stays while the head is seen.
 
-Running the face detector on every frame costs as much as the network on a
-small machine, and its boxes jump by a few pixels from frame to frame. So a
-head, once found, is followed by its own landmarks: the next frame's crop is
-made from the face box of the previous frame's 68 landmarks
-(:func:`~dad3dheads.data.boxes.landmarks_to_face_box`, the rule calibrated to
-give the box the detector draws; the predictor then maps it to a head box by
-:func:`~dad3dheads.data.boxes.face_to_head_box` as it does a detection). The
-detector runs:
+Running the face detector on the whole of every frame costs as much as the
+network on a small machine, so a head, once found, is followed: the next
+frame's crop is made from the head box of the previous frame's predicted mesh
+(the extent of the head model's head vertices, the box the network was trained
+on; it holds at every yaw, where the 68 landmarks' box of a profile does not).
+A followed head is **verified on every frame**: the detector runs on a small
+region about its box (:mod:`dad3dheads.video.verify`, a few milliseconds) and a
+face there, overlapping the track, confirms it (the box is moved to that face's
+when the two disagree). A frame that confirms it neither by that nor by a
+whole-frame detection is a *missed* frame; after ``max_missed`` missed frames
+in a row the track ends, and its id is never used again. So a track that
+drifts off its face (onto a wall, a ceiling) ends instead of living on.
 
-* every ``detect_every`` frames (``dad3d predict --detect-every N``), to find
-  heads that came in and to check the followed ones;
-* on every frame while no head is followed, or while a track is lost.
+The detector runs on the whole frame every ``detect_every`` frames, and on
+every frame while a track is missed, lost, or none is followed. A whole-frame
+detection is matched to the tracks one to one (the Hungarian method) at the
+cost ``(1 - IoU) + d + c`` of the detection's head box
+(:func:`~dad3dheads.data.boxes.face_to_head_box`) and the track's: ``d`` the
+mean distance of the detector's five keypoints to the track's landmarks' and
+``c`` the distance of the boxes' centres, both in box sizes (at most 1 each). A
+pair matches when the boxes overlap by ``min_iou`` or their centres are less
+than ``near`` box sizes apart. Then:
 
-A detection frame matches detections to tracks one to one (the Hungarian
-method, :func:`scipy.optimize.linear_sum_assignment`) at the cost
-``(1 - IoU) + d``, with IoU that of the two face boxes and ``d`` the mean
-distance of the detector's five keypoints (eyes, nose, mouth corners) to the
-same points of the track's landmarks, in face-box sizes (at most 1); a pair
-overlapping by less than ``min_iou`` never matches. Then:
+* a matched track keeps its box unless that overlaps the detection's by less
+  than ``reanchor_iou``: then the detection's is used;
+* a detection that matched nothing is **never a second head on a followed
+  one**: one overlapping a track at all (IoU above 0, or its centre inside the
+  track's box) is dropped;
+* else, if a missed or lost track was last confirmed near it (centres within
+  ``near`` box sizes, growing by that much per missed frame), that track takes
+  it, keeping its id: it is the same head, found again after drifting or
+  leaving the picture for a moment;
+* else it starts a new track with the next id.
 
-* a matched followed track keeps its landmark box unless that overlaps the
-  detection by less than ``reanchor_iou`` (it drifted): then the detection's
-  box is used;
-* a matched lost track comes back, with its id, from the detection's box;
-* a detection that matched nothing and overlaps no track by ``min_iou`` or more
-  starts a new track with the next id;
-* a track that matched nothing has missed a frame; it is still followed (and
-  reported, marked ``detected: false``) while its box is in the picture, since
-  the detector misses faces the network still reads (profiles, blur). A track
-  whose landmark box leaves the picture (less than half of it inside) is lost:
-  not predicted, not reported, kept for a detection to take it back. After
-  ``max_missed`` missed frames in a row a track ends, and its id is never
-  used again.
-
-Two tracks that come to follow one head (their landmark boxes overlap by
-``duplicate_iou`` or more) become one: the older keeps its id.
+A track whose box leaves the picture (less than ``min_visible`` of it inside)
+is lost: not predicted, not reported, kept for a detection to take it back.
+Two tracks that come to follow one head (their boxes overlap by
+``duplicate_iou`` or their centres are within ``near`` / 2 box sizes) become
+one: the older keeps its id.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +53,7 @@ from ..data.boxes import (
     HEAD_BOX_SCALE,
     HEAD_BOX_SHIFT,
     box_iou,
+    face_to_head_box,
     landmarks_to_face_box,
 )
 from ..errors import InputError
@@ -58,6 +63,8 @@ __all__ = [
     "Track",
     "Tracker",
     "TrackerParams",
+    "Verifier",
+    "centre_distance",
     "face_box_of_head_box",
     "keypoints_of_landmarks",
     "visible_fraction",
@@ -71,32 +78,39 @@ class TrackerParams:
     """The tracker's settings (module docstring).
 
     Attributes:
-        detect_every: the detector runs on every ``detect_every``-th frame (1: every
-            frame), and whenever no head is followed or a track is lost.
-        max_missed: a track ends after this many missed frames in a row.
-        min_iou: the least face-box overlap for a detection to match a track.
-        reanchor_iou: a followed track whose landmark box overlaps its detection by
-            less takes the detection's box.
-        duplicate_iou: two tracks whose landmark boxes overlap by this much are one
-            head.
+        detect_every: the detector runs on the whole of every ``detect_every``-th frame
+            (1: every frame), and whenever no head is followed or a track is missed or
+            lost.
+        max_missed: a track ends after this many frames in a row on which nothing
+            confirmed it (neither its region's detection nor a whole-frame one).
+        min_iou: head-box overlap at which a detection matches a track.
+        near: centre distance, in box sizes, at which a detection matches a track
+            (and, per missed frame, at which a missed track takes a detection back).
+        reanchor_iou: a track whose box overlaps its confirming detection's by less
+            takes the detection's box.
+        duplicate_iou: two tracks whose boxes overlap by this much are one head.
         min_visible: a box with less of its area inside the picture is lost.
-        min_size: a face box with a shorter side (pixels) is lost.
+        min_size: a box with a shorter side (pixels) is lost.
+        verify: confirm each followed head on each frame by a detection on its region
+            (off: only whole-frame detections confirm, every ``detect_every`` frames).
     """
 
     detect_every: int = 5
     max_missed: int = 15
     min_iou: float = 0.3
+    near: float = 0.5
     reanchor_iou: float = 0.5
-    duplicate_iou: float = 0.6
+    duplicate_iou: float = 0.5
     min_visible: float = 0.5
     min_size: float = 8.0
+    verify: bool = True
 
     def __post_init__(self) -> None:
         if self.detect_every < 1:
             raise InputError(f"detect_every must be at least 1, got {self.detect_every}")
         if self.max_missed < 0:
             raise InputError(f"max_missed must be at least 0, got {self.max_missed}")
-        for name in ("min_iou", "reanchor_iou", "duplicate_iou", "min_visible"):
+        for name in ("min_iou", "near", "reanchor_iou", "duplicate_iou", "min_visible"):
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
                 raise InputError(f"{name} must lie in (0, 1], got {value}")
@@ -108,13 +122,15 @@ class Track:
 
     Attributes:
         id: its number, from 1, never reused within a video.
-        box: the face box ``[x, y, w, h]`` its next crop is made from.
+        box: the head box ``[x, y, w, h]`` its next crop is made from.
         landmarks: the last frame's raw 68 landmarks ``(68, 2)`` (``None`` before its
             first prediction).
-        score: the detector's confidence when it last matched (1.0 for a given box).
-        missed: missed frames in a row (0: detected or followed normally).
+        score: the detector's confidence when it last confirmed the head (1.0 for a
+            given box).
+        missed: frames in a row on which nothing confirmed it (0: confirmed).
         lost: its box left the picture; it is not predicted until a detection takes
             it back.
+        confirmed_box: its box on the last frame that confirmed it.
         first_frame, last_frame: the frames it was first and last reported on.
         frames: how many frames it was reported on.
     """
@@ -125,6 +141,7 @@ class Track:
     score: float = 1.0
     missed: int = 0
     lost: bool = False
+    confirmed_box: Box | None = None
     first_frame: int = -1
     last_frame: int = -1
     frames: int = 0
@@ -137,6 +154,13 @@ class Track:
             "last_frame": self.last_frame,
             "frames": self.frames,
         }
+
+    def confirm(self, box: Box, score: float, reanchor_iou: float) -> None:
+        """A detection ``box`` (a head box) of ``score`` confirmed this track."""
+        if self.lost or self.landmarks is None or box_iou(box, self.box) < reanchor_iou:
+            self.box = box
+        self.score, self.missed, self.lost = float(score), 0, False
+        self.confirmed_box = self.box
 
 
 @dataclass(frozen=True)
@@ -181,10 +205,19 @@ def face_box_of_head_box(
     return (cx - fw / 2, cy - fh / 2, fw, fh)
 
 
-def _match_cost(box: Box, keypoints: np.ndarray | None, track: Track, track_box: Box) -> float:
-    """``(1 - IoU) + d`` of a detection and a track (module docstring); ``inf`` below the gate
-    is applied by the caller."""
-    cost = 1.0 - box_iou(box, track_box)
+def centre_distance(a: Box, b: Box) -> float:
+    """The distance of two boxes' centres in sizes of the larger (its longer side)."""
+    d = math.hypot(a[0] + a[2] / 2 - b[0] - b[2] / 2, a[1] + a[3] / 2 - b[1] - b[3] / 2)
+    return d / max(a[2], a[3], b[2], b[3], 1e-6)
+
+
+def _inside(point: tuple[float, float], box: Box) -> bool:
+    return box[0] <= point[0] <= box[0] + box[2] and box[1] <= point[1] <= box[1] + box[3]
+
+
+def _match_cost(box: Box, keypoints: np.ndarray | None, track: Track) -> float:
+    """``(1 - IoU) + d + c`` of a detection's head box and a track (module docstring)."""
+    cost = 1.0 - box_iou(box, track.box) + min(1.0, centre_distance(box, track.box))
     if keypoints is not None and track.landmarks is not None and not track.lost:
         size = max(box[2], box[3], 1e-6)
         d = np.linalg.norm(np.asarray(keypoints) - keypoints_of_landmarks(track.landmarks), axis=1)
@@ -192,13 +225,18 @@ def _match_cost(box: Box, keypoints: np.ndarray | None, track: Track, track_box:
     return cost
 
 
+#: ``verify(head box) -> (head box, score)`` of the face found in the region about a track's
+#: box, or ``None`` when there is none (:mod:`dad3dheads.video.verify`)
+Verifier = Callable[[Box], "tuple[Box, float] | None"]
+
+
 class Tracker:
     """The tracks of one video (module docstring).
 
-    Per frame: :meth:`needs_detection`; :meth:`plan` with the frame's detections
-    (or ``None``) gives the :class:`Job` list to predict; :meth:`observe` takes the
-    predicted 68 landmarks of those jobs (in order) and returns the jobs kept (a
-    duplicate is dropped).
+    Per frame: :meth:`needs_detection`; :meth:`plan` with the frame's whole-frame
+    detections (or ``None``) and the region verifier gives the :class:`Job` list to
+    predict (head boxes); :meth:`observe` takes the predicted 68 landmarks and head boxes
+    of those jobs (in order) and returns the jobs kept (a duplicate is dropped).
     """
 
     def __init__(self, params: TrackerParams | None = None) -> None:
@@ -209,21 +247,22 @@ class Tracker:
         self._last_detection: int | None = None
 
     def seed(self, boxes: Sequence[Box], score: float = 1.0) -> None:
-        """Start a track for each given face box (``--bbox``), before the first frame; the
+        """Start a track for each given head box (``--bbox``), before the first frame; the
         first frame is then predicted from them, not detected."""
         for x, y, w, h in boxes:
-            self._start((float(x), float(y), float(w), float(h)), score)
+            t = self._start((float(x), float(y), float(w), float(h)), score)
+            t.confirmed_box = t.box
         if boxes:
             self._last_detection = 0
 
     def _start(self, box: Box, score: float) -> Track:
-        track = Track(id=self._next_id, box=box, score=score)
+        track = Track(id=self._next_id, box=box, score=score, confirmed_box=box)
         self._next_id += 1
         self.tracks.append(track)
         return track
 
     def needs_detection(self, index: int) -> bool:
-        """Whether frame ``index`` is a detection frame."""
+        """Whether frame ``index`` gets a whole-frame detection."""
         if self._last_detection is None or not self.tracks:
             return True
         if any(t.missed or t.lost for t in self.tracks):
@@ -235,26 +274,31 @@ class Tracker:
         index: int,
         size: tuple[int, int],
         detections: Sequence[tuple[Box, float, np.ndarray | None]] | None,
+        verify: Verifier | None = None,
     ) -> list[Job]:
         """The heads to predict on frame ``index`` of ``size`` ``(W, H)``, given its
-        detections ``(face box, score, five keypoints or None)`` on a detection frame
-        (``None`` otherwise)."""
+        whole-frame detections ``(face box, score, five keypoints or None)`` on a detection
+        frame (``None`` otherwise); ``verify`` confirms the other followed heads
+        (``TrackerParams.verify``)."""
         p = self.params
-        for t in self.tracks:
-            if t.landmarks is not None and not t.lost:
-                t.box = landmarks_to_face_box(t.landmarks)
-        detected: set[int] = set()
+        confirmed: set[int] = set()
         if detections is not None:
             self._last_detection = index
-            detected = self._associate(list(detections))
+            heads = [(face_to_head_box(b), float(s), k) for b, s, k in detections]
+            confirmed = self._associate(heads)
         jobs: list[Job] = []
         for t in list(self.tracks):
-            if detections is not None and t.id not in detected:
+            if t.id not in confirmed and not t.lost and verify is not None and p.verify:
+                found = verify(t.box)
+                if found is not None and self._agrees(found[0], t.box):
+                    t.confirm(found[0], found[1], p.reanchor_iou)
+                    confirmed.add(t.id)
+            if t.id not in confirmed and (detections is not None or (verify and p.verify)):
                 t.missed += 1
             if t.missed > p.max_missed:
                 self._end(t)
                 continue
-            if t.lost and t.id not in detected:
+            if t.lost and t.id not in confirmed:
                 continue
             t.lost = False
             if visible_fraction(t.box, size) < p.min_visible or min(t.box[2:]) < p.min_size:
@@ -262,12 +306,18 @@ class Tracker:
                 if detections is None:
                     t.missed += 1  # a detection runs on the next frame to take it back
                 continue
-            jobs.append(Job(track=t, box=t.box, detected=t.id in detected))
+            jobs.append(Job(track=t, box=t.box, detected=t.id in confirmed))
         return jobs
 
+    def _agrees(self, box: Box, track_box: Box) -> bool:
+        return (
+            box_iou(box, track_box) >= self.params.min_iou
+            or centre_distance(box, track_box) <= self.params.near
+        )
+
     def _associate(self, detections: list[tuple[Box, float, np.ndarray | None]]) -> set[int]:
-        """Match detections to tracks, update the matched, start new tracks; the ids of the
-        tracks a detection matched this frame (new ones included)."""
+        """Match head-box detections to tracks, update the matched, let missed tracks take
+        theirs back, start new tracks; the ids of the tracks a detection confirmed."""
         from scipy.optimize import linear_sum_assignment
 
         p = self.params
@@ -278,51 +328,74 @@ class Tracker:
             cost = np.full((len(detections), len(tracks)), np.inf)
             for i, (box, _, kp) in enumerate(detections):
                 for j, t in enumerate(tracks):
-                    if box_iou(box, t.box) >= p.min_iou:
-                        cost[i, j] = _match_cost(box, kp, t, t.box)
+                    if self._agrees(box, t.box):
+                        cost[i, j] = _match_cost(box, kp, t)
             finite = np.where(np.isfinite(cost), cost, 1e6)
             rows, cols = linear_sum_assignment(finite)
             for i, j in zip(rows, cols, strict=True):
                 if not np.isfinite(cost[i, j]):
                     continue
                 box, score, _ = detections[i]
-                t = tracks[j]
-                if t.lost or t.landmarks is None or box_iou(box, t.box) < p.reanchor_iou:
-                    t.box = box
-                t.score, t.missed, t.lost = float(score), 0, False
-                matched.add(t.id)
+                tracks[j].confirm(box, score, p.reanchor_iou)
+                matched.add(tracks[j].id)
                 used.add(i)
         for i, (box, score, _) in enumerate(detections):
             if i in used:
                 continue
-            if any(box_iou(box, t.box) >= p.min_iou for t in tracks):
+            centre = (box[0] + box[2] / 2, box[1] + box[3] / 2)
+            if any(box_iou(box, t.box) > 0 or _inside(centre, t.box) for t in tracks):
                 continue  # a second box on a head that is already followed
+            back = [
+                t
+                for t in tracks
+                if t.id not in matched
+                and (t.missed or t.lost)
+                and t.confirmed_box is not None
+                and centre_distance(box, t.confirmed_box) <= p.near * (1 + t.missed)
+            ]
+            if back:  # the same head, found again: the nearest missed track takes it
+                t = min(back, key=lambda t: centre_distance(box, t.confirmed_box or t.box))
+                t.box = box
+                t.confirm(box, score, p.reanchor_iou)
+                matched.add(t.id)
+                continue
             matched.add(self._start(box, float(score)).id)
         return matched
 
     def observe(
-        self, index: int, jobs: Sequence[Job], landmarks: Sequence[np.ndarray]
+        self,
+        index: int,
+        jobs: Sequence[Job],
+        landmarks: Sequence[np.ndarray],
+        boxes: Sequence[Box] | None = None,
     ) -> list[int]:
-        """Record each job's predicted 68 landmarks on frame ``index``; returns the
-        positions in ``jobs`` of the heads to report (a duplicate of an older track's
+        """Record each job's predicted 68 landmarks and head box (the predicted mesh's;
+        default: the landmarks' face box mapped to a head box) on frame ``index``; returns
+        the positions in ``jobs`` of the heads to report (a duplicate of an older track's
         head is dropped and its track ended)."""
-        if len(jobs) != len(landmarks):
+        if len(jobs) != len(landmarks) or (boxes is not None and len(boxes) != len(jobs)):
             raise InputError(f"{len(jobs)} jobs but {len(landmarks)} predictions")
-        boxes = [landmarks_to_face_box(np.asarray(lm)) for lm in landmarks]
+        if boxes is None:
+            boxes = [face_to_head_box(landmarks_to_face_box(np.asarray(lm))) for lm in landmarks]
         keep: list[int] = []
+        p = self.params
         for k in sorted(range(len(jobs)), key=lambda k: jobs[k].track.id):
-            if not np.isfinite(boxes[k]).all():
+            if not np.isfinite(boxes[k]).all() or min(boxes[k][2:]) <= 0:
                 jobs[k].track.lost = True  # nothing usable: a detection must take it back
                 jobs[k].track.missed += 1
                 continue
-            if any(box_iou(boxes[k], boxes[j]) >= self.params.duplicate_iou for j in keep):
+            if any(
+                box_iou(boxes[k], boxes[j]) >= p.duplicate_iou
+                or centre_distance(boxes[k], boxes[j]) <= p.near / 2
+                for j in keep
+            ):
                 self._end(jobs[k].track)
                 continue
             keep.append(k)
         for k in keep:
             t = jobs[k].track
             t.landmarks = np.asarray(landmarks[k], np.float64)
-            t.box = boxes[k]
+            t.box = tuple(float(v) for v in boxes[k])  # type: ignore[assignment]
             if t.first_frame < 0:
                 t.first_frame = index
             t.last_frame = index
