@@ -2,11 +2,16 @@
 
 Usage: python benchmarks/video_speed.py [--frames 150] [--checkpoint CKPT]
                                         [--detect-every 5] [--repeats 2]
+                                        [--size 640x480] [--only LABEL[,LABEL...]]
 
 The clip: scikit-image's ``astronaut.png`` (public domain, one face), moved and zoomed
 smoothly frame by frame so that it fills a 640 x 480 picture (a slow sway of +-13 px
 and a +-4 % zoom, the face about 130 px tall), as a webcam-sized H.264 ``.mp4``
-(written by :class:`dad3dheads.video.VideoWriter`).
+(written by :class:`dad3dheads.video.VideoWriter`). ``--size 1920x1080`` or
+``3840x2160`` makes the same clip at that size (the face scaled with the picture's
+height: about 290 / 585 px tall), for the large-input path (detection on a reduced
+copy, crops from the full frame, the overlay written at most 1080p);
+``--only torch,fast`` runs only the configurations named.
 
 Each configuration runs :func:`dad3dheads.video.predict_video` (what the command runs
 after loading the model) on the whole clip, the best of ``--repeats`` runs after a
@@ -36,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-W, H = 640, 480
+W, H = 640, 480  # set by --size
 
 
 def make_clip(path: Path, frames: int, fps: float = 30.0) -> None:
@@ -52,7 +57,7 @@ def make_clip(path: Path, frames: int, fps: float = 30.0) -> None:
             t = i / fps
             # picture pixels per photo pixel: the photo always fills the picture (a face
             # some 130 px tall, as in a webcam's frame)
-            zoom = 1.35 + 0.05 * np.sin(2 * np.pi * 0.2 * t)
+            zoom = (1.35 + 0.05 * np.sin(2 * np.pi * 0.2 * t)) * H / 480
             cx = 256 + 10 * np.sin(2 * np.pi * 0.3 * t)  # photo point at the picture centre
             cy = 200 + 10 * np.cos(2 * np.pi * 0.25 * t)
             # PIL's affine maps output pixels to input ones: x_in = a x + b y + c
@@ -91,7 +96,11 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--detect-every", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--size", default="640x480", help="WxH of the clip")
+    ap.add_argument("--only", help="comma-separated configuration labels to run")
     args = ap.parse_args()
+    global W, H
+    W, H = (int(v) for v in args.size.lower().split("x"))
     from dad3dheads.inference import Predictor
     from dad3dheads.inference import predictor as predictor_module
 
@@ -111,8 +120,11 @@ def main() -> None:
             ("fast, no overlay", dict(fast), {"detect_every": n, "overlay": False}),
             ("fast, onnxruntime 1 thread", {**fast, "onnx_threads": 1}, {"detect_every": n}),
         ]
+    if args.only:
+        wanted = {w.strip() for w in args.only.split(",")}
+        configs = [c for c in configs if c[0] in wanted]
     with tempfile.TemporaryDirectory() as tmp:
-        clip, warm = Path(tmp) / "astronaut_640x480.mp4", Path(tmp) / "warm.mp4"
+        clip, warm = Path(tmp) / f"astronaut_{W}x{H}.mp4", Path(tmp) / "warm.mp4"
         short = Path(tmp) / "short.mp4"
         make_clip(clip, args.frames)
         make_clip(warm, 10)

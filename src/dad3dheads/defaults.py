@@ -51,3 +51,6 @@ MAX_ANTIALIAS = 8
 #: the largest side of the supersampled render (image side x antialias), which sets the
 #: memory one sample takes
 MAX_RENDER_SIDE = 8192
+#: the overlay video's shorter side at most, pixels (1080p): ``dad3d predict clip.mp4
+#: --overlay-size`` and ``VideoOptions.overlay_size``
+OVERLAY_SIZE = 1080

@@ -169,7 +169,7 @@ def test_a_failure_while_writing_leaves_nothing_and_an_earlier_run_as_it_was(
     predictor = Predictor.load(flip=False, shift=0)
     calls = []
 
-    def broken(self, image, heads):
+    def broken(self, image, heads, scale=1.0):
         calls.append(1)
         if len(calls) == 3:
             raise RuntimeError("disk full")
@@ -180,3 +180,31 @@ def test_a_failure_while_writing_leaves_nothing_and_an_earlier_run_as_it_was(
         predict_video(predictor, path, out, options=VideoOptions(progress=False))
     assert sorted(p.name for p in out.iterdir()) == ["turn.jsonl"]
     assert (out / "turn.jsonl").read_text() == "earlier\n"
+
+
+def test_the_overlay_is_written_at_most_overlay_size_and_the_json_stays_full_size(
+    clip, runs, tmp_path
+):
+    """A large clip's overlay is reduced (shorter side <= --overlay-size), its heads drawn
+    where they are; the JSON Lines keep the input's pixels (the same as a full-size run)."""
+    from dad3dheads.video import VideoReader
+
+    _, path = clip
+    rc, records, err = _predict(path, tmp_path, "--overlay-size", "96")
+    assert rc == 0, err
+    with VideoReader(tmp_path / "turn_overlay.mp4") as video:
+        assert video.info.size == (160, 96)
+        small = next(iter(video)).image
+    # the smoothed run at full size (runs[1], its folder runs[2]) is the same settings
+    with VideoReader(runs[2] / "turn_overlay.mp4") as video:
+        big = next(iter(video)).image
+    assert [len(r["heads"]) for r in records] == [len(r["heads"]) for r in runs[1][1]]
+    np.testing.assert_allclose(
+        records[0]["heads"][0]["landmarks_68"], runs[1][1][0]["heads"][0]["landmarks_68"]
+    )
+    # the drawing lands where it does at full size: the reduced overlay is the full one
+    # reduced, within codec noise
+    from PIL import Image
+
+    reduced = np.asarray(Image.fromarray(big).resize((160, 96), Image.Resampling.BOX))
+    assert np.abs(reduced.astype(float) - small.astype(float)).mean() < 8.0

@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..defaults import OVERLAY_SIZE
 from ..errors import InputError
 from ._args import int_at_least
 
@@ -70,6 +71,15 @@ def add_video_arguments(parser: argparse.ArgumentParser) -> None:
         help="also write each head's mesh on each frame: DIR/NAME_meshes/FRAME_TRACK.obj",
     )
     g.add_argument("--no-overlay", action="store_true", help="do not write DIR/NAME_overlay.mp4")
+    g.add_argument(
+        "--overlay-size",
+        type=int_at_least(0),
+        default=OVERLAY_SIZE,
+        metavar="PX",
+        help=f"the overlay video's shorter side at most (default {OVERLAY_SIZE}: a 4K clip's "
+        "overlay is 1920 x 1080; 0: the input's size); the JSON Lines stay in the input's "
+        "pixels",
+    )
 
 
 def _seed_boxes(args: argparse.Namespace) -> tuple[tuple[float, float, float, float], ...]:
@@ -97,6 +107,7 @@ def run_videos(
         tracker=TrackerParams(detect_every=args.detect_every, max_missed=args.max_missed),
         smoothing=None if args.smooth == "off" else DEFAULT_SMOOTHING,
         overlay=not args.no_overlay,
+        overlay_size=args.overlay_size or None,
         meshes=args.meshes,
         progress=not args.no_progress,
         seed_boxes=_seed_boxes(args),

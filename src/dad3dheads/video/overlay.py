@@ -24,7 +24,7 @@ from ..render.overlay import draw_landmarks, draw_pose_axes, draw_wireframe
 if TYPE_CHECKING:
     from ..inference.predictor import HeadPrediction
 
-__all__ = ["FrameDrawer", "unique_edges"]
+__all__ = ["FrameDrawer", "overlay_scale", "unique_edges"]
 
 _BOX_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
 #: the colours and opacity of ``inference/outputs.py``'s drawing
@@ -63,9 +63,16 @@ class FrameDrawer:
     def __init__(self, faces: np.ndarray) -> None:
         self.edges = np.ascontiguousarray(unique_edges(faces), np.int64)
 
-    def draw(self, image: np.ndarray, heads: list[tuple[int, HeadPrediction]]) -> np.ndarray:
-        """A copy of the ``(H, W, 3)`` uint8 frame with each ``(track id, head)`` drawn."""
-        out = np.array(image[..., :3], dtype=np.uint8, copy=True)
+    def draw(
+        self, image: np.ndarray, heads: list[tuple[int, HeadPrediction]], scale: float = 1.0
+    ) -> np.ndarray:
+        """A copy of the ``(H, W, 3)`` uint8 frame with each ``(track id, head)`` drawn; with
+        ``scale`` < 1 the frame is first reduced (area-averaged) to ``round(W * scale)`` x
+        ``round(H * scale)`` and the heads drawn at that size."""
+        if scale < 1.0:
+            out, heads = _reduced(image, heads, scale)
+        else:
+            out = np.array(image[..., :3], dtype=np.uint8, copy=True)
         for _, h in heads:
             self._head(out, h)
         if heads:
@@ -99,6 +106,44 @@ class FrameDrawer:
         win = draw_landmarks(win, landmarks - off, color=_LANDMARK_COLOR, radius=radius)
         win = draw_pose_axes(win, h.rotation_matrix, nose - off, length_px=length)
         out[y0:y1, x0:x1] = win
+
+
+def overlay_scale(size: tuple[int, int], shorter_side: int | None) -> float:
+    """The factor that brings a ``(W, H)`` frame's shorter side to at most ``shorter_side``
+    pixels (1.0: no reduction, or ``None``)."""
+    if not shorter_side or min(size) <= shorter_side:
+        return 1.0
+    return shorter_side / min(size)
+
+
+def _reduced(
+    image: np.ndarray, heads: list[tuple[int, HeadPrediction]], scale: float
+) -> tuple[np.ndarray, list[tuple[int, HeadPrediction]]]:
+    """The frame reduced by ``scale`` and its heads' drawn coordinates scaled to it."""
+    from dataclasses import replace
+
+    from PIL import Image
+
+    H, W = image.shape[:2]
+    size = (max(2, round(W * scale)), max(2, round(H * scale)))
+    pil = Image.fromarray(np.ascontiguousarray(image[..., :3]))
+    small = np.array(pil.resize(size, Image.Resampling.BOX))
+    sx, sy = size[0] / W, size[1] / H
+
+    def box(b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        return (b[0] * sx, b[1] * sy, b[2] * sx, b[3] * sy)
+
+    scaled = []
+    for track_id, h in heads:
+        v = np.array(h.vertices, np.float64, copy=True)
+        v[:, 0] *= sx
+        v[:, 1] *= sy
+        lm = np.asarray(h.landmarks_68, np.float64) * np.array([sx, sy])
+        scaled.append(
+            (track_id, replace(h, bbox=box(h.bbox), head_box=box(h.head_box), vertices=v,
+                               landmarks_68=lm))
+        )  # fmt: skip
+    return small, scaled
 
 
 def _label(out: np.ndarray, heads: list[tuple[int, HeadPrediction]]) -> None:

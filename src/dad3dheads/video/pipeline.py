@@ -41,6 +41,7 @@ from typing import IO, Any, NamedTuple
 
 import numpy as np
 
+from ..defaults import OVERLAY_SIZE
 from ..errors import InputError
 from .io import Frame
 from .smoothing import DEFAULT_SMOOTHING, HeadSmoother, PoseContinuity, SmoothingParams
@@ -59,6 +60,10 @@ class VideoOptions:
         smoothing: the One Euro settings, or ``None`` for the raw per-frame
             predictions (``--smooth off``).
         overlay: write ``NAME_overlay.mp4``.
+        overlay_size: the overlay video's shorter side at most (pixels; default 1080:
+            a 4K clip's overlay is 1920 x 1080, drawn and encoded at that size, a quarter
+            of the pixels); ``None``: the input's size. Crops and every coordinate in the
+            JSON Lines stay in the input's full resolution.
         meshes: write ``NAME_meshes/FRAME_TRACK.obj``.
         progress: a progress bar with frames per second on stderr (only on a terminal).
         seed_boxes: head boxes ``[x, y, w, h]`` of the heads on the first frame
@@ -73,6 +78,7 @@ class VideoOptions:
     tracker: TrackerParams = field(default_factory=TrackerParams)
     smoothing: SmoothingParams | None = DEFAULT_SMOOTHING
     overlay: bool = True
+    overlay_size: int | None = OVERLAY_SIZE
     meshes: bool = False
     progress: bool = True
     seed_boxes: tuple[Box, ...] = ()
@@ -385,10 +391,16 @@ class _Sink:
                 save_obj(mesh, head.mesh_vertices, self.faces)
         t1 = time.perf_counter()
         if self.drawer is not None:
+            from .overlay import overlay_scale
+
+            size = (int(frame.image.shape[1]), int(frame.image.shape[0]))
+            scale = overlay_scale(size, self.options.overlay_size)
+            drawn = self.drawer.draw(frame.image, heads, scale)
             if self.writer is None:
-                size = (int(frame.image.shape[1]), int(frame.image.shape[0]))
-                self.writer = VideoWriter(self.staged.overlay, self.fps, size)
-            self.writer.write(self.drawer.draw(frame.image, heads))
+                self.writer = VideoWriter(
+                    self.staged.overlay, self.fps, (drawn.shape[1], drawn.shape[0])
+                )
+            self.writer.write(drawn)
         self.timings["write"] += t1 - t0
         self.timings["overlay"] += time.perf_counter() - t1
 
