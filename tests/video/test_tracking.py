@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dad3dheads.data.boxes import face_to_head_box, landmarks_to_face_box
+from dad3dheads.data.boxes import box_iou, face_to_head_box, landmarks_to_face_box
 from dad3dheads.errors import InputError
 from dad3dheads.video.tracking import (
     Tracker,
@@ -154,11 +154,16 @@ def test_a_track_that_drifts_off_its_face_ends_and_the_face_keeps_its_id():
     assert ids == {1: True}
     no_face = lambda box: None  # noqa: E731  (the region holds no face)
     seen = []
+    real_box = face_to_head_box(landmarks_to_face_box(real))
     for i in range(1, 12):
         jobs = tracker.plan(i, SIZE, None if i < 4 else [detection(real)], no_face)
-        # the 'network' draws a face 60 px higher each frame: off the head, onto the ceiling
-        drift = [face(300, 240 - 60 * min(i, 3)) for _ in jobs]
-        keep = tracker.observe(i, jobs, drift)
+        # the 'network' reads the face in a crop on it; on frames 1-3 it drew it 60 px
+        # higher each frame: off the head, onto the ceiling
+        drawn = [
+            real if i >= 4 and box_iou(j.box, real_box) > 0.5 else face(300, 240 - 60 * min(i, 3))
+            for j in jobs
+        ]
+        keep = tracker.observe(i, jobs, drawn)
         seen.append(sorted(jobs[k].track.id for k in keep))
     assert all(s in ([1], []) for s in seen) and [1] in seen[3:]
     assert [t["track_id"] for t in tracker.summaries()] == [1]
@@ -224,3 +229,22 @@ def test_a_flip_to_the_mirror_profile_is_repaired_and_a_real_turn_is_not():
         assert check.check(k * dt, _yaw(-170.0))[1] == "held"
     # after max_held faults in a row the frame's own rotation is accepted again
     assert check.check(6 * dt, _yaw(-170.0))[1] is None
+
+
+def test_an_unconfirmed_track_that_slides_away_is_dropped_at_once_one_that_stays_is_kept():
+    """A profile the detector cannot find stays where it was confirmed: followed. A track
+    whose region holds no face and that slides away is not reported from then on."""
+    for slide in (0.0, 40.0):
+        tracker = Tracker(TrackerParams(detect_every=100, max_missed=50))
+        step(tracker, 0, [face(300, 240)])
+        alive = []
+        for i in range(1, 9):
+            det = [] if tracker.needs_detection(i) else None
+            jobs = tracker.plan(i, SIZE, det, lambda b: None)  # the detector finds nothing
+            tracker.observe(i, jobs, [face(300 + slide * i, 240) for _ in jobs])
+            alive.append(len(jobs))
+        if slide == 0:
+            assert alive == [1] * 8
+        else:
+            gone = alive.index(0)
+            assert 2 <= gone <= 5 and not any(alive[gone:]), alive

@@ -23,7 +23,7 @@ __all__ = ["VIDEO_SUFFIXES", "add_video_arguments", "is_video", "run_videos"]
 #: repeated here so that the parser imports nothing of the video package)
 VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".webm")
 #: the defaults of :class:`dad3dheads.video.TrackerParams` (checked by a test)
-DETECT_EVERY, MAX_MISSED = 5, 15
+DETECT_EVERY, MAX_MISSED = 5, 30
 
 
 def is_video(path: Path) -> bool:
@@ -38,8 +38,9 @@ def add_video_arguments(parser: argparse.ArgumentParser) -> None:
         f"video inputs ({' '.join(VIDEO_SUFFIXES)})",
         "A video gives DIR/NAME.jsonl (one line per frame: its index, time in seconds and "
         "heads, each with a track id that stays with the head) and DIR/NAME_overlay.mp4 "
-        "(docs/inference.md, Video). Heads are detected every N frames and followed by their "
-        "landmarks in between. For speed use --fast, or --no-flip --shift 0 (one network "
+        "(docs/inference.md, Video). Heads are detected on the whole frame every N frames, "
+        "followed by their predicted mesh in between and confirmed on every frame by the "
+        "detector on their region. For speed use --fast, or --no-flip --shift 0 (one network "
         "pass a frame in torch).",
     )
     g.add_argument(
@@ -47,16 +48,17 @@ def add_video_arguments(parser: argparse.ArgumentParser) -> None:
         type=int_at_least(1),
         default=DETECT_EVERY,
         metavar="N",
-        help=f"run the face detector every N frames, and whenever a head is lost "
-        f"(default {DETECT_EVERY}; 1: every frame)",
+        help=f"run the face detector on the whole frame every N frames, and whenever a "
+        f"head is missed or lost (default {DETECT_EVERY}; 1: every frame)",
     )
     g.add_argument(
         "--max-missed",
         type=int_at_least(0),
         default=MAX_MISSED,
         metavar="K",
-        help=f"end a track after K frames in a row without a matching detection "
-        f"(default {MAX_MISSED}); its id is not reused",
+        help=f"end a track after K frames in a row on which the detector did not confirm "
+        f"it (default {MAX_MISSED}; one that moves a box away from where it was last "
+        f"confirmed ends at once); its id is not reused",
     )
     g.add_argument(
         "--smooth",

@@ -10,8 +10,12 @@ region about its box (:mod:`dad3dheads.video.verify`, a few milliseconds) and a
 face there, overlapping the track, confirms it (the box is moved to that face's
 when the two disagree). A frame that confirms it neither by that nor by a
 whole-frame detection is a *missed* frame; after ``max_missed`` missed frames
-in a row the track ends, and its id is never used again. So a track that
-drifts off its face (onto a wall, a ceiling) ends instead of living on.
+in a row the track ends, and its id is never used again; an unconfirmed track
+whose box moves further than ``max_drift`` box sizes from where it was last
+confirmed is lost at once (not reported, and taken back by a detection of its
+head near where it was last confirmed). So a track that drifts off its face (onto a wall, a
+ceiling) ends instead of living on, while a profile the detector cannot find,
+which stays where it was, is followed.
 
 The detector runs on the whole frame every ``detect_every`` frames, and on
 every frame while a track is missed, lost, or none is followed. A whole-frame
@@ -82,7 +86,12 @@ class TrackerParams:
             (1: every frame), and whenever no head is followed or a track is missed or
             lost.
         max_missed: a track ends after this many frames in a row on which nothing
-            confirmed it (neither its region's detection nor a whole-frame one).
+            confirmed it (neither its region's detection nor a whole-frame one): a
+            profile the detector no longer finds is followed that long.
+        max_drift: a track whose region holds no face and whose box moved further than
+            this from its last confirmed box (centres, in box sizes) is lost at once (not
+            reported; a detection near its last confirmed box takes it back): a head in
+            profile stays where it was confirmed, a track sliding off its face does not.
         min_iou: head-box overlap at which a detection matches a track.
         near: centre distance, in box sizes, at which a detection matches a track
             (and, per missed frame, at which a missed track takes a detection back).
@@ -96,7 +105,8 @@ class TrackerParams:
     """
 
     detect_every: int = 5
-    max_missed: int = 15
+    max_missed: int = 30
+    max_drift: float = 1.0
     min_iou: float = 0.3
     near: float = 0.5
     reanchor_iou: float = 0.5
@@ -110,6 +120,8 @@ class TrackerParams:
             raise InputError(f"detect_every must be at least 1, got {self.detect_every}")
         if self.max_missed < 0:
             raise InputError(f"max_missed must be at least 0, got {self.max_missed}")
+        if not self.max_drift > 0:
+            raise InputError(f"max_drift must be positive, got {self.max_drift}")
         for name in ("min_iou", "near", "reanchor_iou", "duplicate_iou", "min_visible"):
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
@@ -288,15 +300,27 @@ class Tracker:
             confirmed = self._associate(heads)
         jobs: list[Job] = []
         for t in list(self.tracks):
+            refuted = False  # its region was searched and holds no face
             if t.id not in confirmed and not t.lost and verify is not None and p.verify:
                 found = verify(t.box)
                 if found is not None and self._agrees(found[0], t.box):
                     t.confirm(found[0], found[1], p.reanchor_iou)
                     confirmed.add(t.id)
-            if t.id not in confirmed and (detections is not None or (verify and p.verify)):
+                else:
+                    refuted = True
+            if t.id not in confirmed and (detections is not None or refuted):
                 t.missed += 1
             if t.missed > p.max_missed:
                 self._end(t)
+                continue
+            if (
+                refuted
+                and t.confirmed_box is not None
+                and centre_distance(t.box, t.confirmed_box) > p.max_drift
+            ):
+                # slid off its face: not reported; a detection near where it was last
+                # confirmed takes it back (the same head), or it ends after max_missed
+                t.lost, t.box = True, t.confirmed_box
                 continue
             if t.lost and t.id not in confirmed:
                 continue
