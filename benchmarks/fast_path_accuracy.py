@@ -8,7 +8,9 @@ Usage: python benchmarks/fast_path_accuracy.py --gt REAL_FACES/val/annotations.j
 Runs every face through four settings of the same model, each a ``Predictor`` as
 ``dad3d predict`` builds it:
 
-* ``default``: torch, mirror averaging (2 passes), detection at full size (2048 px);
+* ``before``: the default until issue 37: torch on its own threads, mirror averaging (2
+  passes), detection at full size (up to 2048 px); the others are compared with it;
+* ``default``: ``Predictor``'s defaults now (mirror, ONNX, one thread, detection at 512 px);
 * ``onnx, one pass``: the ONNX backend, no mirror, full-size detection;
 * ``one pass, detect 256``: torch, no mirror, detection on a copy of at most 256 x 256 px;
 * ``fast``: the fast path's settings (ONNX, one pass, detection at 256 px) on this model;
@@ -18,11 +20,12 @@ shipped ``fast`` model, or ``--fast-checkpoint``; ``--fast-checkpoint none`` lea
 
 and prints, per setting: faces found, 68-point and inner-51 NME (percent of the ground
 truth's ``sqrt(w h)``, as ``dad3d benchmark landmarks``), the mean pose difference from
-the default (degrees), and, for the detection size, how the detector's face box moves
-against the full-size box of the same face (IoU, centre shift and size change relative
-to the box's side). ``--upscale F`` enlarges every photo F times first (bicubic; the
-ground truth scaled with it), to see the detection size on photos larger than the set's
-(at most 320 px): the fast path then detects on a copy reduced more. The photos are
+``before`` (degrees), and, for the default's and the fast path's detection sizes, how the
+detector's face box moves against the full-size box of the same face (IoU, centre shift
+and size change relative to the box's side). ``--upscale F`` enlarges every photo F
+times first (bicubic; the ground truth scaled with it), to see the detection sizes on
+photos larger than the set's (at most 320 px, detected as they are at 512 px): the copies
+are then reduced. The photos are
 research-only (300-W): read them where they lie, never copy them into the repository.
 """
 
@@ -65,7 +68,12 @@ def main() -> None:
     from dad3dheads.data.landmarks2d import load_landmark_dataset
     from dad3dheads.inference import Predictor, RetinaFaceDetector
     from dad3dheads.inference.default_model import resolve_checkpoint
-    from dad3dheads.inference.detector import Detection, match_face
+    from dad3dheads.inference.detector import (
+        DEFAULT_DETECT_SIZE,
+        DETECT_MAX_PIXELS,
+        Detection,
+        match_face,
+    )
     from dad3dheads.inference.predictor import FAST_DETECT_SIZE, FAST_SETTINGS
     from dad3dheads.model.checkpoint import load_model
 
@@ -74,12 +82,15 @@ def main() -> None:
     detector = RetinaFaceDetector()
     small = FAST_DETECT_SIZE * FAST_DETECT_SIZE
     onnx = {"onnx": args.onnx} if args.onnx else {}
+    full = {"detect_max_pixels": DETECT_MAX_PIXELS}
+    before = {"backend": "torch", "torch_threads": None, **full}
     settings: dict[str, tuple[Any, dict[str, Any]]] = {
-        "default": (model, {}),
-        "onnx, one pass": (model, {"flip": False, "shift": 0.0, "backend": "onnx", **onnx}),
+        "before": (model, before),
+        f"default (detect {DEFAULT_DETECT_SIZE})": (model, {**onnx}),
+        "onnx, one pass": (model, {"flip": False, "shift": 0.0, **full, **onnx}),
         f"one pass, detect {FAST_DETECT_SIZE}": (
             model,
-            {"flip": False, "shift": 0.0, "detect_max_pixels": small},
+            {"flip": False, "shift": 0.0, "detect_max_pixels": small, **onnx},
         ),
         "fast": (model, {**FAST_SETTINGS, **onnx}),
     }
@@ -126,14 +137,14 @@ def main() -> None:
             rows[name].append(
                 {"found": True, "box": head.bbox, "pose": _euler(head.rotation_matrix), **nme}
             )
-    base = rows["default"]
+    base = rows["before"]
     print(
         f"{len(samples)} faces of {args.gt}"
         + (f", enlarged {args.upscale:g}x" if args.upscale != 1.0 else "")
         + f"; model {args.checkpoint or 'shipped default'}"
     )
     print(
-        "| setting | found | NME 68 | inner 51 | pose vs default (yaw / pitch / roll) | "
+        "| setting | found | NME 68 | inner 51 | pose vs before (yaw / pitch / roll) | "
         "ms per face |"
     )
     print("|---|---|---|---|---|---|")
@@ -150,27 +161,27 @@ def main() -> None:
             f"{d['yaw']:.2f}° / {d['pitch']:.2f}° / {d['roll']:.2f}° | "
             f"{1000 * seconds[name] / len(samples):.1f} |"
         )
-    fast = rows["fast"]
-    changes = np.array(
-        [_box_change(a["box"], b["box"]) for a, b in zip(base, fast, strict=True) if a["found"]]
-    )
-    iou, shift, size = changes[:, 0], changes[:, 1], np.abs(changes[:, 2])
-    print(
-        f"\ndetector box at {FAST_DETECT_SIZE} px against full size, {len(changes)} faces: IoU "
-        f"mean {iou.mean():.3f}, 5th percentile {np.percentile(iou, 5):.3f}, min {iou.min():.3f}; "
-        f"centre shift median {100 * np.median(shift):.1f} % of the box side (95th "
-        f"{100 * np.percentile(shift, 95):.1f} %); size change median {100 * np.median(size):.1f} "
-        f"% (95th {100 * np.percentile(size, 95):.1f} %)"
-    )
     from dad3dheads.inference.detector import reduction_factor
 
     sizes = np.array([im.shape[1::-1] for im in images])
-    k = np.array([reduction_factor(int(w), int(h), small) for w, h in sizes])
-    print(
-        f"photos: {sizes[:, 0].min()}-{sizes[:, 0].max()} x {sizes[:, 1].min()}-"
-        f"{sizes[:, 1].max()} px; the fast path detected "
-        + ", ".join(f"{int((k == f).sum())} at 1/{f}" for f in sorted(set(k.tolist())))
-    )
+    print(f"\nphotos: {sizes[:, 0].min()}-{sizes[:, 0].max()} x {sizes[:, 1].min()}-"
+          f"{sizes[:, 1].max()} px")  # fmt: skip
+    for size, key in ((DEFAULT_DETECT_SIZE, f"default (detect {DEFAULT_DETECT_SIZE})"),
+                      (FAST_DETECT_SIZE, "fast")):  # fmt: skip
+        pairs = [(a, b) for a, b in zip(base, rows[key], strict=True) if a["found"] and b["found"]]
+        changes = np.array([_box_change(a["box"], b["box"]) for a, b in pairs])
+        k = np.array([reduction_factor(int(w), int(h), size * size) for w, h in sizes])
+        print(f"detected at {size} px: " + ", ".join(
+            f"{int((k == f).sum())} photos at 1/{f}" for f in sorted(set(k.tolist()))))  # fmt: skip
+        if len(changes):
+            iou, shift, change = changes[:, 0], changes[:, 1], np.abs(changes[:, 2])
+            print(
+                f"  its box against full size, {len(changes)} faces: IoU mean {iou.mean():.3f}, "
+                f"5th percentile {np.percentile(iou, 5):.3f}, min {iou.min():.3f}; centre shift "
+                f"median {100 * np.median(shift):.1f} % of the box side (95th "
+                f"{100 * np.percentile(shift, 95):.1f} %); size change median "
+                f"{100 * np.median(change):.1f} % (95th {100 * np.percentile(change, 95):.1f} %)"
+            )
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 Usage: python benchmarks/predict_speed.py [--checkpoint CKPT] [--onnx FILE] [--images 32]
                                          [--repeats 5] [--threads N] [--peer-python PY]
+                                         [--busy]
 
 Uses the shipped default model unless ``--checkpoint`` is given (its ONNX export from
 ``--onnx``, else the cache's, exported on first use), on copies of matplotlib's
@@ -15,14 +16,21 @@ figure is the best round, the median round beside it:
   (``HeadRegressor.run``) and onnxruntime
   (:class:`~dad3dheads.inference.onnx_backend.OnnxNetwork`), for the default model and
   ``--fast``'s own (``--fast-checkpoint``);
-* detection alone (RetinaFace, onnxruntime), ms per photo: at full size and at the fast
-  path's size (:data:`~dad3dheads.inference.predictor.FAST_DETECT_SIZE`);
+* detection alone (RetinaFace, onnxruntime, one thread), ms per photo: at full size, at
+  the default's 512 px (:data:`~dad3dheads.inference.detector.DEFAULT_DETECT_SIZE`) and at
+  the fast path's size (:data:`~dad3dheads.inference.predictor.FAST_DETECT_SIZE`);
 * the whole pipeline (detect, crop, network, head layer, test-time views, mapping back;
   no file writing), for each inference setting: ms per one-face photo with one image per
   call, and images/s with ``--images`` images per ``predict_many`` call (crops batched);
-  the settings are predict's default (mirror averaging), the same on the ONNX backend,
-  mirror + four shifts (``--shift 2``) on either backend, one pass in torch, and the fast
-  path (``--fast``).
+  the settings are predict's default (``Predictor(model)`` as it is: the mirror, ONNX,
+  one thread, detection at 512 px), the same with ``--backend torch``, the default before
+  issue 37 (torch on torch's own threads, detection at full size), one pass, mirror +
+  four shifts (``--shift 2``), the fast settings on the default model, and ``--fast``.
+
+With ``--busy`` every round is taken twice, quiet and busy: for the busy half a neighbour
+process (a tight Python loop, started for that half and killed after it; it ends by
+itself after ``--busy-limit`` seconds or when this script is gone) keeps one core busy.
+Each figure then has a quiet and a busy column and the ratio of their medians.
 
 With ``--peer-python PY`` (a Python with ``mediapipe`` 0.10.x, in a virtual environment of
 its own: ``python3.11 -m venv mp && mp/bin/pip install mediapipe==0.10.14``; its wheel
@@ -57,35 +65,77 @@ TTA_SHIFT = 2.0  # crop pixels: the shifted views of the flip + shifts mode
 NETWORK_FACES = 64  # faces per round of a network-only timing (calls of one batch in a row)
 
 
+#: the neighbour of ``--busy``: one core kept busy until ``argv[1]`` seconds have passed
+#: or its parent (this script) is gone
+_SPIN = (
+    "import os, sys, time\n"
+    "end, parent = time.monotonic() + float(sys.argv[1]), os.getppid()\n"
+    "while time.monotonic() < end and os.getppid() == parent:\n"
+    "    pass\n"
+)
+
+
+class _Neighbour:
+    """Another process that keeps one core busy during the busy half of each round: a
+    tight loop, started for that half and killed after it; it ends by itself after
+    ``limit`` seconds or when this script is gone, so it can never outlive the run."""
+
+    def __init__(self, limit: float) -> None:
+        self.limit = limit
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def busy(self, on: bool) -> None:
+        self.close()
+        if on:
+            self.proc = subprocess.Popen([sys.executable, "-c", _SPIN, str(self.limit)])
+            time.sleep(0.3)  # let it start spinning before the timings
+
+    def close(self) -> None:
+        if self.proc is not None:
+            if self.proc.poll() is not None:
+                raise SystemExit("the --busy neighbour ended early: raise --busy-limit")
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+            self.proc = None
+
+
 class _Rounds:
     """Timings taken in interleaved rounds: every task once per round, in turn, so that a
     burst of load from another process hits all of them alike rather than one; each task's
     figure is its best round (the cost when nothing interfered; Python's ``timeit`` takes
-    the minimum for the same reason) and its median round."""
+    the minimum for the same reason) and its median round. With a neighbour each round is
+    run quiet (neighbour paused) and then busy (neighbour spinning on a core)."""
 
     def __init__(self) -> None:
         self.tasks: dict[str, tuple[Callable[[], Any], int]] = {}
-        self.times: dict[str, list[float]] = {}
+        self.times: dict[str, dict[str, list[float]]] = {"quiet": {}, "busy": {}}
 
     def add(self, name: str, fn: Callable[[], Any], items: int = 1) -> None:
         """Time ``fn``, which handles ``items`` faces or photos."""
         self.tasks[name] = (fn, items)
-        self.times[name] = []
+        for phase in self.times.values():
+            phase[name] = []
 
-    def run(self, rounds: int) -> None:
+    def run(self, rounds: int, neighbour: _Neighbour | None = None) -> None:
         for name, (fn, _) in self.tasks.items():  # warm-up: sessions, first calls
             fn()
             _say(f"warmed up {name}")
+        phases = ("quiet", "busy") if neighbour is not None else ("quiet",)
         for r in range(rounds):
-            for name, (fn, _) in self.tasks.items():
-                t = time.perf_counter()
-                fn()
-                self.times[name].append(time.perf_counter() - t)
-            _say(f"round {r + 1} of {rounds}")
+            for phase in phases:
+                if neighbour is not None:
+                    neighbour.busy(phase == "busy")
+                for name, (fn, _) in self.tasks.items():
+                    t = time.perf_counter()
+                    fn()
+                    self.times[phase][name].append(time.perf_counter() - t)
+                _say(f"round {r + 1} of {rounds}, {phase}")
+        if neighbour is not None:
+            neighbour.busy(False)
 
-    def per_item(self, name: str) -> tuple[float, float]:
+    def per_item(self, name: str, phase: str = "quiet") -> tuple[float, float]:
         """(best, median) seconds per item."""
-        ts, n = self.times[name], self.tasks[name][1]
+        ts, n = self.times[phase][name], self.tasks[name][1]
         return min(ts) / n, statistics.median(ts) / n
 
 
@@ -152,21 +202,42 @@ def main() -> None:
     ap.add_argument("--onnx", help="the checkpoint's .onnx export (default: the cache's)")
     ap.add_argument("--images", type=int, default=32, help="batch of crops / images per call")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads of the network-only rows (default 1, as in Predictor)",
+    )
     ap.add_argument(
         "--fast-checkpoint", default="fast", help="--fast's own network (none: leave it out)"
     )
     ap.add_argument("--peer-python", help="a Python with mediapipe: its face mesh side by side")
+    ap.add_argument(
+        "--busy",
+        action="store_true",
+        help="time every setting quiet and with one core kept busy by a neighbour process",
+    )
+    ap.add_argument(
+        "--busy-limit",
+        type=float,
+        default=600.0,
+        help="seconds after which a --busy neighbour ends by itself (default 600; one is "
+        "started per round)",
+    )
     args = ap.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    own_threads = torch.get_num_threads()  # torch's own setting: the default before issue 37
+    torch.set_num_threads(args.threads)
     import matplotlib.cbook as cbook
     import onnxruntime as ort
     from PIL import Image
 
     from dad3dheads.inference import Predictor
     from dad3dheads.inference.default_model import resolve_checkpoint
-    from dad3dheads.inference.detector import detect_reduced
+    from dad3dheads.inference.detector import (
+        DEFAULT_DETECT_SIZE,
+        DETECT_MAX_PIXELS,
+        detect_reduced,
+    )
     from dad3dheads.inference.onnx_backend import OnnxNetwork
     from dad3dheads.inference.predictor import FAST_DETECT_SIZE, FAST_SETTINGS
     from dad3dheads.model.checkpoint import load_model
@@ -208,19 +279,28 @@ def main() -> None:
                 b * k,
             )
     # detection alone
-    base = Predictor(model)
+    base = Predictor(model, onnx=network.path)
     small = FAST_SETTINGS["detect_max_pixels"]
-    detections = {"full size": 2048 * 2048, f"{FAST_DETECT_SIZE} px (--fast)": small}
+    detections = {
+        "full size (up to 2048 px)": DETECT_MAX_PIXELS,
+        f"{DEFAULT_DETECT_SIZE} px (the default)": DEFAULT_DETECT_SIZE**2,
+        f"{FAST_DETECT_SIZE} px (--fast)": small,
+    }
     for name, pixels in detections.items():
         rounds.add(name, lambda k=pixels: detect_reduced(base.detector, image, k))
     # the whole pipeline, per inference setting
     shifts = {"flip": True, "shift": TTA_SHIFT}
+    before = {
+        "backend": "torch",
+        "torch_threads": own_threads,
+        "detect_max_pixels": DETECT_MAX_PIXELS,
+    }
     modes: dict[str, dict[str, Any]] = {
-        "default (torch, mirror: 2 passes)": {},
-        "default views, --backend onnx": {"backend": "onnx"},
-        "mirror + shifts (10 passes), torch": shifts,
-        "mirror + shifts (10 passes), onnx": {**shifts, "backend": "onnx"},
-        "one pass, torch (--no-flip)": {"flip": False},
+        "default (mirror, onnx, 1 thread, detect 512)": {},
+        "the default with --backend torch": {"backend": "torch"},
+        f"before issue 37 (mirror, torch, {own_threads} threads, full size)": before,
+        "one pass (--no-flip)": {"flip": False},
+        "mirror + shifts (--shift 2, 10 passes)": shifts,
         "fast settings (one pass, onnx, detect 256)": FAST_SETTINGS,
     }
     owner = dict.fromkeys(modes, nets[""])
@@ -231,7 +311,7 @@ def main() -> None:
     images = [image] * N
     for name, kw in modes.items():
         net_model, net_onnx = owner[name]
-        kw = {**kw, **({"onnx": net_onnx.path} if kw.get("backend") == "onnx" else {})}
+        kw = {**kw, **({"onnx": net_onnx.path} if kw.get("backend", "onnx") == "onnx" else {})}
         p = Predictor(net_model, detector=base.detector, batch_size=N, **kw)
         rounds.add(f"{name} one", lambda p=p: [p.predict(image) for _ in range(4)], 4)
         rounds.add(f"{name} many", lambda p=p: p.predict_many(images), N)
@@ -243,45 +323,68 @@ def main() -> None:
     if peer is not None:
         for name, mode in peers.items():
             rounds.add(name, lambda m=mode: peer.run(m, 4), 4)
-    with torch.no_grad():
-        rounds.run(R)
-    if peer is not None:
-        peer.close()
+    neighbour = _Neighbour(args.busy_limit) if args.busy else None
+    try:
+        with torch.no_grad():
+            rounds.run(R, neighbour)
+    finally:
+        if neighbour is not None:
+            neighbour.close()
+        if peer is not None:
+            peer.close()
 
     print(
         f"{datetime.date.today()}, {_cpu()}, {os.cpu_count()} cores; torch {torch.__version__} "
         f"({torch.get_num_threads()} threads), onnxruntime {ort.__version__} "
-        f"({network.session.get_session_options().intra_op_num_threads} threads); input {S} px; "
+        f"({base.onnx_threads} thread in Predictor); input {S} px; "
         f"grace_hopper.jpg 512 x 600, one face; load average {load_before} before, "
         f"{_load()} after"
     )
+    busy = neighbour is not None
     print(
-        f"\n(each figure: best of {R} interleaved rounds, the median round in brackets)"
-        f"\n\n| network + head layer, ms per face | batch 1 | batch {N} |"
+        f"\n(each figure: best of {R} interleaved rounds, the median round in brackets"
+        + (
+            "; quiet, then busy: another process kept one core busy; busy/quiet: the "
+            "ratio of the medians)"
+            if busy
+            else ")"
+        )
     )
-    print("|---|---|---|")
 
-    def ms(name: str) -> str:
-        best, median = rounds.per_item(name)
+    def ms(name: str, phase: str = "quiet") -> str:
+        best, median = rounds.per_item(name, phase)
         return f"{1000 * best:.2f} ({1000 * median:.2f})"
 
-    for tag in nets:
-        for name in (f"torch{tag}", f"onnxruntime{tag}"):
-            print(f"| {name} | {ms(f'{name} 1')} | {ms(f'{name} {N}')} |")
-    print("\n| detection only | ms per photo |")
-    print("|---|---|")
+    def cells(name: str) -> str:
+        """quiet | busy | ratio (with --busy), else quiet alone."""
+        if not busy:
+            return ms(name)
+        ratio = rounds.per_item(name, "busy")[1] / rounds.per_item(name, "quiet")[1]
+        return f"{ms(name)} | {ms(name, 'busy')} | {ratio:.2f}"
+
+    def header(first: str, unit: str) -> None:
+        cols = [f"{unit}, quiet", f"{unit}, busy", "busy/quiet"] if busy else [unit]
+        print(f"\n| {first} | {' | '.join(cols)} |")
+        print("|---" * (len(cols) + 1) + "|")
+
+    for b in (1, N):
+        header(f"network + head layer, batch {b}", "ms per face")
+        for tag in nets:
+            for name in (f"torch{tag}", f"onnxruntime{tag}"):
+                print(f"| {name} | {cells(f'{name} {b}')} |")
+    header("detection only", "ms per photo")
     for name in detections:
-        print(f"| {name} | {ms(name)} |")
-    print(f"\n| whole predict | ms per one-face photo, 1 per call | images/s, {N} per call |")
-    print("|---|---|---|")
+        print(f"| {name} | {cells(name)} |")
+    header("whole predict, 1 photo per call", "ms per one-face photo")
     for name in modes:
-        best, median = rounds.per_item(f"{name} many")
-        print(f"| {name} | {ms(f'{name} one')} | {1 / best:.1f} ({1 / median:.1f}) |")
+        print(f"| {name} | {cells(f'{name} one')} |")
+    header(f"whole predict, {N} photos per call", "ms per photo")
+    for name in modes:
+        print(f"| {name} | {cells(f'{name} many')} |")
     if peer is not None:
-        print(f"\n| peer on the same photo ({peer.version}) | ms per photo |")
-        print("|---|---|")
+        header(f"peer on the same photo ({peer.version})", "ms per photo")
         for name in peers:
-            print(f"| {name} | {ms(name)} |")
+            print(f"| {name} | {cells(name)} |")
 
 
 if __name__ == "__main__":

@@ -272,7 +272,7 @@ def test_the_runtime_probe_finds_what_onnxruntime_refuses():
 
 
 def test_cached_export_says_how_to_go_on_and_reuses_the_file(
-    model, exported, tmp_path, monkeypatch
+    model, exported, tmp_path, monkeypatch, capsys
 ):
     from dad3dheads.inference import onnx_backend
 
@@ -280,13 +280,48 @@ def test_cached_export_says_how_to_go_on_and_reuses_the_file(
         raise InputError("exporting to ONNX needs the packages onnx and onnxscript")
 
     monkeypatch.setattr(onnx_backend, "export_onnx", fail)
-    with pytest.raises(InputError, match=r"onnxscript.*dad3d export onnx and pass --onnx FILE"):
+    with pytest.raises(InputError, match=r"onnxscript.*--backend torch.*--onnx FILE"):
         onnx_backend.cached_export(model, tmp_path)
-    # a file of these weights in the cache is reused: nothing is exported
     path = onnx_backend.cache_path(model, tmp_path)
+    # issue 37: the first run says, in one line on stderr, what it does and where
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "exporting the network to ONNX once" in line and str(path) in line
+    # a file of these weights in the cache is reused: nothing is exported, nothing said
     path.parent.mkdir(parents=True)
     shutil.copy(exported, path)
     assert onnx_backend.cached_export(model, tmp_path) == path
+    assert capsys.readouterr().err == ""
+
+
+def test_the_default_predictor_is_onnx_mirror_one_thread_detect_512(model, exported):
+    """Issue 37: the default's settings, and ``backend="torch"`` the way back."""
+    import inspect
+
+    from dad3dheads.defaults import DEFAULT_SHIFT
+    from dad3dheads.inference import Predictor
+    from dad3dheads.inference.predictor import DEFAULT_SETTINGS
+
+    assert DEFAULT_SETTINGS == {
+        "flip": True,
+        "shift": DEFAULT_SHIFT,
+        "backend": "onnx",
+        "onnx_threads": 1,
+        "torch_threads": 1,
+        "detect_max_pixels": 512 * 512,
+    }
+    # DEFAULT_SETTINGS states Predictor's own defaults (shift: None means DEFAULT_SHIFT)
+    params = inspect.signature(Predictor).parameters
+    for key, value in DEFAULT_SETTINGS.items():
+        want = None if key == "shift" else value
+        assert params[key].default == want, key
+    p = Predictor(model, onnx=exported)
+    assert (p.backend, p.flip, p.shift) == ("onnx", True, DEFAULT_SHIFT)
+    assert p.detect_max_pixels == 512**2
+    assert p._network is not None
+    assert p._network.session.get_session_options().intra_op_num_threads == 1
+    assert p.detector.threads == 1 and p.torch_threads == 1
+    torch_path = Predictor(model, backend="torch")
+    assert torch_path.backend == "torch" and torch_path._network is None
 
 
 def test_predict_cli_runs_the_onnx_backend_and_the_fast_path(exported, astronaut, tmp_path):
@@ -296,7 +331,7 @@ def test_predict_cli_runs_the_onnx_backend_and_the_fast_path(exported, astronaut
     Image.fromarray(astronaut).save(photo)
     heads = {}
     for name, flags in {
-        "torch": [],
+        "torch": ["--backend", "torch"],
         "onnx": ["--onnx", str(exported)],
         # the fast settings on the default model's export, then --fast itself (its own
         # 96 px model, exported into the cache)

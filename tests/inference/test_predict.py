@@ -186,3 +186,50 @@ def test_jaw_line_and_face_frame_outputs(tiny_checkpoint, synth_root):
     assert len(head["landmarks_68_3d"]) == 68 and len(head["rotation_matrix_face"]) == 3
     with pytest.raises(ValueError, match="jaw must be one of"):
         Predictor.load(tiny_checkpoint, jaw="silhouette")
+
+
+def test_predict_cli_runs_the_default_settings_and_backend_torch_the_torch_network(
+    tiny_checkpoint, good_image, tmp_path, monkeypatch
+):
+    """Issue 37: ``dad3d predict`` builds the default Predictor (ONNX, detection at 512 px,
+    one thread); ``--backend torch`` the torch network, on one torch thread inside predict
+    and torch's own setting after it."""
+    from dad3dheads.inference import predictor as predictor_module
+    from dad3dheads.inference.predictor import DEFAULT_SETTINGS
+
+    made: list = []
+    init = predictor_module.Predictor.__init__
+
+    def recording_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        made.append(self)
+
+    monkeypatch.setattr(predictor_module.Predictor, "__init__", recording_init)
+    base = ["predict", str(good_image), "--checkpoint", str(tiny_checkpoint), "--no-progress"]
+    assert main([*base, "--out", str(tmp_path / "default")]) == 0
+    assert main([*base, "--out", str(tmp_path / "torch"), "--backend", "torch"]) == 0
+    default, torch_path = made
+    for key, value in DEFAULT_SETTINGS.items():
+        assert getattr(default, key) == value, key
+    assert default._network is not None
+    assert torch_path.backend == "torch" and torch_path._network is None
+    assert torch_path.detect_max_pixels == DEFAULT_SETTINGS["detect_max_pixels"]
+
+    seen = []
+
+    def detector(image):
+        seen.append(torch.get_num_threads())
+        return []
+
+    torch.set_num_threads(2)
+    try:
+        Predictor.load(tiny_checkpoint, backend="torch", detector=detector).predict(
+            np.zeros((64, 64, 3), np.uint8)
+        )
+        assert torch.get_num_threads() == 2  # restored after predict
+        Predictor.load(
+            tiny_checkpoint, backend="torch", torch_threads=None, detector=detector
+        ).predict(np.zeros((64, 64, 3), np.uint8))
+    finally:
+        torch.set_num_threads(2)
+    assert seen == [1, 2]

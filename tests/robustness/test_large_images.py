@@ -18,6 +18,7 @@ from dad3dheads.data.images import load_rgb
 from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
 from dad3dheads.inference import Detection, Predictor, RetinaFaceDetector
 from dad3dheads.inference import predictor as predictor_module
+from dad3dheads.inference.detector import DETECT_MAX_PIXELS
 from dad3dheads.train import DAD3DLightning, load_config
 from tests.helpers import SMALL_MODEL
 
@@ -117,7 +118,9 @@ def test_large_image_is_detected_reduced_and_cropped_at_full_resolution(
     H, W = 2100, 2200  # 4.6 MP: above DETECT_MAX_PIXELS (4.2 MP), so reduced by 2
     image = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
     fake = _Recorder((500.0, 400.0, 300.0, 350.0))
-    predictor = Predictor.load(tiny_checkpoint, detector=fake, flip=False, shift=0)
+    predictor = Predictor.load(
+        tiny_checkpoint, detector=fake, flip=False, shift=0, detect_max_pixels=DETECT_MAX_PIXELS
+    )
     cropped = []
     crop_image = predictor_module.crop_image
 

@@ -20,15 +20,17 @@ from ._args import int_in
 DETECT_SIZE_RANGE = (64, 65536)
 
 
-def add_backend_choice(parser: argparse.ArgumentParser) -> None:
-    """Add ``--backend`` and ``--onnx`` to ``parser`` (predict and predict-dataset)."""
+def add_backend_choice(parser: argparse.ArgumentParser, default: str = "onnx") -> None:
+    """Add ``--backend`` and ``--onnx`` to ``parser`` (predict: ``default`` onnx, as
+    ``Predictor``'s; predict-dataset: torch)."""
     parser.add_argument(
         "--backend",
         choices=("torch", "onnx"),
         default=None,
-        help="run the network in torch (default) or as its ONNX graph in onnxruntime (same "
-        "outputs within float32 rounding; without --onnx the checkpoint is exported once into "
-        "a cache, which needs the packages onnx and onnxscript)",
+        help=f"run the network as its ONNX graph in onnxruntime or in torch (default "
+        f"{default}; the same outputs within float32 rounding, onnx about twice as fast on "
+        "a CPU; without --onnx the checkpoint is exported once into a cache, about half a "
+        "minute, said on stderr)",
     )
     parser.add_argument(
         "--onnx",
@@ -55,7 +57,9 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
         type=int_in(*DETECT_SIZE_RANGE, "a number of pixels"),
         metavar="PX",
         help="detect faces on a copy reduced by a whole factor to at most PX x PX pixels "
-        "(default 2048; --fast: 256); faces under about 16 px in that copy are missed",
+        "(default 512, RetinaFace's largest anchor: faces from 1/32 of the photo's side are "
+        "found; --fast: 256); faces under about 16 px in that copy are missed (2048: down "
+        "to 1/128)",
     )
 
 

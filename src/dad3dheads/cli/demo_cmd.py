@@ -193,8 +193,11 @@ def run(args: argparse.Namespace) -> int:
         "predict on photos",
         ["predict", *map(str, photos), *ckpt, "--out", str(pred), "--no-progress"],
     ):  # fmt: skip
-        # the same module as the test split: dad3d predict's defaults otherwise
-        predictor = Predictor(module, detector=RetinaFaceDetector(score_threshold=0.8))
+        # the same module as the test split: dad3d predict's defaults otherwise, but the
+        # torch network (a just-trained module is not worth an ONNX export into the cache)
+        predictor = Predictor(
+            module, detector=RetinaFaceDetector(score_threshold=0.8), backend="torch"
+        )
         found = _predict_photos(predictor, photos, pred)
     total = time.perf_counter() - t0
     plots = sorted(p for p in bench_files if p.suffix == ".png")

@@ -166,7 +166,7 @@ def register(sub: Any) -> None:
         default="fused",
         help="68_landmarks_2d from the mesh, the landmark head, or their mean (default)",
     )
-    add_backend_choice(q)
+    add_backend_choice(q, default="torch")
     q.add_argument(
         "--batch-size", type=int_at_least(1), default=32, help="crops per batch (default 32)"
     )

@@ -174,6 +174,7 @@ def run_predict_for(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..inference import Predictor, RetinaFaceDetector
+    from ..inference.detector import DETECT_MAX_PIXELS
 
     kind = args.benchmark_for
     if len(args.inputs) != 1:
@@ -199,6 +200,11 @@ def run_predict_for(args: argparse.Namespace) -> int:
         flip=args.flip,
         zooms=args.zoom,
         shift=args.shift,
+        # the benchmarks' submissions as they were scored: the torch network, detection
+        # at full size up to 2048 x 2048 (a dataset's faces may be small in its photos)
+        backend="torch",
+        torch_threads=None,
+        detect_max_pixels=DETECT_MAX_PIXELS,
     )
     write = _PoseWriter(args.out) if kind == "biwi" else _ShapeWriter(predictor, args.out)
     failed: dict[str, str] = {}

@@ -11,13 +11,15 @@ either backend, and the outputs agree within float32 rounding
 (``tests/inference/test_onnx.py``).
 
 The session is tuned for a small CPU: all graph optimisations (batch norm folded into
-the convolutions, operator fusion), one intra-op thread per core, no inter-op
-parallelism, and no spin-waiting (the detector and the network run one after the
-other, and threads left spinning by one take the cores from the other).
+the convolutions, operator fusion), one intra-op thread per core unless told
+(``Predictor`` asks for one), no inter-op parallelism, and no spin-waiting (the
+detector and the network run one after the other, and threads left spinning by one
+take the cores from the other).
 
 Without a file, :func:`cached_export` exports the checkpoint once into a cache folder
 (``DAD3D_CACHE``, else ``$XDG_CACHE_HOME/dad3dheads`` or ``~/.cache/dad3dheads``), named
-by the weights' hash, and later runs reuse it.
+by the weights' hash, and later runs reuse it; the first run says so in one line on
+stderr. An entry that does not load (cut short, damaged) is exported again.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -94,13 +97,21 @@ def cached_export(model: HeadRegressor, folder: str | Path | None = None) -> Pat
     path = cache_path(model, folder)
     if path.is_file():
         return path
-    log.info("exporting the network to %s (once; later runs reuse it)", path)
+    # one line on stderr, whatever the logging set-up: the first run waits for this
+    print(
+        f"dad3dheads: exporting the network to ONNX once (about half a minute; later runs "
+        f"reuse it): {path} (the folder: DAD3D_CACHE; --backend torch skips it)",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         export_onnx(model, path)
     except InputError as exc:
         raise InputError(
-            f"--backend onnx without --onnx FILE exports the checkpoint first, and {exc}; "
-            "or export it elsewhere with dad3d export onnx and pass --onnx FILE"
+            f"the ONNX backend (the default) without --onnx FILE exports the checkpoint "
+            f"first, and {exc}; or run the torch network (--backend torch, "
+            "Predictor(backend='torch')), or export it elsewhere with dad3d export onnx "
+            "and pass --onnx FILE"
         ) from None
     return path
 

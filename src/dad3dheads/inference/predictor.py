@@ -5,9 +5,9 @@
 >>> result = predictor.predict(image)       # (H, W, 3) uint8 RGB
 >>> result.heads[0].landmarks_68            # (68, 2) image pixels
 
-Detection runs on a reduced copy of an image above
-:data:`~dad3dheads.inference.detector.DETECT_MAX_PIXELS` pixels
-(:func:`~dad3dheads.inference.detector.detect_reduced`), its boxes scaled back;
+Detection runs on a reduced copy of an image above ``detect_max_pixels`` pixels
+(512 x 512 by default; :func:`~dad3dheads.inference.detector.detect_reduced`), its
+boxes scaled back;
 each head is then cropped from the image at full resolution, reading only the
 part its crop covers. Every coordinate is in the given image's pixels.
 
@@ -17,12 +17,17 @@ The crop is the dataset's evaluation preprocessing
 image, longest side resized to the model's input size, centre-padded. Every
 output is mapped back through that exact crop transform.
 
-The network runs in torch (``backend="torch"``, the default) or as its exported ONNX
-graph in onnxruntime (``backend="onnx"``, :mod:`dad3dheads.inference.onnx_backend`):
-the same outputs within float32 rounding, every test-time view included.
+The default (:data:`DEFAULT_SETTINGS`): the mirror flip (two views per face, run as one
+batch), the network as its exported ONNX graph in onnxruntime (``backend="onnx"``,
+:mod:`dad3dheads.inference.onnx_backend`; the torch network's outputs within float32
+rounding, every test-time view included), one intra-op thread for torch, onnxruntime and
+the detector, and detection on a copy of at most
+:data:`~dad3dheads.inference.detector.DEFAULT_DETECT_SIZE` squared pixels (512 x 512:
+RetinaFace's anchor range, faces from 1/32 of the photo's side). ``backend="torch"`` runs
+the torch network instead (the checkpoint is exported once into a cache otherwise).
 :data:`FAST_SETTINGS` is the fast path: one view, the ONNX backend, detection on a
 copy of at most :data:`FAST_DETECT_SIZE` squared pixels (``docs/inference.md`` has
-its speed and accuracy).
+their speed and accuracy).
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ from ..geometry.projection import GRAPHICS_TO_VISION
 from ..headmodel.contour import JawContour
 from ..model.regressor import HeadRegressor, pose
 from .detector import (
-    DETECT_MAX_PIXELS,
+    DEFAULT_DETECT_SIZE,
     Detection,
     RetinaFaceDetector,
     detect_reduced,
@@ -55,6 +60,7 @@ from .onnx_backend import BACKENDS, OnnxNetwork
 from .tta import check_zooms, diagonal_shifts, infer
 
 __all__ = [
+    "DEFAULT_SETTINGS",
     "FAST_DETECT_SIZE",
     "FAST_SETTINGS",
     "HeadPrediction",
@@ -63,6 +69,19 @@ __all__ = [
 ]
 
 EULER_CONVENTION = "dad3d"
+#: ``Predictor()``'s / ``dad3d predict``'s settings (the values of its defaults): the
+#: mirror flip, the ONNX backend, one thread per library, detection at 512 px. One thread
+#: because this network is small: on a 2-core machine a second thread gained nothing when
+#: the machine was quiet and, when another process held a core, the two threads waited on
+#: each other (``docs/results.md``, "Speed")
+DEFAULT_SETTINGS: dict[str, Any] = {
+    "flip": True,
+    "shift": DEFAULT_SHIFT,
+    "backend": "onnx",
+    "onnx_threads": 1,
+    "torch_threads": 1,
+    "detect_max_pixels": DEFAULT_DETECT_SIZE * DEFAULT_DETECT_SIZE,
+}
 #: the fast path's detection size: a photo of more than this squared pixels is detected
 #: on a copy reduced by a whole factor (a 512 x 600 photo on 170 x 200, a 640 x 480
 #: frame on 213 x 160); faces under about 16 px in that copy are missed
@@ -213,7 +232,10 @@ class Predictor:
             created on first use).
         detect_max_pixels: an image with more pixels is given to the detector
             reduced by an integer factor, its detections scaled back
-            (:func:`~dad3dheads.inference.detector.detect_reduced`).
+            (:func:`~dad3dheads.inference.detector.detect_reduced`); default 512 x 512
+            (:data:`~dad3dheads.inference.detector.DEFAULT_DETECT_SIZE`): a face under
+            16 px in that copy, under 1/32 to 1/16 of the photo's side, is missed
+            (``2048 * 2048``, the default until issue 37, finds them down to 1/128).
         batch_size: crops per network call.
         focal_length: the camera's focal length in image pixels when known
             (view-frame models estimate it otherwise); the principal point is
@@ -232,13 +254,17 @@ class Predictor:
             ``(+-shift, +-shift)`` and the five views averaged (default
             :data:`~dad3dheads.defaults.DEFAULT_SHIFT`; 0: one view, a
             fifth of the network time).
-        backend: ``"torch"`` (default) or ``"onnx"``: the network's exported graph in
-            onnxruntime, all of a batch's test-time views as one batch
-            (:class:`~dad3dheads.inference.onnx_backend.OnnxNetwork`).
+        backend: ``"onnx"`` (default): the network's exported graph in onnxruntime, all
+            of a batch's test-time views as one batch
+            (:class:`~dad3dheads.inference.onnx_backend.OnnxNetwork`); or ``"torch"``,
+            the torch network (the same outputs within float32 rounding, slower).
         onnx: with ``backend="onnx"``, the ``.onnx`` file exported from this model
             (``dad3d export onnx``); ``None`` exports the model once into a cache
-            (:func:`~dad3dheads.inference.onnx_backend.cached_export`).
-        onnx_threads: onnxruntime's threads (default: one per core).
+            (:func:`~dad3dheads.inference.onnx_backend.cached_export`, about half a
+            minute the first time, said on stderr).
+        onnx_threads: onnxruntime's intra-op threads (default 1; ``None``: one per core).
+        torch_threads: torch's intra-op threads while predicting (default 1, restored
+            after; ``None``: torch's own setting).
     """
 
     def __init__(
@@ -252,10 +278,11 @@ class Predictor:
         jaw: str = "contour",
         zooms: Sequence[float] = (1.0,),
         shift: float | None = None,
-        detect_max_pixels: int = DETECT_MAX_PIXELS,
-        backend: str = "torch",
+        detect_max_pixels: int = DEFAULT_DETECT_SIZE * DEFAULT_DETECT_SIZE,
+        backend: str = "onnx",
         onnx: str | Path | None = None,
-        onnx_threads: int | None = None,
+        onnx_threads: int | None = 1,
+        torch_threads: int | None = 1,
     ) -> None:
         if backend not in BACKENDS:
             raise InputError(f"backend must be one of {BACKENDS}, got {backend!r}")
@@ -265,6 +292,9 @@ class Predictor:
             raise InputError(
                 f"focal_length must be a positive number of pixels, got {focal_length}"
             )
+        for name, n in (("onnx_threads", onnx_threads), ("torch_threads", torch_threads)):
+            if n is not None and not (isinstance(n, int) and n >= 1):
+                raise InputError(f"{name} must be a whole number of at least 1 or None, got {n!r}")
         if jaw not in JAW_LINES:
             raise InputError(f"jaw must be one of {JAW_LINES}, got {jaw!r}")
         self.jaw = jaw
@@ -292,6 +322,8 @@ class Predictor:
             template = model.layer.v_template.T.double().cpu().numpy()
             self._contour = JawContour.for_model(template, a)
         self.backend = backend
+        self.onnx_threads = onnx_threads
+        self.torch_threads = torch_threads
         self._network = (
             OnnxNetwork.for_model(model, onnx, onnx_threads) if backend == "onnx" else None
         )
@@ -342,15 +374,16 @@ class Predictor:
     ) -> list[ImagePrediction]:
         """Several images, their crops run through the network together in batches.
 
-        With the ONNX backend torch's own work here (crops, views, decoding) runs on one
-        thread: it is small, and torch's second thread, spin-waiting after each step, took
-        a core from onnxruntime's. On this project's shared 2-core machine a ``--fast``
-        photo took 134 ms at the median under load with two torch threads and 22 ms with
-        one (21-23 ms either way when nothing else ran).
+        Torch runs on ``torch_threads`` threads here (default one, restored after): its
+        work is small (with the ONNX backend crops, views and decoding; with torch the
+        network too), and a second thread, spin-waiting after each step, took a core from
+        onnxruntime's. On this project's shared 2-core machine a ``--fast`` photo took
+        134 ms at the median under load with two torch threads and 22 ms with one (21-23
+        ms either way when nothing else ran).
         """
         if box_kind not in ("face", "head"):
             raise InputError(f"box_kind must be 'face' or 'head', got {box_kind!r}")
-        with _torch_threads(1 if self._network is not None else None):
+        with _torch_threads(self.torch_threads):
             return self._predict_many(images, boxes, names, box_kind)
 
     def _predict_many(
