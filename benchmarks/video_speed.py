@@ -17,12 +17,13 @@ Each configuration runs :func:`dad3dheads.video.predict_video` (what the command
 after loading the model) on the whole clip, the best of ``--repeats`` runs after a
 warm-up, and reports frames per second and milliseconds per frame for each stage
 (decoding, detection, the crop + network + head layer, smoothing, the JSON Lines, the
-overlay drawn and encoded). The configurations, one network pass per frame
-(``--no-flip --shift 0``) throughout:
+overlay drawn and encoded). The configurations:
 
-* ``torch``: the torch backend on one thread (the video path's default), the
-  detector every ``--detect-every`` frames, smoothing on, overlay on
-  (``dad3d predict clip.mp4 --no-flip --shift 0``);
+* ``default``: ``Predictor.load()`` as it is (``dad3d predict clip.mp4``: the mirror
+  flip on the ONNX backend, one thread, detection at 512 px), the detector on the whole
+  frame every ``--detect-every`` frames, smoothing on, overlay on;
+* ``torch``: one pass in the torch backend on one thread, the same otherwise
+  (``dad3d predict clip.mp4 --no-flip --shift 0 --backend torch``);
 * ``torch, no overlay``: the same with ``--no-overlay`` (the JSON Lines only);
 * ``torch, detect every frame``: ``--detect-every 1`` (no following by landmarks);
 * ``torch, 2 threads``: ``VideoOptions(torch_threads=2)`` (on the first 30 frames);
@@ -106,8 +107,9 @@ def main() -> None:
 
     fast = getattr(predictor_module, "FAST_SETTINGS", None)
     n = args.detect_every
-    one = {"flip": False, "shift": 0}
+    one = {"flip": False, "shift": 0, "backend": "torch"}
     configs: list[tuple[str, dict, dict]] = [
+        ("default", {}, {"detect_every": n}),
         ("torch", one, {"detect_every": n}),
         ("torch, no overlay", one, {"detect_every": n, "overlay": False}),
         ("torch, detect every frame", one, {"detect_every": 1}),
@@ -143,8 +145,8 @@ def main() -> None:
             rows.append((label, run(predictors[key], which, out, args.repeats, **options)))
     load = os.getloadavg()
     print(
-        f"\n{W} x {H} H.264 clips, one network pass per frame, "
-        f"torch on 1 thread and detection every {n} frames unless said; "
+        f"\n{W} x {H} H.264 clips, whole-frame detection every {n} frames unless said, "
+        f"each head confirmed on its region every frame; "
         f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; "
         f"{time.strftime('%Y-%m-%d %H:%M')}\n"
     )

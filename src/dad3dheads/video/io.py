@@ -195,6 +195,8 @@ class VideoWriter:
             width or height is padded by one pixel (the last column / row repeated).
         quality: the H.264 constant rate factor (0 best, 51 worst; 23 is FFmpeg's
             default and looks the same as the source at this size).
+        preset: libx264's speed preset (default ``veryfast`` up to 1280 x 720 pixels,
+            ``ultrafast`` above: a 1080p frame in about half the time, a larger file).
 
     Frames go to ``.NAME.PID.partial`` beside ``path``; :meth:`close` flushes the
     encoder and renames it to ``path``; :meth:`abort` removes it. As a context
@@ -202,7 +204,12 @@ class VideoWriter:
     """
 
     def __init__(
-        self, path: str | Path, fps: float, size: tuple[int, int], quality: int = 23
+        self,
+        path: str | Path,
+        fps: float,
+        size: tuple[int, int],
+        quality: int = 23,
+        preset: str | None = None,
     ) -> None:
         import av
 
@@ -223,8 +230,11 @@ class VideoWriter:
         self._stream.width, self._stream.height = self._padded
         self._stream.pix_fmt = "yuv420p"
         if codec == "libx264":
-            # veryfast: a 640 x 480 frame in ~3 ms on one core, files ~1.5x ultrafast's size
-            self._stream.options = {"preset": "veryfast", "crf": str(int(quality))}
+            # veryfast: a 640 x 480 frame in ~3 ms on one core, files ~1.5x ultrafast's
+            # size; above 720p ultrafast, else a 1080p frame's ~30 ms would set the pace
+            if preset is None:
+                preset = "veryfast" if width * height <= 1280 * 720 else "ultrafast"
+            self._stream.options = {"preset": preset, "crf": str(int(quality))}
         else:
             self._stream.bit_rate = 4_000_000
         self._stream.thread_count = 1

@@ -127,7 +127,12 @@ def _reduced(
     H, W = image.shape[:2]
     size = (max(2, round(W * scale)), max(2, round(H * scale)))
     pil = Image.fromarray(np.ascontiguousarray(image[..., :3]))
-    small = np.array(pil.resize(size, Image.Resampling.BOX))
+    k = int(1.0 / scale + 1e-9)  # PIL's whole-factor box reduction is 6x its resize
+    if k >= 2:
+        pil = pil.reduce(k)
+    if pil.size != size:
+        pil = pil.resize(size, Image.Resampling.BOX)
+    small = np.array(pil)
     sx, sy = size[0] / W, size[1] / H
 
     def box(b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
@@ -147,15 +152,22 @@ def _reduced(
 
 
 def _label(out: np.ndarray, heads: list[tuple[int, HeadPrediction]]) -> None:
-    """Each head's track id written above its face box (in place)."""
+    """Each head's track id written above its face box (in place), on a small window about
+    the text only (converting a whole 1080p frame to PIL and back cost more than the
+    drawing)."""
     from PIL import Image, ImageDraw
 
-    pil = Image.fromarray(out)
-    draw = ImageDraw.Draw(pil)
+    H, W = out.shape[:2]
     for track_id, h in heads:
-        x, y = h.bbox[0], h.bbox[1]
-        draw.text((max(0.0, x), max(0.0, y - 12)), f"#{track_id}", fill=_BOX_COLOR, font=_font())
-    out[...] = np.asarray(pil)
+        x, y = max(0.0, h.bbox[0]), max(0.0, h.bbox[1] - 12)
+        x0, y0 = int(min(x, W - 1)), int(min(y, H - 1))
+        x1, y1 = min(W, x0 + 64), min(H, y0 + 16)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        pil = Image.fromarray(np.ascontiguousarray(out[y0:y1, x0:x1]))
+        draw = ImageDraw.Draw(pil)
+        draw.text((x - x0, y - y0), f"#{track_id}", fill=_BOX_COLOR, font=_font())
+        out[y0:y1, x0:x1] = np.asarray(pil)
 
 
 @lru_cache(maxsize=1)
