@@ -19,8 +19,9 @@ export class ApiError extends Error {
  * @param {() => string} opts.annotator  the name sent as X-Annotator
  * @param {() => string} opts.token      the token sent as X-Dad3d-Token ("" for none)
  * @param {string} [opts.track]          the annotation track (default "main")
+ * @param {() => void} [opts.onReachable] called whenever the server answered (any status)
  */
-export function createApi({ annotator, token, track = "main" }) {
+export function createApi({ annotator, token, track = "main", onReachable = () => {} }) {
   // Relative URLs so that the tool also works behind a path prefix.
   const trackQuery = `?track=${encodeURIComponent(track)}`;
 
@@ -33,11 +34,18 @@ export function createApi({ annotator, token, track = "main" }) {
   }
 
   async function request(method, path, body) {
-    const res = await fetch(`api/${path}`, {
-      method,
-      headers: headers(body !== undefined),
-      body: body === undefined ? undefined : JSON.stringify(body),
-    });
+    let res;
+    try {
+      res = await fetch(`api/${path}`, {
+        method,
+        headers: headers(body !== undefined),
+        body: body === undefined ? undefined : JSON.stringify(body),
+      });
+    } catch (err) {
+      // no answer at all (server down, network gone): status 0, said as such
+      throw new ApiError(0, `the server cannot be reached (${err.message})`);
+    }
+    onReachable(); // an answer came: a "cannot be reached" on screen no longer holds
     if (!res.ok) {
       let detail = res.statusText;
       try {

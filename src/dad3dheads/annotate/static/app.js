@@ -12,6 +12,7 @@ import { ApiError, createApi } from "./api.js";
 import { meshPoint, uniqueEdges } from "./geometry.js";
 import {
   buildAttributesForm,
+  clearMessage,
   renderImageList,
   renderPinList,
   renderStatus,
@@ -48,6 +49,7 @@ const api = createApi({
   annotator: () => $("annotator").value.trim(),
   token: () => $("token").value.trim(),
   track,
+  onReachable: () => clearMessage("unreachable"),
 });
 
 // ------------------------------------------------------------ the edit queue
@@ -117,6 +119,14 @@ async function handleError(err) {
   if (err.status === 401) {
     $("token-field").hidden = false;
     showMessage("This server needs an access token: type it in the Token field.", { error: true });
+    return;
+  }
+  if (err.status === 0) {
+    // nothing reached the server: nothing was saved; cleared when it answers again
+    showMessage(`Not saved: ${err.message}. Your last change will be sent again with the next one.`, {
+      error: true,
+      kind: "unreachable",
+    });
     return;
   }
   if (state.imageId === null) {

@@ -137,12 +137,20 @@ let messageTimer = null;
 
 /** A status-bar message; errors stay until the next one, others fade after a while
  * (`detail`: the server's own words, shown on hover). */
-export function showMessage(text, { error = false, detail = "" } = {}) {
+export function showMessage(text, { error = false, detail = "", kind = "" } = {}) {
   const span = document.getElementById("message");
   span.textContent = text;
+  span.dataset.kind = kind;
   span.title = detail; // the server's own words, on hover
   span.classList.toggle("error", error);
   span.setAttribute("role", error ? "alert" : "status");
   clearTimeout(messageTimer);
   if (!error && text) messageTimer = setTimeout(() => (span.textContent = ""), 6000);
+}
+
+/** Clear the status bar's message if it is one of ``kind`` (e.g. "unreachable" once the
+ * server answers again); any other message stays. */
+export function clearMessage(kind) {
+  const span = document.getElementById("message");
+  if (span.dataset.kind === kind) showMessage("");
 }

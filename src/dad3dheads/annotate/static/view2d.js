@@ -148,21 +148,29 @@ export class ImageView {
     return meshPoint(pin, this.mesh.pixels, this.faces, 3);
   }
 
-  /** The pin, suggestion or 68-point whose marker is under a CSS point. */
+  /** The pin, suggestion or 68-point whose marker is under a CSS point: the nearest one
+   * within HIT_RADIUS (pins before suggestions), never merely the last one drawn. */
   _hit(sx, sy) {
-    const near = (x, y) => Math.hypot(...this.toScreen(x, y).map((v, k) => v - [sx, sy][k])) <= HIT_RADIUS;
+    const dist = (x, y) => Math.hypot(...this.toScreen(x, y).map((v, k) => v - [sx, sy][k]));
+    const nearest = (items) => {
+      let best = -1;
+      let bestD = HIT_RADIUS;
+      items.forEach((p, i) => {
+        if (!p) return;
+        const d = dist(p.x ?? p[0], p.y ?? p[1]);
+        if (d <= bestD) [best, bestD] = [i, d];
+      });
+      return best;
+    };
     if (this.scene.mode === "points68") {
-      const pts = this.scene.points68 || [];
-      for (let i = pts.length - 1; i >= 0; i--) if (pts[i] && near(pts[i][0], pts[i][1])) return { kind: "point", index: i };
-      return null;
+      const i = nearest(this.scene.points68 || []);
+      return i < 0 ? null : { kind: "point", index: i };
     }
-    const pins = this.scene.pins;
-    for (let i = pins.length - 1; i >= 0; i--) if (near(pins[i].x, pins[i].y)) return { kind: "pin", index: i };
+    const pin = nearest(this.scene.pins);
+    if (pin >= 0) return { kind: "pin", index: pin };
     const suggestions = this._openSuggestions();
-    for (let i = 0; i < suggestions.length; i++) {
-      if (near(suggestions[i].x, suggestions[i].y)) return { kind: "suggestion", index: i, pin: suggestions[i] };
-    }
-    return null;
+    const s = nearest(suggestions);
+    return s < 0 ? null : { kind: "suggestion", index: s, pin: suggestions[s] };
   }
 
   /** The suggestions not yet accepted as pins (matched by their mesh point). */

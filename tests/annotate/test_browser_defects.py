@@ -1,0 +1,150 @@
+"""Issue 38's page defects, in a real browser (headless Chromium): each of these failed
+before its fix.
+
+* 2: pressing on a pin takes the nearest pin within reach, not the last one drawn;
+* 4: the hint banner and the gaps of the photo's tool bar pass clicks to the photo;
+* 6: on a local server the Token field stays hidden (a ``display`` rule overrode
+  ``hidden``), and Tab never lands in it;
+* 10: "cannot be reached" goes away once the server answers again;
+* 11: at 1280 x 720 the tool bar is one row and the Pins and Attributes panels start
+  above the fold.
+"""
+
+from __future__ import annotations
+
+import json
+import urllib.request
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from tests.annotate.test_browser import sync_api, tool
+
+pytestmark = [pytest.mark.browser]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory) -> Iterator[str]:
+    tmp = tmp_path_factory.mktemp("defects")
+    tool.init_project(tmp / "proj", tool.astronaut_png(tmp))
+    with tool.serve(tmp / "proj", tmp / "server.log") as base:
+        yield base
+
+
+@pytest.fixture
+def page_of(server: str) -> Iterator[Any]:
+    """``page_of(width, height)``: the tool's page at that size; errors are checked after."""
+    with sync_api.sync_playwright() as p:
+        browser = tool.launch(p)
+        errors: list[str] = []
+
+        def make(width: int = 1400, height: int = 860) -> Any:
+            page = browser.new_page(viewport={"width": width, "height": height})
+            page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+            page.on(
+                "console",
+                lambda m: errors.append(f"console: {m.text}") if m.type == "error" else None,
+            )
+            tool.open_tool(page, server)
+            page.fill("#annotator", "tester")
+            return page
+
+        yield make
+        browser.close()
+        # the test that cuts the server off makes the browser log its failed requests
+        assert not [e for e in errors if "ERR_FAILED" not in e], errors
+
+
+def _put_pins(base: str, pins: list[dict]) -> None:
+    version = tool.get_json(base, "api/images/1")["version"]
+    body = json.dumps({"pins": pins, "base_version": version}).encode()
+    req = urllib.request.Request(
+        base + "api/images/1/pins",
+        data=body,
+        method="PUT",
+        headers={"Content-Type": "application/json", "X-Annotator": "tester"},
+    )
+    urllib.request.urlopen(req, timeout=60).close()
+
+
+def test_a_press_takes_the_nearest_pin(server, page_of):
+    page = page_of()
+    tool.zoom_on(page, 225, 130, 2.0)
+    # two pins 5 screen px apart; the later one drawn on top used to win any press
+    a = (200.0, 120.0)
+    ax, _ = tool.to_client(page, *a)
+    one = tool.to_client(page, a[0] + 1, a[1])
+    px_per_image_px = one[0] - ax
+    b = (a[0] + 5.0 / px_per_image_px, a[1])
+    _put_pins(
+        server, [{"vertex": 100, "x": a[0], "y": a[1]}, {"vertex": 200, "x": b[0], "y": b[1]}]
+    )
+    page.reload()
+    page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+    page.fill("#annotator", "tester")
+    tool.zoom_on(page, 225, 130, 2.0)
+    start = tool.to_client(page, a[0] - 1.0 / px_per_image_px, a[1])  # 1 px off a, 6 off b
+    page.mouse.move(*start)
+    page.mouse.down()
+    page.mouse.move(start[0], start[1] + 30, steps=5)
+    page.mouse.up()
+    tool.idle(page)
+    pins = tool.get_json(server, "api/images/1")["pins"]
+    assert pins[1]["x"] == pytest.approx(b[0], abs=0.02)  # stored to 0.01 px
+    assert pins[1]["y"] == pytest.approx(b[1], abs=0.02)
+    assert pins[0]["y"] > a[1] + 5  # the nearest pin moved, the other did not
+
+
+def test_the_hint_and_the_tool_bar_gaps_pass_clicks_to_the_photo(page_of):
+    page = page_of()
+    under = page.evaluate(
+        """() => {
+          const at = (el, fx, fy) => {
+            const r = el.getBoundingClientRect();
+            const hit = document.elementFromPoint(r.left + fx * r.width, r.top + fy * r.height);
+            return hit && hit.id;
+          };
+          const hint = document.querySelector("[data-testid=hint]");
+          if (!hint.textContent) hint.textContent = "a hint over the photo";
+          const bar = document.querySelector(".stage-tools");
+          // the bar's top-left corner: its padding, no control there
+          const r = bar.getBoundingClientRect();
+          const gap = document.elementFromPoint(r.left + 2, r.top + 1);
+          return [at(hint, 0.5, 0.5), gap && gap.id];
+        }"""
+    )
+    assert under == ["image-canvas", "image-canvas"], under
+
+
+def test_a_local_server_hides_the_token_field_and_tab_skips_it(page_of):
+    page = page_of()
+    assert not page.locator("#token-field").is_visible()
+    page.focus("#annotator")
+    for _ in range(6):
+        page.keyboard.press("Tab")
+        assert page.evaluate("() => document.activeElement.id") != "token"
+
+
+def test_cannot_be_reached_clears_when_the_server_answers_again(server, page_of):
+    page = page_of()
+    tool.zoom_on(page, 225, 130, 2.0)
+    page.route("**/api/images/1/pins*", lambda route: route.abort())
+    tool.drag_mesh_to(page, tool.landmark_px(server, 30), (226.0, 150.0))
+    message = page.locator("#message")
+    assert "cannot be reached" in message.inner_text()
+    page.unroute("**/api/images/1/pins*")
+    tool.drag_mesh_to(page, tool.landmark_px(server, 8), (230.0, 215.0))
+    assert "cannot be reached" not in message.inner_text()
+
+
+def test_at_1280_by_720_one_tool_bar_row_and_the_panels_above_the_fold(page_of):
+    page = page_of(1280, 720)
+    bar, tops = page.evaluate(
+        """() => [document.querySelector('.toolbar').getBoundingClientRect().height,
+                  Object.fromEntries([...document.querySelectorAll('.panels > *')].map(e =>
+                    [(e.querySelector('h2') || e).textContent.trim().split(/\\s/)[0],
+                     e.getBoundingClientRect().top]))]"""
+    )
+    assert bar <= 48, bar
+    assert tops["Pins"] < 720 - 40 and tops["Attributes"] < 720 - 20, tops
