@@ -148,3 +148,73 @@ def test_at_1280_by_720_one_tool_bar_row_and_the_panels_above_the_fold(page_of):
     )
     assert bar <= 48, bar
     assert tops["Pins"] < 720 - 40 and tops["Attributes"] < 720 - 20, tops
+
+
+@pytest.fixture(scope="module")
+def suggested(tmp_path_factory) -> Iterator[str]:
+    """A project pre-annotated by the shipped model (suggested pins on the astronaut)."""
+    tmp = tmp_path_factory.mktemp("suggested")
+    out = tool.dad3d(
+        "annotate", "init", str(tmp / "proj"), "--images", str(tool.astronaut_png(tmp))
+    )
+    assert out.returncode == 0, out.stderr
+    with tool.serve(tmp / "proj", tmp / "server.log") as base:
+        yield base
+
+
+def test_dragging_a_suggestion_accepts_it_where_it_is_dropped_in_one_edit(suggested, page_of):
+    """Defect 3: dragging a hollow suggestion did nothing; now one gesture, one edit."""
+    before = tool.get_json(suggested, "api/images/1")
+    (first, *_) = [p for s in before["suggestions"] for p in s["pins"]]
+    page = page_of_server(page_of, suggested)
+    tool.zoom_on(page, first["x"], first["y"], 2.0)
+    a = tool.to_client(page, first["x"], first["y"])
+    b = tool.to_client(page, first["x"] + 12, first["y"] + 8)
+    page.mouse.move(*a)
+    page.mouse.down()
+    page.mouse.move(*b, steps=6)
+    page.mouse.up()
+    tool.idle(page)
+    after = tool.get_json(suggested, "api/images/1")
+    assert after["version"] == before["version"] + 1  # one edit: one fit
+    (pin,) = after["pins"]
+    key = "vertex" if "vertex" in first else "face"
+    assert pin[key] == first[key]
+    assert (pin["x"], pin["y"]) == (
+        pytest.approx(first["x"] + 12, abs=0.6),
+        pytest.approx(first["y"] + 8, abs=0.6),
+    )
+
+
+def test_switching_to_68_points_on_a_pin_fit_asks_first(suggested, page_of):
+    """Defect 5: m then one click replaced an 18-pin fit by a 1-point fit."""
+    suggestions = [
+        p for s in tool.get_json(suggested, "api/images/1")["suggestions"] for p in s["pins"]
+    ]
+    pins = [
+        {k: p[k] for k in ("vertex", "face", "bary", "x", "y") if k in p} for p in suggestions[:18]
+    ]
+    _put_pins(suggested, pins)
+    page = page_of_server(page_of, suggested)
+    before = tool.get_json(suggested, "api/images/1")
+    page.evaluate("() => document.activeElement.blur()")  # out of the Annotator field
+    page.keyboard.press("m")
+    asked: list[str] = []
+    page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
+    page.mouse.click(*tool.to_client(page, 230.0, 140.0))
+    tool.idle(page)
+    assert asked and "18 pins" in asked[0]
+    kept = tool.get_json(suggested, "api/images/1")
+    assert kept["version"] == before["version"] and kept["mode"] == "pins"
+    page.once("dialog", lambda d: d.accept())
+    page.mouse.click(*tool.to_client(page, 230.0, 140.0))
+    tool.idle(page)
+    assert tool.get_json(suggested, "api/images/1")["mode"] == "points68"
+
+
+def page_of_server(page_of, base: str) -> Any:
+    """The page of another server than the module's default one."""
+    page = page_of()
+    tool.open_tool(page, base)
+    page.fill("#annotator", "tester")
+    return page

@@ -309,6 +309,21 @@ function placePending(x, y) {
 }
 
 function setPoint(i, p) {
+  // The fit follows one mode: the first 68-point landmark placed on a pin fit would replace
+  // that fit by a fit to one point. Ask first (the pins are kept either way, back with m).
+  const pins = state.pins.length;
+  const placed = state.points.filter(Boolean).length;
+  if (p && !placed && pins && state.current && state.current.mode !== "points68") {
+    const go = window.confirm(
+      `The fit follows your ${pins} pins. Placing 68-point landmarks makes it follow those ` +
+        "instead (the pins are kept: m switches back). Go on?",
+    );
+    if (!go) {
+      showMessage("Kept the pin fit: press m to go back to pins.");
+      refresh();
+      return;
+    }
+  }
   state.points[i] = p && p.map((v) => Math.round(v * 100) / 100);
   refresh();
   queueList("points");

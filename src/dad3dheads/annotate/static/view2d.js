@@ -227,7 +227,8 @@ export class ImageView {
       this.h.select(hit.index);
       this.drag = { ...base, kind: "pin", index: hit.index, to: [x, y] };
     } else if (hit && hit.kind === "suggestion") {
-      this.drag = { ...base, kind: "suggestion", pin: hit.pin };
+      // a suggestion pressed: accepted on release, where it was dropped (one gesture, one fit)
+      this.drag = { ...base, kind: "suggestion", pin: hit.pin, from: [hit.pin.x, hit.pin.y], to: [x, y] };
     } else {
       const point = this._meshPointAt(x, y);
       if (point) {
@@ -298,7 +299,7 @@ export class ImageView {
         if (d.moved) this.h.addPin({ ...d.point, x, y });
         break;
       case "suggestion":
-        if (!d.moved) this.h.acceptSuggestion(d.pin);
+        this.h.acceptSuggestion(d.moved ? { ...d.pin, x, y } : d.pin);
         break;
       case "pending":
         this.h.placePending(x, y);
@@ -476,7 +477,7 @@ export class ImageView {
   /** The gesture in progress: a mesh point dragged toward its pixel. */
   _drawDraft() {
     const d = this.drag;
-    if (!d || d.kind !== "new" || !d.moved) return;
+    if (!d || (d.kind !== "new" && d.kind !== "suggestion") || !d.moved) return;
     const ctx = this.ctx;
     const [ax, ay] = this.toScreen(d.from[0], d.from[1]);
     const [bx, by] = this.toScreen(d.to[0], d.to[1]);
