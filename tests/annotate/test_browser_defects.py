@@ -218,3 +218,49 @@ def page_of_server(page_of, base: str) -> Any:
     tool.open_tool(page, base)
     page.fill("#annotator", "tester")
     return page
+
+
+# ------------------------------------------------------------------ the work queue
+@pytest.fixture(scope="module")
+def three(tmp_path_factory) -> Iterator[str]:
+    """A project of three photos (the astronaut, mirrored, and cropped)."""
+    from PIL import Image
+
+    tmp = tmp_path_factory.mktemp("three")
+    photos = tmp / "photos"
+    photos.mkdir()
+    base = Image.open(tool.astronaut_png(tmp))
+    base.save(photos / "astronaut.png")
+    base.transpose(Image.Transpose.FLIP_LEFT_RIGHT).save(photos / "mirrored.png")
+    base.crop((50, 0, 450, 400)).save(photos / "cropped.png")
+    tool.init_project(tmp / "proj", photos)
+    with tool.serve(tmp / "proj", tmp / "server.log") as url:
+        yield url
+
+
+def test_the_work_queue_counts_filters_searches_and_done_and_next(three, page_of):
+    page = page_of_server(page_of, three)
+    count = page.locator("[data-testid=queue-count]")
+    items = page.locator("[data-testid=image-item]")
+    assert count.inner_text() == "0 / 3 done" and items.count() == 3
+    first = page.evaluate("() => window.dad3d.state().imageId")
+    page.evaluate("() => document.activeElement.blur()")
+    page.keyboard.press("d")  # done and next
+    page.wait_for_function(f"() => window.dad3d.state().imageId !== {first}")
+    tool.idle(page)
+    assert tool.get_json(three, f"api/images/{first}")["status"] == "done"
+    assert count.inner_text() == "1 / 3 done"
+    page.select_option("[data-testid=image-filter]", "done")
+    assert items.count() == 1
+    page.select_option("[data-testid=image-filter]", "unfinished")
+    assert items.count() == 2
+    page.select_option("[data-testid=image-filter]", "all")
+    page.fill("[data-testid=image-search]", "mirr")
+    assert items.count() == 1 and "mirrored" in items.first.inner_text()
+    page.fill("[data-testid=image-search]", "")
+    # u: the next image not done, skipping the done one
+    page.evaluate("() => document.activeElement.blur()")
+    second = page.evaluate("() => window.dad3d.state().imageId")
+    page.keyboard.press("u")
+    page.wait_for_function(f"() => window.dad3d.state().imageId !== {second}")
+    assert page.evaluate("() => window.dad3d.state().imageId") != first

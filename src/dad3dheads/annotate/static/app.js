@@ -169,9 +169,22 @@ async function applyAnnotation(ann, { force = false } = {}) {
 
 let listShows = null; // the image the sidebar last marked as current
 
+/** The images the sidebar shows: the status filter and the name search applied. */
+function shownImages() {
+  const filter = $("image-filter").value;
+  const words = $("image-search").value.trim().toLowerCase();
+  return state.images.filter((im) => {
+    const status = im.status || "todo";
+    if (filter === "unfinished" ? status === "done" : filter !== "all" && status !== filter) return false;
+    return !words || String(im.original_name || im.file || "").toLowerCase().includes(words);
+  });
+}
+
 function showImageList() {
   const ul = $("image-list");
-  renderImageList(ul, state.images, state.imageId, openImage);
+  const done = state.images.filter((im) => im.status === "done").length;
+  $("queue-count").textContent = `${done} / ${state.images.length} done`;
+  renderImageList(ul, shownImages(), state.imageId, openImage);
   listShows = state.imageId;
   const current = ul.querySelector("[aria-current='true']");
   if (current) current.scrollIntoView({ block: "nearest" });
@@ -374,6 +387,30 @@ async function openImage(id) {
   await applyAnnotation(ann, { force: true });
 }
 
+/** The next image after the current one (in project order, wrapping) that is not done. */
+function nextUnfinished() {
+  const n = state.images.length;
+  const i = state.images.findIndex((im) => im.id === state.imageId);
+  for (let k = 1; k <= n; k++) {
+    const im = state.images[(i + k) % n];
+    if (im.status !== "done" && im.id !== state.imageId) return im;
+  }
+  return null;
+}
+
+function openNextUnfinished() {
+  const next = nextUnfinished();
+  if (next) openImage(next.id).catch(onError);
+  else showMessage("Every image is done.");
+}
+
+/** "Done and next" (d): mark this image done, then open the next unfinished one. */
+function doneAndNext() {
+  if (state.imageId === null) return;
+  edit((id, v) => api.putStatus(id, "done", v));
+  idle().then(openNextUnfinished).catch(onError);
+}
+
 function step(delta) {
   const i = state.images.findIndex((im) => im.id === state.imageId);
   const next = state.images[i + delta];
@@ -425,6 +462,8 @@ function bindControls() {
     toggleTurntable: () => turntable.toggle(),
     fitView: () => imageView.fitToView(),
     toggleMode: () => setMode(state.mode === "pins" ? "points68" : "pins"),
+    doneAndNext,
+    nextUnfinished: openNextUnfinished,
     toggleHelp,
     helpOpen: () => $("help").open,
     removeSelected: () => removePin(state.selected),
@@ -438,6 +477,8 @@ function bindControls() {
     setSpace: (held) => (imageView.spaceHeld = held),
   });
   $("prev").addEventListener("click", () => step(-1));
+  $("image-filter").addEventListener("change", showImageList);
+  $("image-search").addEventListener("input", showImageList);
   $("next").addEventListener("click", () => step(1));
   $("undo").addEventListener("click", () => undoRedo("undo"));
   $("redo").addEventListener("click", () => undoRedo("redo"));

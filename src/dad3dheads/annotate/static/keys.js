@@ -6,7 +6,7 @@
 /**
  * @param {object} a  the app's actions: next, previous, toggleOverlay(name),
  *   acceptAll, toggleTurntable, fitView, toggleMode, toggleHelp, helpOpen(),
- *   removeSelected, cancel, undo, redo, setSpace(held)
+ *   removeSelected, cancel, undo, redo, setSpace(held), doneAndNext, nextUnfinished
  */
 export function bindKeyboard(a) {
   const keys = {
@@ -21,6 +21,8 @@ export function bindKeyboard(a) {
     t: a.toggleTurntable,
     f: a.fitView,
     m: a.toggleMode,
+    d: a.doneAndNext,
+    u: a.nextUnfinished,
     "?": a.toggleHelp,
     Delete: a.removeSelected,
     Backspace: a.removeSelected,
