@@ -264,3 +264,21 @@ def test_the_work_queue_counts_filters_searches_and_done_and_next(three, page_of
     page.keyboard.press("u")
     page.wait_for_function(f"() => window.dad3d.state().imageId !== {second}")
     assert page.evaluate("() => window.dad3d.state().imageId") != first
+
+
+def test_the_360_view_is_paused_without_a_gpu(page_of):
+    """Headless Chromium draws WebGL in software (SwiftShader): the turntable starts paused
+    (its frames took the main thread from the fit), and t plays it."""
+    page = page_of()
+    renderer = page.evaluate(
+        """() => { const gl = document.createElement('canvas').getContext('webgl');
+                   const i = gl.getExtension('WEBGL_debug_renderer_info');
+                   return gl.getParameter(i ? i.UNMASKED_RENDERER_WEBGL : gl.RENDERER); }"""
+    )
+    button = page.locator("#turntable-play")
+    if "swiftshader" not in renderer.lower():  # pragma: no cover - a GPU machine
+        pytest.skip(f"WebGL runs on {renderer!r} here, not in software")
+    assert button.inner_text() == "play (t)" and button.get_attribute("aria-pressed") == "false"
+    page.evaluate("() => document.activeElement.blur()")
+    page.keyboard.press("t")
+    assert button.inner_text() == "pause (t)"

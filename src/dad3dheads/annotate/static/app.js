@@ -443,6 +443,8 @@ turntable.onPlayingChange = (playing) => {
   b.setAttribute("aria-label", playing ? "Pause the turntable (t)" : "Play the turntable (t)");
 };
 
+turntable.onPlayingChange(turntable.playing); // the button says what the view does
+
 function toggleOverlay(name) {
   const on = imageView.toggle(name);
   $(`show-${name}`).checked = on;

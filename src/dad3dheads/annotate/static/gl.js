@@ -102,6 +102,15 @@ export class MeshRenderer {
     this.texture = null;
   }
 
+  /** Whether WebGL runs in software (SwiftShader, llvmpipe...: no GPU), as the renderer's
+   * name says where the browser tells it. */
+  get software() {
+    const gl = this.gl;
+    const info = gl.getExtension("WEBGL_debug_renderer_info");
+    const name = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER) || "");
+    return /swiftshader|llvmpipe|softpipe|software|microsoft basic render/i.test(name);
+  }
+
   _buffer(name, target, data) {
     const gl = this.gl;
     if (!this.buffers[name]) this.buffers[name] = gl.createBuffer();

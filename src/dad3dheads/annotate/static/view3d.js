@@ -270,7 +270,9 @@ export class TurntableView {
     this.canvas = canvas;
     this.renderer = new MeshRenderer(canvas);
     this.angle = 0;
-    this.playing = true;
+    // paused by default without a GPU: on software WebGL its frames cost the main thread
+    // what a pin's fit needs to show (t plays it)
+    this.playing = !this.renderer.software;
     this.model = null;
     this.period = 8000; // ms per turn
     this._last = null;
