@@ -127,9 +127,13 @@ def launch(playwright: Any) -> Any:
     return playwright.chromium.launch(executable_path=exe, headless=True, args=CHROMIUM_ARGS)
 
 
-def open_tool(page: Any, base: str) -> None:
+def open_tool(page: Any, base: str, annotator: str = "tester") -> None:
+    """Open the page and sign in as ``annotator`` (every edit is signed)."""
     page.goto(base)
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+    page.fill("#annotator", annotator)
+    page.dispatch_event("#annotator", "change")
+    page.evaluate("() => document.activeElement.blur()")  # keys go to the tool again
 
 
 def idle(page: Any) -> None:

@@ -47,7 +47,6 @@ def page_of(server: str) -> Iterator[Any]:
                 lambda m: errors.append(f"console: {m.text}") if m.type == "error" else None,
             )
             tool.open_tool(page, server)
-            page.fill("#annotator", "tester")
             return page
 
         yield make
@@ -82,7 +81,6 @@ def test_a_press_takes_the_nearest_pin(server, page_of):
     )
     page.reload()
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
-    page.fill("#annotator", "tester")
     tool.zoom_on(page, 225, 130, 2.0)
     start = tool.to_client(page, a[0] - 1.0 / px_per_image_px, a[1])  # 1 px off a, 6 off b
     page.mouse.move(*start)
@@ -115,6 +113,21 @@ def test_the_hint_and_the_tool_bar_gaps_pass_clicks_to_the_photo(page_of):
         }"""
     )
     assert under == ["image-canvas", "image-canvas"], under
+
+
+def test_an_unsigned_edit_is_not_sent_and_asks_for_a_name(server, page_of):
+    """Defect 8: 36 of 48 edits were "anonymous". Now nothing is sent without a name."""
+    page = page_of()
+    before = tool.get_json(server, "api/images/1")["version"]
+    page.fill("#annotator", "")
+    page.dispatch_event("#annotator", "change")
+    tool.drag_mesh_to(page, tool.landmark_px(server, 30), (226.0, 150.0))
+    assert tool.get_json(server, "api/images/1")["version"] == before
+    assert "Annotator" in page.locator("#message").inner_text()
+    assert page.evaluate("() => document.activeElement.id") == "annotator"
+    page.fill("#annotator", "tester")
+    page.dispatch_event("#annotator", "change")
+    assert "Annotator" not in page.locator("#message").inner_text()
 
 
 def test_a_local_server_hides_the_token_field_and_tab_skips_it(page_of):
@@ -216,7 +229,6 @@ def page_of_server(page_of, base: str) -> Any:
     """The page of another server than the module's default one."""
     page = page_of()
     tool.open_tool(page, base)
-    page.fill("#annotator", "tester")
     return page
 
 

@@ -79,9 +79,24 @@ async function idle() {
   while (busy) await tail;
 }
 
+/** Every edit is signed: without a name in the Annotator field nothing is sent (the
+ * server refuses it too); the field is shown, focused and named in the status bar, and
+ * the server's state is put back on screen. */
+function signed() {
+  if ($("annotator").value.trim()) return true;
+  showMessage("Type your name in the Annotator field first: every edit is signed with it.", {
+    error: true,
+    kind: "unsigned",
+  });
+  $("annotator").focus();
+  if (state.current) applyAnnotation(state.current, { force: true }).catch(onError);
+  return false;
+}
+
 /** An edit of the current image: `send(version)` returns the new annotation. */
 function edit(send) {
   const id = state.imageId;
+  if (!signed()) return Promise.resolve();
   return enqueue(async () => {
     if (!state.current || state.current.id !== id) return; // the image was left meanwhile
     const ann = await send(id, state.current.version);
@@ -92,6 +107,7 @@ function edit(send) {
 /** Queue a PUT of the whole local list (pins or points), once per batch of gestures. */
 function queueList(kind) {
   if (queued[kind]) return;
+  if (!signed()) return;
   queued[kind] = true;
   edit((id, version) => {
     queued[kind] = false; // gestures from now on need a new PUT
@@ -500,7 +516,10 @@ function bindControls() {
   for (const select of document.querySelectorAll("select")) select.addEventListener("change", () => select.blur());
   const annotator = $("annotator");
   annotator.value = localStorage.getItem(STORE.annotator) || "";
-  annotator.addEventListener("change", () => localStorage.setItem(STORE.annotator, annotator.value.trim()));
+  annotator.addEventListener("change", () => {
+    localStorage.setItem(STORE.annotator, annotator.value.trim());
+    if (annotator.value.trim()) clearMessage("unsigned");
+  });
   const token = $("token");
   // `dad3d annotate serve` prints the URL with ?token= when it needs one.
   const fromUrl = new URLSearchParams(location.search).get("token");
