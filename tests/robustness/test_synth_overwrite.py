@@ -202,9 +202,15 @@ def test_a_ctrl_c_during_the_swap_waits_for_its_end(root, monkeypatch):
         real_rename(src, dst)
 
     monkeypatch.setattr(os, "rename", rename)
+    # Python's own Ctrl-C handler, whatever started this process: a shell's background job
+    # inherits SIGINT ignored, and an ignored signal raises nothing (CI started with `&`)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     cfg = SynthConfig(width=64, height=64, antialias=1)
-    with pytest.raises(KeyboardInterrupt):
-        synthesize(root, {"train": 2}, cfg, overwrite=True, progress=False)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            synthesize(root, {"train": 2}, cfg, overwrite=True, progress=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     monkeypatch.undo()
     idle.set()
     assert check_dataset(root) == ([], {"train": 2, "val": 2})  # the new split, whole

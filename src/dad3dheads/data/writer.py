@@ -11,7 +11,6 @@ import shutil
 import signal
 import socket
 import threading
-import time
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
@@ -358,10 +357,6 @@ def _signals_held() -> Iterator[None]:
     try:
         yield
     finally:
-        # a signal that reached another thread runs its Python handler in this one at the
-        # next check: a short sleep is one (else, on a busy machine, ``hold`` could run only
-        # after the handlers are restored, and CI once saw no KeyboardInterrupt at all)
-        time.sleep(0.005)
         for signum, handler in previous.items():
             signal.signal(signum, handler)
         for signum in caught:
