@@ -11,6 +11,8 @@ from PIL import Image
 from scipy.spatial.transform import Rotation
 
 W, H = 320, 240
+#: the name the ``client`` fixture's edits are made under (every edit must name one)
+ANNOTATOR = "tester"
 
 
 def write_photos(folder: Path, count: int = 3) -> list[Path]:
@@ -59,7 +61,7 @@ def client(project, head):
 
     from dad3dheads.annotate.server import create_app
 
-    with TestClient(create_app(project)) as c:
+    with TestClient(create_app(project), headers={"X-Annotator": ANNOTATOR}) as c:
         yield c
 
 

@@ -13,7 +13,7 @@ from PIL import Image
 
 from dad3dheads.annotate.server import create_app
 
-from .conftest import H, W, known_head, pins_of
+from .conftest import ANNOTATOR, H, W, known_head, pins_of
 
 
 def _angle_deg(A, B) -> float:
@@ -133,7 +133,7 @@ def test_points_mode_status_attributes_undo_redo_history(client, head):
     assert client.post("/api/images/3/redo", json={"base_version": 5}).status_code == 409
     hist = client.get("/api/images/3/history").json()
     assert [h["kind"] for h in hist] == ["init", "points", "status", "attributes", "undo", "redo"]
-    assert hist[1]["annotator"] == "ann" and hist[2]["annotator"] == "anonymous"
+    assert hist[1]["annotator"] == "ann" and hist[2]["annotator"] == ANNOTATOR
     assert "state" not in hist[1]
     assert client.get("/api/images/3/history?states=true").json()[1]["state"]["mode"] == "points68"
 
@@ -229,7 +229,7 @@ def test_token_is_checked_on_every_api_route(project, head):
 
 
 def test_cross_site_writes_and_foreign_hosts_are_refused(project, head):
-    with TestClient(create_app(project)) as c:
+    with TestClient(create_app(project), headers={"X-Annotator": ANNOTATOR}) as c:
         r = c.put(
             "/api/images/1/status",
             json={"status": "done", "base_version": 0},
@@ -321,3 +321,216 @@ def test_a_full_disk_is_a_json_answer(project, monkeypatch):
         r = c.put("/api/images/1/pins", json={"pins": [], "base_version": 0})
     assert r.status_code == 507 and "disk is full" in r.json()["detail"]
     assert "/srv/secret" not in r.text
+
+
+# ---------------------------------------------------------------- issue 38
+
+
+@pytest.fixture(scope="module")
+def real_project(tmp_path_factory):
+    """The astronaut and Grace Hopper, pre-annotated by the shipped default model."""
+    import matplotlib
+    from skimage import data
+
+    from dad3dheads.annotate.project import init_project
+
+    d = tmp_path_factory.mktemp("real")
+    Image.fromarray(data.astronaut()).save(d / "astronaut.png")
+    hopper = f"{matplotlib.get_data_path()}/sample_data/grace_hopper.jpg"
+    report = init_project(d / "proj", [d / "astronaut.png", hopper], suggest=True)
+    assert (report.suggested, report.no_face) == (2, 0)
+    return d / "proj"
+
+
+@pytest.mark.parametrize("image", [1, 2])
+def test_suggested_pins_on_their_own_pixels_leave_the_pre_annotation(real_project, tmp_path, image):
+    """Issue 38, 1: below 6 pins the fit reset shape and expression to the mean face, so
+    accepting one suggested pin (the nose tip's) moved the 68 landmarks 4.2 px (astronaut)
+    and 10.5 px (Grace Hopper) on average, 8.3 and 19.8 px at most."""
+    import shutil
+
+    proj = tmp_path / "p"
+    shutil.copytree(real_project, proj)
+    with TestClient(create_app(proj), headers={"X-Annotator": ANNOTATOR}) as c:
+        a = c.get(f"/api/images/{image}").json()
+        (s,) = a["suggestions"]
+        prior_lm = np.asarray(s["fit"]["landmarks_68"])
+        version = 0
+        for n in (1, 2, 5, 6, 12):
+            r = c.put(
+                f"/api/images/{image}/pins",
+                json={"pins": s["pins"][30 : 30 + n], "base_version": version},
+            )
+            assert r.status_code == 200, r.text
+            fit = r.json()["fit"]
+            version = r.json()["version"]
+            moved = np.linalg.norm(np.asarray(fit["landmarks_68"]) - prior_lm, axis=1)
+            assert moved.max() < 0.5, (n, moved.mean(), moved.max())
+            assert fit["stage"] == ("full" if n >= 6 else "rigid")
+            np.testing.assert_allclose(
+                fit["params"]["shape"], s["fit"]["params"]["shape"], atol=1e-3
+            )
+
+
+def test_the_prior_face_is_kept_until_pins_free_it(head):
+    """Issue 38, 1, in the fitter: a rigid fit (1 to 5 pins) holds the prior's shape,
+    expression and jaw, and a full fit pulls toward them, not toward the mean face."""
+    truth = known_head(head)
+    truth.jaw = 0.1
+    pins = head.pins(pins_of(head, truth, count=4))
+    res = head.fitter.fit(W, H, pins=pins, prior=truth)
+    np.testing.assert_array_equal(res.fit.shape, truth.shape)
+    np.testing.assert_array_equal(res.fit.expression, truth.expression)
+    assert res.fit.jaw == truth.jaw and res.rms_px < 1e-6
+    many = head.pins(pins_of(head, truth, count=8))
+    res = head.fitter.fit(W, H, pins=many, prior=truth)
+    np.testing.assert_allclose(res.fit.shape, truth.shape, atol=1e-6)
+    assert res.rms_px < 1e-6
+
+
+def test_editing_a_done_image_reopens_it(client, head):
+    """Issue 38, 7: an edit of a done image left it done."""
+    pins = pins_of(head, known_head(head), count=8)
+    a = client.put("/api/images/1/pins", json={"pins": pins, "base_version": 0}).json()
+    a = client.put("/api/images/1/status", json={"status": "done", "base_version": 1}).json()
+    assert a["status"] == "done" and "reopened" not in a
+    a = client.put("/api/images/1/pins", json={"pins": pins[:7], "base_version": 2}).json()
+    assert a["status"] == "in_progress" and a["reopened"] is True
+    client.put("/api/images/1/status", json={"status": "done", "base_version": 3})
+    body = {"attributes": {"gender": "male"}, "base_version": 4}
+    a = client.put("/api/images/1/attributes", json=body).json()
+    assert a["status"] == "in_progress" and a["reopened"] is True
+    # undo goes back to the state that was current: done again
+    assert client.post("/api/images/1/undo", json={"base_version": 5}).json()["status"] == "done"
+    # needs_review stays as it is (a reviewer asked for it)
+    client.put("/api/images/2/status", json={"status": "needs_review", "base_version": 0})
+    a = client.put("/api/images/2/pins", json={"pins": pins, "base_version": 1}).json()
+    assert a["status"] == "needs_review" and "reopened" not in a
+    listing = {i["id"]: i["status"] for i in client.get("/api/images").json()}
+    assert listing[1] == "done" and listing[2] == "needs_review"
+
+
+@pytest.mark.parametrize("name", [None, "", "   ", "anonymous", "Anonymous"])
+def test_an_edit_without_an_annotator_is_refused(project, head, name):
+    """Issue 38, 8: the annotator was optional (36 of 48 edits were "anonymous")."""
+    headers = {} if name is None else {"X-Annotator": name}
+    pins = pins_of(head, known_head(head), count=6)
+    with TestClient(create_app(project), headers=headers) as c:
+        for method, path, body in [
+            ("put", "/api/images/1/pins", {"pins": pins, "base_version": 0}),
+            ("put", "/api/images/1/points", {"points": [None] * 68, "base_version": 0}),
+            ("put", "/api/images/1/status", {"status": "done", "base_version": 0}),
+            ("put", "/api/images/1/attributes", {"attributes": {}, "base_version": 0}),
+            ("post", "/api/images/1/undo", {"base_version": 0}),
+            ("post", "/api/images/1/redo", {"base_version": 0}),
+        ]:
+            r = getattr(c, method)(path, json=body)
+            assert r.status_code == 422, (path, r.status_code)
+            detail = r.json()["detail"]
+            assert detail.startswith("X-Annotator: an edit must name its annotator"), detail
+        assert c.get("/api/images/1").json()["version"] == 0
+        assert c.get("/api/images/1/history").json() == []  # nothing stored
+
+
+def test_info_names_the_track_and_annotator(client):
+    """Issue 38, 8: the page could not show under which track and name it edits."""
+    info = client.get("/api/info").json()
+    assert info["track"] == "main" and info["annotator"] == ANNOTATOR
+    info = client.get("/api/info?track=alice", headers={"X-Annotator": " Alice "}).json()
+    assert info["track"] == "alice" and info["annotator"] == "Alice"
+    client.put(
+        "/api/images/1/status",
+        json={"status": "done", "base_version": 0},
+        headers={"X-Annotator": " Alice "},
+    )
+    assert client.get("/api/images/1/history").json()[1]["annotator"] == "Alice"
+
+
+def test_pins_are_named_by_landmark_or_region(client, head):
+    """Issue 38, 12: pins were listed as "f3315 -> x, y"."""
+    topo = client.get("/api/topology").json()
+    names = topo["landmark_names_68"]
+    assert len(names) == 68 and names[30] == "nose tip" and names[8] == "chin"
+    assert names[2] == "jaw 3" and names[36] == "right eye outer corner"
+    vn = topo["vertex_names"]
+    assert len(vn["index"]) == head.num_vertices
+    vertex_name = [vn["names"][i] for i in vn["index"]]
+    # the subject's right eye is on the image's left in a frontal view
+    start = head.fitter.initial(W, H)
+    lm = head.fitter.landmarks_68(start)
+    assert lm[36, 0] < lm[39, 0] < lm[42, 0] < lm[45, 0]
+    left_ball = head.assets.vertex_sets["left_eyeball"]
+    assert {vertex_name[v] for v in left_ball} == {"left eyeball"}
+    names_by_vertex = head.names.landmark_vertex
+    tip = next(v for v, i in names_by_vertex.items() if i == 30)
+    region_vertex = int(head.assets.regions_191["nose/nose_left_wing"][0])
+    back = int(np.argmin(np.asarray(head.data.v_template)[:, 2]))  # the back of the head
+    emb = head.assets.landmarks_68
+    pins = [
+        {"vertex": tip, "x": 100.0, "y": 100.0},
+        {"face": int(emb.face_index[45]), "bary": emb.barycentric[45].tolist(), "x": 5, "y": 5},
+        {"vertex": region_vertex, "x": 110.0, "y": 100.0},
+        {"vertex": back, "x": 120.0, "y": 100.0},
+    ]
+    a = client.put("/api/images/1/pins", json={"pins": pins, "base_version": 0}).json()
+    assert a["pin_names"][:3] == ["nose tip", "left eye outer corner", "nose left wing"]
+    assert a["pin_names"][3].startswith(("head", "skin"))
+    assert len(a["pin_names"]) == len(a["pins"]) == 4
+    assert client.get("/api/images/1").json()["pin_names"] == a["pin_names"]
+
+
+def test_suggested_pins_are_named(client, head, monkeypatch):
+    from dad3dheads.annotate.suggest import Suggester
+
+    from .test_project import _FakePredictor
+
+    lm = head.fitter.landmarks_68(known_head(head))
+    monkeypatch.setattr(Suggester, "_load", lambda self: _FakePredictor(lm))
+    (s,) = client.post("/api/images/2/suggest").json()["suggestions"]
+    assert s["pin_names"] == client.get("/api/topology").json()["landmark_names_68"]
+
+
+def test_the_mesh_as_float32_bytes(client, head):
+    """Issue 38: the mesh was 250 kB of JSON per edit."""
+    pins = pins_of(head, known_head(head), count=8)
+    client.put("/api/images/1/pins", json={"pins": pins, "base_version": 0})
+    js = client.get("/api/images/1/mesh")
+    assert js.headers["content-type"] == "application/json"
+    for r in (
+        client.get("/api/images/1/mesh?format=binary"),
+        client.get("/api/images/1/mesh", headers={"Accept": "application/octet-stream"}),
+    ):
+        assert r.status_code == 200 and r.headers["content-type"] == "application/octet-stream"
+        V = head.num_vertices
+        assert int(r.headers["X-Mesh-Vertices"]) == V and len(r.content) == V * 25
+        assert r.headers["X-Mesh-Version"] == "1" and r.headers["X-Mesh-Source"] == "fit"
+        assert r.headers["X-Mesh-Layout"].startswith("vertices_px <f4[V,3]")
+        px = np.frombuffer(r.content, "<f4", V * 3).reshape(V, 3)
+        cam = np.frombuffer(r.content, "<f4", V * 3, offset=V * 12).reshape(V, 3)
+        vis = np.frombuffer(r.content, np.uint8, V, offset=V * 24)
+        m = js.json()
+        np.testing.assert_allclose(px, m["vertices_px"], atol=2e-3)
+        np.testing.assert_allclose(cam, m["vertices_camera"], atol=1e-6)
+        np.testing.assert_array_equal(vis, m["visible"])
+        assert len(r.content) < len(js.content) / 2
+    assert client.get("/api/images/1/mesh?format=xml").status_code == 422
+    assert client.get("/api/images/99/mesh?format=binary").status_code == 404
+
+
+def test_one_images_quality_over_its_tracks(client, head):
+    """Issue 38: the page's review mode needs an image's F_Q."""
+    truth = known_head(head)
+    for k, track in enumerate(["ann1", "ann2", "ann3"]):
+        pins = pins_of(head, truth, 12, seed=k, noise=1.0 + k)
+        r = client.put(f"/api/images/1/pins?track={track}", json={"pins": pins, "base_version": 0})
+        assert r.status_code == 200
+    q = client.get("/api/images/1/quality").json()
+    assert q["image"] == 1 and q["tracks"] == ["ann1", "ann2", "ann3"]
+    pins = q["modes"]["pins"]
+    assert 0 < pins["fq"] < 0.1 and pins["annotators"] == ["ann1", "ann2", "ann3"]
+    assert pins["best"] in pins["annotators"] and q["modes"]["points68"] is None
+    two = client.get("/api/images/1/quality?track=ann1&track=ann2").json()["modes"]["pins"]
+    assert two["best"] is None and two["best_undecided"] is True
+    r = client.get("/api/images/1/quality?track=nobody")
+    assert r.status_code == 422 and "no track named 'nobody'" in r.json()["detail"]
+    assert client.get("/api/images/2/quality").json()["modes"]["pins"] is None

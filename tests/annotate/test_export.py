@@ -23,15 +23,15 @@ def fitted(project, head):
     s = AnnotationService(Project.open(project))
     truth = known_head(head)
     a = s.put_pins(1, "main", pins_of(head, truth, 20), 0, "ann")
-    s.put_status(1, "main", "done", a["version"], "ann")
-    s.put_attributes(1, "main", {"gender": "male", "occlusions": False}, 2, "ann")
+    s.put_attributes(1, "main", {"gender": "male", "occlusions": False}, a["version"], "ann")
+    assert s.put_status(1, "main", "done", 2, "ann")["status"] == "done"
     s.put_pins(2, "main", pins_of(head, known_head(head, yaw_deg=-30), 12, seed=3), 0, "ann")
     return project, truth
 
 
 def test_export_passes_dataset_check(fitted, tmp_path, head, capsys):
     project, truth = fitted
-    report = export_project(project, tmp_path / "ds", "train")
+    report = export_project(project, tmp_path / "ds", "train", only_done=False)
     assert len(report.written) == 2 and report.skipped == {
         Project.open(project).store.image(3).file: "not fitted"
     }
@@ -61,9 +61,9 @@ def test_only_done_overwrite_and_nothing_to_export(fitted, tmp_path, capsys):
     assert len(export_project(project, root, "val", only_done=True).written) == 1
     with pytest.raises(InputError, match="already exists"):
         export_project(project, root, "val")
-    assert len(export_project(project, root, "val", overwrite=True).written) == 2
+    assert len(export_project(project, root, "val", overwrite=True, only_done=False).written) == 2
     with pytest.raises(InputError, match="nothing to export from track 'bob'"):
-        export_project(project, tmp_path / "other", "train", track="bob")
+        export_project(project, tmp_path / "other", "train", track="bob", only_done=False)
     assert not (tmp_path / "other").exists()
     argv = ["annotate", "export", str(project), "--out", str(root), "--split", "test"]
     code = main([*argv, "--only-done", "--json"])
@@ -91,3 +91,20 @@ def test_a_failed_export_leaves_no_empty_dataset_and_names_the_users_path(
     assert str(exc.value).startswith(f"{root}: cannot write the export (No space left")
     assert ".dad3d-partial" not in str(exc.value)
     assert not root.exists()
+
+
+def test_export_takes_done_images_unless_told_all(fitted, tmp_path, capsys):
+    """Issue 38, 13: export took images still in progress unless --only-done was given."""
+    project, _ = fitted
+    files = {row.id: row.file for row in Project.open(project).store.images()}
+    report = export_project(project, tmp_path / "lib", "train")
+    assert report.written == [Path(files[1]).stem]  # image 2 is fitted, in progress
+    assert report.skipped[files[2]] == "status 'in_progress', not 'done'"
+    argv = ["annotate", "export", str(project), "--out", str(tmp_path / "ds"), "--json"]
+    assert main([*argv, "--split", "train"]) == 0
+    assert json.loads(capsys.readouterr().out)["written"] == [Path(files[1]).stem]
+    assert main([*argv, "--split", "val", "--all"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["written"]) == 2
+    with pytest.raises(SystemExit):
+        main([*argv, "--split", "test", "--all", "--only-done"])
+    assert "not allowed with argument" in capsys.readouterr().err

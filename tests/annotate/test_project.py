@@ -133,9 +133,12 @@ def test_suggestions_give_pins_and_a_prior(tmp_path, monkeypatch, head):
     emb = head.assets.landmarks_68
     assert [p["face"] for p in s["pins"]] == emb.face_index.tolist()
     np.testing.assert_allclose([p["bary"] for p in s["pins"]], emb.barycentric)
-    np.testing.assert_allclose([[p["x"], p["y"]] for p in s["pins"]], lm, atol=1e-3)
     # the prior is the head fitted to the landmarks: its landmarks meet them
     np.testing.assert_allclose(s["fit"]["landmarks_68"], lm, atol=1.0)
+    np.testing.assert_allclose(s["landmarks_68"], lm, atol=1e-3)  # the network's, kept
+    # the pins lie on the prior's pixels (issue 38, 1: accepting one must not move the head)
+    pins = [[p["x"], p["y"]] for p in s["pins"]]
+    np.testing.assert_allclose(pins, s["fit"]["landmarks_68"], atol=1e-3)
     prior = head.prior(s, W, H)
     angle = np.arccos(np.clip((np.trace(prior.rotation.T @ truth.rotation) - 1) / 2, -1, 1))
     assert np.degrees(angle) < 5

@@ -1,7 +1,8 @@
 """Exporting a project's fits as a DAD-3DHeads dataset split (``data/writer.py``).
 
-Each fitted image of a track becomes one sample, named by the image's content
-(its file stem): the photo (as displayed, PNG), the fitted mesh in model space
+Each fitted image of a track marked ``done`` (every fitted image with
+``only_done=False``: ``dad3d annotate export --all``) becomes one sample, named by
+the image's content (its file stem): the photo (as displayed, PNG), the fitted mesh in model space
 (shape, expression and jaw applied), the dataset's ``model_view_matrix`` and
 ``projection_matrix`` of the fit's pinhole camera
 (:meth:`~dad3dheads.fitting.HeadFit.model_view`, :meth:`~dad3dheads.fitting.HeadFit.projection`),
@@ -45,7 +46,7 @@ def export_project(
     project: str | Path | Project,
     out_root: str | Path,
     split: str = "train",
-    only_done: bool = False,
+    only_done: bool = True,
     track: str = "main",
     overwrite: bool = False,
     head_model: str | None = None,
@@ -54,7 +55,8 @@ def export_project(
     docstring).
 
     Args:
-        only_done: only images whose status is ``done``.
+        only_done: only images whose status is ``done`` (the default; ``False``: every
+            fitted image, in progress included).
         overwrite: replace the split if it exists (otherwise an error).
         head_model: the head model to rebuild the meshes with (default the project's).
 

@@ -23,9 +23,18 @@ from ..errors import InputError
 from ..fitting import FitResult, HeadFit, HeadFitter, Pin, pins_from_json
 from ..headmodel import HeadAssets, HeadModelData, assets_from_model, load_head_model
 from ..headmodel.errors import HeadModelFileError
+from .names import LANDMARK_NAMES_68, PointNames
 from .visibility import face_orientation, visible_vertices
 
-__all__ = ["HeadContext", "load_head", "shared_head"]
+__all__ = [
+    "MESH_LAYOUT",
+    "HeadContext",
+    "load_head",
+    "mesh_bytes",
+    "mesh_json",
+    "on_the_prior",
+    "shared_head",
+]
 
 
 def load_head(spec: str) -> tuple[HeadModelData, HeadAssets]:
@@ -113,10 +122,10 @@ class HeadContext:
             },
         }
 
-    def mesh(self, fit: HeadFit) -> dict[str, Any]:
+    def mesh_arrays(self, fit: HeadFit) -> dict[str, np.ndarray]:
         """The fitted mesh for the review views: ``vertices_px`` ``(V, 3)`` (x, y pixels,
         depth metres), ``vertices_camera`` ``(V, 3)`` (vision frame, metres) and
-        ``visible`` ``(V,)`` 0/1 (:mod:`.visibility`)."""
+        ``visible`` ``(V,)`` bool (:mod:`.visibility`)."""
         X = self.fitter.camera_vertices(fit)
         z = X[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -124,10 +133,15 @@ class HeadContext:
         px = np.where(np.isfinite(px), px, 0.0)
         vis = visible_vertices(X, self.faces, fit.focal, fit.principal, self.orientation)
         return {
-            "vertices_px": np.round(np.column_stack([px, z]), 3).tolist(),
-            "vertices_camera": np.round(X, 6).tolist(),
-            "visible": vis.astype(int).tolist(),
+            "vertices_px": np.column_stack([px, z]),
+            "vertices_camera": np.asarray(X, np.float64),
+            "visible": np.asarray(vis, bool),
         }
+
+    def mesh(self, fit: HeadFit) -> dict[str, Any]:
+        """:meth:`mesh_arrays` as JSON lists (pixels to 1/1000, metres to 1/1000 mm,
+        ``visible`` 0/1)."""
+        return mesh_json(self.mesh_arrays(fit))
 
     def bbox(
         self, fit: HeadFit, mesh: np.ndarray | None = None
@@ -141,8 +155,22 @@ class HeadContext:
         return (float(x0), float(y0), float(x1 - x0), float(y1 - y0))
 
     @cached_property
+    def names(self) -> PointNames:
+        """Each vertex's and landmark's name (:mod:`.names`)."""
+        regions = {**self.assets.regions_191, **self.assets.regions_445}
+        return PointNames(
+            np.asarray(self.data.v_template, np.float64),
+            np.asarray(self.assets.landmarks_68.face_index),
+            np.asarray(self.assets.landmarks_68.barycentric),
+            self.faces,
+            regions,
+            self.assets.vertex_sets,
+        )
+
+    @cached_property
     def topology(self) -> dict[str, Any]:
-        """``faces``, the 68-landmark embedding and the 191 keypoint vertices."""
+        """``faces``, the 68-landmark embedding and the 191 keypoint vertices, the
+        landmarks' names and every vertex's."""
         kp = self.assets.keypoints_191
         return {
             "num_vertices": self.num_vertices,
@@ -153,6 +181,8 @@ class HeadContext:
             },
             "keypoints_191": None if kp is None else np.asarray(kp).tolist(),
             "vertex_sets": {k: np.asarray(v).tolist() for k, v in self.assets.vertex_sets.items()},
+            "landmark_names_68": list(LANDMARK_NAMES_68),
+            "vertex_names": self.names.to_json(),
         }
 
     # ------------------------------------------------------------------ pre-annotation
@@ -160,9 +190,10 @@ class HeadContext:
         self, width: int, height: int, landmarks: np.ndarray | None, **info: Any
     ) -> dict[str, Any]:
         """The stored pre-annotation of one image: ``landmarks_68`` (the model's, or
-        ``None`` with no face found), the suggested ``pins`` (each landmark's point of the
-        mesh, ``{face, bary}``, on the predicted pixel) and the prior ``fit`` (the head fitted
-        to those landmarks, or the frontal start pose without them)."""
+        ``None`` with no face found), the prior ``fit`` (the head fitted to those landmarks,
+        or the frontal start pose without them) and the suggested ``pins`` (each landmark's
+        point of the mesh, ``{face, bary}``, on the prior fit's pixel for it: accepting a
+        suggestion leaves the head where the prior put it)."""
         if landmarks is None:
             return {
                 "landmarks_68": None,
@@ -174,28 +205,63 @@ class HeadContext:
         if lm.shape != (68, 2) or not np.isfinite(lm).all():
             raise InputError(f"expected (68, 2) finite landmarks, got {lm.shape}")
         result = self.fitter.fit(width, height, landmarks=lm)
+        fit = self.fit_object(result.fit, result)
         emb = self.assets.landmarks_68
         pins = [
-            {
-                "face": int(f),
-                "bary": [float(b) for b in bary],
-                "x": round(float(p[0]), 3),
-                "y": round(float(p[1]), 3),
-            }
-            for f, bary, p in zip(emb.face_index, emb.barycentric, lm, strict=True)
+            {"face": int(f), "bary": [float(b) for b in bary], "x": 0.0, "y": 0.0}
+            for f, bary in zip(emb.face_index, emb.barycentric, strict=True)
         ]
-        return {
-            "landmarks_68": _rounded(lm, 3),
-            "pins": pins,
-            "fit": self.fit_object(result.fit, result),
-            **info,
-        }
+        out = {"landmarks_68": _rounded(lm, 3), "pins": pins, "fit": fit, **info}
+        return on_the_prior(out)
 
     def prior(self, suggestion: dict[str, Any] | None, width: int, height: int) -> HeadFit:
         """The pose the re-fits pull toward: the suggestion's fit, else the start pose."""
         if suggestion and suggestion.get("fit"):
             return self.head_fit(suggestion["fit"], width, height, "the stored suggestion")
         return self.fitter.initial(width, height)
+
+
+def mesh_json(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    """:meth:`HeadContext.mesh_arrays` as JSON lists."""
+    return {
+        "vertices_px": np.round(arrays["vertices_px"], 3).tolist(),
+        "vertices_camera": np.round(arrays["vertices_camera"], 6).tolist(),
+        "visible": arrays["visible"].astype(int).tolist(),
+    }
+
+
+#: the binary mesh's layout (``GET /api/images/{id}/mesh?format=binary``), in order
+MESH_LAYOUT = "vertices_px <f4[V,3]; vertices_camera <f4[V,3]; visible u1[V]"
+
+
+def mesh_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """:meth:`HeadContext.mesh_arrays` as bytes (:data:`MESH_LAYOUT`: little-endian
+    float32 rows of ``x, y, depth`` pixels then of camera-frame metres, then one byte
+    0/1 per vertex)."""
+    return b"".join(
+        [
+            np.ascontiguousarray(arrays["vertices_px"], "<f4").tobytes(),
+            np.ascontiguousarray(arrays["vertices_camera"], "<f4").tobytes(),
+            np.ascontiguousarray(arrays["visible"], np.uint8).tobytes(),
+        ]
+    )
+
+
+def on_the_prior(suggestion: dict[str, Any]) -> dict[str, Any]:
+    """The suggestion with its pins on the prior fit's pixels for their landmarks (the
+    fit's ``landmarks_68``, rounded to 1/1000 px), as :meth:`HeadContext.suggestion` makes
+    them; a suggestion stored before (its pins on the network's pixels) is moved there when
+    read, so that accepting a pin never moves the head away from the prior."""
+    fit = suggestion.get("fit") or {}
+    lm = fit.get("landmarks_68")
+    pins = suggestion.get("pins") or []
+    if lm is None or len(pins) != len(lm):
+        return suggestion
+    moved = [
+        {**p, "x": round(float(q[0]), 3), "y": round(float(q[1]), 3)}
+        for p, q in zip(pins, lm, strict=True)
+    ]
+    return {**suggestion, "pins": moved}
 
 
 @lru_cache(maxsize=4)

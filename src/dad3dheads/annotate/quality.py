@@ -14,16 +14,23 @@ A point one labelling lacks (``NaN``, a point not placed in the 68-point mode) i
 left out of that pair's mean and of the mean labelling; a pair sharing no point is
 left out of the image's mean. The image's **best sample** is the annotator whose
 labels lie closest to the others' (the smallest mean of ``d(a, b)`` over the
-others ``b``): the labelling to keep when one per image is wanted.
+others ``b``): the labelling to keep when one per image is wanted. When two or more
+annotators are equally close (always so with two: each is ``d(a, b)`` from the
+other) it is undecided (``None``), not the first name.
 
 :func:`project_quality` gathers a project's labels: each track is one labeller,
 the pin mode's labels are the fit's 68 landmarks and the 68-point mode's the
 placed points, reported apart so the two schemes can be compared (the paper's
-table of annotation schemes).
+table of annotation schemes). Images are named by their original file name (the
+content-hashed name after it when two share one). A labelling that never moved from
+the pre-annotation (every pin a suggested pin on its suggested pixel, or every
+placed point on a suggested landmark, within :data:`UNMOVED_PX`) is flagged
+(``unmoved``): two of them agree perfectly, and ``F_Q`` reads that as quality.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -34,10 +41,21 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["ImageQuality", "QualityReport", "annotation_quality", "project_quality"]
+__all__ = [
+    "UNMOVED_PX",
+    "ImageQuality",
+    "QualityReport",
+    "annotation_quality",
+    "image_names",
+    "project_quality",
+]
 
 #: the annotation modes whose labels :func:`project_quality` compares
 MODES = ("pins", "points68")
+#: a labelling within this many pixels of the suggestion everywhere never moved from it
+UNMOVED_PX = 0.5
+#: closeness values this near (relative) are a tie for the best sample
+_TIE = 1e-9
 
 
 @dataclass
@@ -46,17 +64,34 @@ class ImageQuality:
 
     Attributes:
         value: ``F_Q(n)`` (module docstring).
-        best: the annotator closest to the others.
+        best: the annotator closest to the others, ``None`` when undecided (a tie: two
+            labellers always are).
         annotators: those who labelled it (sorted).
         pair_px: the mean pair distance in pixels (before dividing by ``d_n``).
         d_n: the mean labelling's box size ``sqrt(w h)``, pixels.
     """
 
     value: float
-    best: str
+    best: str | None
     annotators: list[str]
     pair_px: float
     d_n: float
+    #: the annotators whose labelling never moved from the suggestion (module docstring)
+    unmoved: list[str] = field(default_factory=list)
+    #: the image's content-hashed file in the project, when known
+    file: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "value": self.value,
+            "best": self.best,
+            "best_undecided": self.best is None,
+            "annotators": self.annotators,
+            "pair_px": self.pair_px,
+            "d_n": self.d_n,
+            "unmoved": self.unmoved,
+            "file": self.file,
+        }
 
 
 @dataclass
@@ -90,17 +125,14 @@ class QualityReport:
             "num_images": self.num_images,
             "single_labelled_images": self.single,
             "degenerate_images": self.degenerate,
-            "images": {
-                k: {
-                    "value": v.value,
-                    "best": v.best,
-                    "annotators": v.annotators,
-                    "pair_px": v.pair_px,
-                    "d_n": v.d_n,
-                }
-                for k, v in self.images.items()
-            },
+            "unmoved_labellings": self.num_unmoved,
+            "images": {k: v.to_json() for k, v in self.images.items()},
         }
+
+    @property
+    def num_unmoved(self) -> int:
+        """Labellings (of the images compared) that never moved from the suggestion."""
+        return sum(len(q.unmoved) for q in self.images.values())
 
 
 def _pair_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -133,7 +165,10 @@ def _image_quality(labels: Mapping[str, np.ndarray]) -> ImageQuality | None:
         ds = [v for (p, q), v in pair.items() if a in (p, q) and np.isfinite(v)]
         return float(np.mean(ds)) if ds else float("inf")
 
-    best = min(names, key=lambda a: (closeness(a), a))
+    close = {a: closeness(a) for a in names}
+    low = min(close.values())
+    nearest = [a for a in names if close[a] <= low + _TIE * max(low, 1.0)]
+    best = nearest[0] if len(nearest) == 1 else None
     return ImageQuality(pair_px / d_n, best, names, pair_px, d_n)
 
 
@@ -178,18 +213,55 @@ def _labels_of(state: dict[str, Any], mode: str) -> np.ndarray | None:
     return np.array([[np.nan, np.nan] if p is None else p for p in points], np.float64)
 
 
-def project_quality(
-    project: Any, tracks: Iterable[str] | None = None, only_done: bool = False
-) -> dict[str, QualityReport]:
-    """``{mode: F_Q report}`` of a project's labels (module docstring): each track one
-    labeller (``tracks``: those to compare, default every track), keyed by image file.
+def _unmoved(state: dict[str, Any], mode: str, suggestion: dict[str, Any] | None) -> bool:
+    """Whether a labelling never moved from the suggestion (module docstring)."""
+    if not suggestion or not suggestion.get("pins"):
+        return False
+    from .head import on_the_prior
 
-    Args:
-        project: an opened :class:`~dad3dheads.annotate.project.Project`.
-        only_done: count only annotations whose status is ``done``.
-    """
-    store = project.store
-    known = store.tracks()
+    if mode == "pins":
+        pins = state.get("pins") or []
+        spots: dict[tuple[int, tuple[float, ...]], list[tuple[float, float]]] = {}
+        for raw, moved in zip(suggestion["pins"], on_the_prior(suggestion)["pins"], strict=True):
+            key = (int(raw["face"]), tuple(round(float(b), 6) for b in raw["bary"]))
+            spots.setdefault(key, []).extend([(raw["x"], raw["y"]), (moved["x"], moved["y"])])
+        for p in pins:
+            if "face" not in p:
+                return False
+            at = spots.get((int(p["face"]), tuple(round(float(b), 6) for b in p["bary"])), [])
+            if not any(math.hypot(p["x"] - x, p["y"] - y) <= UNMOVED_PX for x, y in at):
+                return False
+        return bool(pins)
+    points = state.get("points_68") or []
+    refs = [
+        np.asarray(r, np.float64)
+        for r in (suggestion.get("landmarks_68"), (suggestion.get("fit") or {}).get("landmarks_68"))
+        if r is not None
+    ]
+    placed = [(i, p) for i, p in enumerate(points) if p is not None]
+    return bool(placed) and all(
+        any(math.hypot(p[0] - r[i][0], p[1] - r[i][1]) <= UNMOVED_PX for r in refs)
+        for i, p in placed
+    )
+
+
+def image_names(rows: Iterable[Any]) -> dict[int, str]:
+    """``{image id: name}``: its original file name, the content-hashed name after it
+    (``a.jpg (2418889d0d83962d.jpg)``) when two images share one."""
+    rows = list(rows)
+    count: dict[str, int] = {}
+    for row in rows:
+        count[row.original_name] = count.get(row.original_name, 0) + 1
+    return {
+        row.id: row.original_name
+        if count[row.original_name] == 1
+        else f"{row.original_name} ({row.file})"
+        for row in rows
+    }
+
+
+def _checked_tracks(project: Any, tracks: Iterable[str] | None) -> list[str]:
+    known = project.store.tracks()
     names = list(tracks) if tracks is not None else known
     unknown = sorted(set(names) - set(known))
     if unknown:
@@ -197,16 +269,73 @@ def project_quality(
             f"{project.root}: no track named {', '.join(map(repr, unknown))}; its tracks: "
             f"{', '.join(known) or 'none yet'}"
         )
-    files = {row.id: row.file for row in store.images()}
+    return names
+
+
+def _reports(
+    store: Any,
+    names: list[str],
+    rows: list[Any],
+    only_done: bool,
+) -> dict[str, QualityReport]:
+    label_of = image_names(store.images())
+    wanted = {row.id for row in rows}
+    heads = {track: store.heads(track) for track in names}
+    suggestions: dict[int, dict[str, Any] | None] = {}
     out = {}
     for mode in MODES:
         labels: dict[str, dict[str, np.ndarray]] = {}
+        unmoved: dict[str, list[str]] = {}
         for track in names:
-            for image_id, (_, state) in store.heads(track).items():
+            for image_id, (_, state) in heads[track].items():
+                if image_id not in wanted:
+                    continue
                 if only_done and state.get("status") != "done":
                     continue
                 pts = _labels_of(state, mode)
-                if pts is not None:
-                    labels.setdefault(files[image_id], {})[track] = pts
-        out[mode] = annotation_quality(labels)
+                if pts is None:
+                    continue
+                name = label_of[image_id]
+                labels.setdefault(name, {})[track] = pts
+                if image_id not in suggestions:
+                    suggestions[image_id] = store.suggestion(image_id)
+                if _unmoved(state, mode, suggestions[image_id]):
+                    unmoved.setdefault(name, []).append(track)
+        report = annotation_quality(labels)
+        files = {label_of[row.id]: row.file for row in rows}
+        for name, q in report.images.items():
+            q.unmoved = sorted(t for t in unmoved.get(name, []) if t in q.annotators)
+            q.file = files.get(name)
+        out[mode] = report
     return out
+
+
+def project_quality(
+    project: Any, tracks: Iterable[str] | None = None, only_done: bool = False
+) -> dict[str, QualityReport]:
+    """``{mode: F_Q report}`` of a project's labels (module docstring): each track one
+    labeller (``tracks``: those to compare, default every track), keyed by image name
+    (:func:`image_names`).
+
+    Args:
+        project: an opened :class:`~dad3dheads.annotate.project.Project`.
+        only_done: count only annotations whose status is ``done``.
+    """
+    names = _checked_tracks(project, tracks)
+    return _reports(project.store, names, project.store.images(), only_done)
+
+
+def image_quality(
+    project: Any, image_id: int, tracks: Iterable[str] | None = None
+) -> dict[str, Any]:
+    """One image's agreement per mode (``GET /api/images/{id}/quality``): ``{"image",
+    "tracks", "modes": {mode: ImageQuality JSON | None}}`` (``None``: fewer than two
+    labellings to compare in that mode)."""
+    row = project.store.image(image_id)
+    names = _checked_tracks(project, tracks)
+    reports = _reports(project.store, names, [row], only_done=False)
+    modes: dict[str, Any] = {}
+    for mode, r in reports.items():
+        (q,) = r.images.values() if r.images else (None,)
+        modes[mode] = None if q is None else {"fq": q.value, **q.to_json()}
+    return {"image": image_id, "tracks": names, "modes": modes}

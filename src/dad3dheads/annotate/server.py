@@ -59,8 +59,16 @@ _TRACK = r"^[A-Za-z0-9_.\-]{1,64}$"
 
 Track = Annotated[str, Query(pattern=_TRACK, description="the annotation's track")]
 Annotator = Annotated[
-    str, Header(alias="X-Annotator", max_length=100, description="recorded with each edit")
+    str | None,
+    Header(
+        alias="X-Annotator",
+        max_length=100,
+        description="who makes this edit (required on every edit: 422 without one, or with "
+        "'anonymous'); recorded with it",
+    ),
 ]
+#: the mesh as bytes: ``?format=binary`` or this ``Accept`` type
+BINARY = "application/octet-stream"
 
 
 class _Edit(BaseModel):
@@ -271,9 +279,10 @@ def _api(s: AnnotationService, token: str | None) -> APIRouter:
 
 
 def _read_routes(r: APIRouter, s: AnnotationService) -> None:
-    @r.get("/info", summary="head model, vertex and face counts, tool version")
-    def info(request: Request) -> Response:
-        return _json({**s.info(), "token_required": request.app.state.token_required})
+    @r.get("/info", summary="head model, vertex and face counts, tool version, track, annotator")
+    def info(request: Request, track: Track = "main", annotator: Annotator = None) -> Response:
+        out = s.info(track, annotator)
+        return _json({**out, "token_required": request.app.state.token_required})
 
     @r.get("/topology", summary="faces, the 68-landmark embedding, the 191 keypoints")
     def topology() -> Response:
@@ -293,8 +302,36 @@ def _read_routes(r: APIRouter, s: AnnotationService) -> None:
         return FileResponse(path, media_type=media, headers={"Cache-Control": "max-age=86400"})
 
     @r.get("/images/{image_id}/mesh", summary="the fitted mesh: pixels, camera frame, visibility")
-    def mesh(image_id: int, track: Track = "main") -> Response:
-        return _json(s.mesh(image_id, track))
+    def mesh(
+        request: Request,
+        image_id: int,
+        track: Track = "main",
+        format: Annotated[
+            Literal["json", "binary"] | None,
+            Query(description="binary: little-endian float32 bytes (X-Mesh-Layout)"),
+        ] = None,
+    ) -> Response:
+        binary = format == "binary" or (
+            format is None and BINARY in request.headers.get("accept", "")
+        )
+        if not binary:
+            return Response(
+                orjson.dumps(s.mesh(image_id, track)),
+                media_type="application/json",
+                headers={"Vary": "Accept"},
+            )
+        body, headers = s.mesh_binary(image_id, track)
+        return Response(body, media_type=BINARY, headers={**headers, "Vary": "Accept"})
+
+    @r.get("/images/{image_id}/quality", summary="the image's F_Q over its tracks, per mode")
+    def quality(
+        image_id: int,
+        tracks: Annotated[
+            list[str] | None,
+            Query(alias="track", description="(repeatable) the tracks to compare; default all"),
+        ] = None,
+    ) -> Response:
+        return _json(s.quality(image_id, tracks))
 
     @r.get("/images/{image_id}/history", summary="the edits, oldest first")
     def history(image_id: int, track: Track = "main", states: bool = False) -> Response:
@@ -318,21 +355,21 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
 
     @r.put("/images/{image_id}/pins", summary="replace the pins and re-fit")
     def pins(
-        image_id: int, body: PinsBody, annotator: Annotator = "anonymous", track: Track = "main"
+        image_id: int, body: PinsBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.pins, body.base_version, annotator, body.client_id)
         return _json(s.put_pins(image_id, track, *args))
 
     @r.put("/images/{image_id}/points", summary="the plain 68-point labelling mode")
     def points(
-        image_id: int, body: PointsBody, annotator: Annotator = "anonymous", track: Track = "main"
+        image_id: int, body: PointsBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.points, body.base_version, annotator, body.client_id)
         return _json(s.put_points(image_id, track, *args))
 
     @r.put("/images/{image_id}/status", summary="set the review status")
     def status(
-        image_id: int, body: StatusBody, annotator: Annotator = "anonymous", track: Track = "main"
+        image_id: int, body: StatusBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.status, body.base_version, annotator, body.client_id)
         return _json(s.put_status(image_id, track, *args))
@@ -341,7 +378,7 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
     def attributes(
         image_id: int,
         body: AttributesBody,
-        annotator: Annotator = "anonymous",
+        annotator: Annotator = None,
         track: Track = "main",
     ) -> Response:
         args = (body.attributes, body.base_version, annotator, body.client_id)
@@ -349,14 +386,14 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
 
     @r.post("/images/{image_id}/undo", summary="undo the last edit (409: nothing to undo)")
     def undo(
-        image_id: int, body: VersionBody, annotator: Annotator = "anonymous", track: Track = "main"
+        image_id: int, body: VersionBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.base_version, annotator, body.client_id)
         return _json(s.travel("undo", image_id, track, *args))
 
     @r.post("/images/{image_id}/redo", summary="redo the edit last undone (409: none)")
     def redo(
-        image_id: int, body: VersionBody, annotator: Annotator = "anonymous", track: Track = "main"
+        image_id: int, body: VersionBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.base_version, annotator, body.client_id)
         return _json(s.travel("redo", image_id, track, *args))

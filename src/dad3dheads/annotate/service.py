@@ -10,6 +10,11 @@ transaction against the version it was made on
 :class:`~dad3dheads.annotate.store.ConflictError`, answered 409). The fit happens
 before the transaction, so a slow fit never holds the store's write lock; the
 version is checked again inside it.
+
+Every edit names its annotator (:func:`check_annotator`: not empty, not
+``anonymous``). An edit of the pins, points or attributes of a ``done`` annotation
+reopens it (status back to ``in_progress``; the answer says ``reopened: true``):
+what was checked is no longer what is there.
 """
 
 from __future__ import annotations
@@ -28,14 +33,38 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..fitting import pins_to_json
-from .head import shared_head
+from .head import MESH_LAYOUT, mesh_bytes, mesh_json, on_the_prior, shared_head
 from .project import IMAGES_DIR, Project, stage_image
 from .store import STATUSES, ConflictError, Head, ImageRow, NotFoundError
 from .suggest import Suggester
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MEDIA_TYPES", "AnnotationService"]
+__all__ = ["ANNOTATOR_HEADER", "MEDIA_TYPES", "AnnotationService", "check_annotator"]
+
+#: the header (HTTP) an edit names its annotator in
+ANNOTATOR_HEADER = "X-Annotator"
+#: the edits that change what a ``done`` annotation was checked for: they reopen it
+REOPENING_EDITS = ("pins", "points", "attributes")
+
+
+def check_annotator(name: str | None) -> str:
+    """The annotator's name, stripped; an :class:`InputError` (422) for none, a blank
+    one or ``anonymous`` (what a client sent when nobody was named)."""
+    clean = (name or "").strip()
+    if not clean or clean.lower() == "anonymous":
+        got = "none" if name is None else repr(name)
+        raise InputError(
+            f"{ANNOTATOR_HEADER}: an edit must name its annotator (1 to 100 characters, "
+            f"not 'anonymous'), got {got}"
+        )
+    if len(clean) > 100 or not clean.isprintable():
+        raise InputError(
+            f"{ANNOTATOR_HEADER}: an annotator's name is 1 to 100 printable characters, "
+            f"got {len(clean)} characters"
+        )
+    return clean
+
 
 MEDIA_TYPES = {
     ".jpg": "image/jpeg",
@@ -98,9 +127,13 @@ class AnnotationService:
             return self._edit_locks.setdefault((image_id, track), threading.Lock())
 
     # ------------------------------------------------------------------ reads
-    def info(self) -> dict[str, Any]:
+    def info(self, track: str = "main", annotator: str | None = None) -> dict[str, Any]:
+        """The project's facts, and the ``track`` and ``annotator`` (``None`` when none
+        was named) this request was made as, for the page to show."""
         return {
             "project": self.project.name,
+            "track": track,
+            "annotator": (annotator or "").strip() or None,
             "head_model": self.head.spec,
             "head_model_name": self.head.data.name,
             "num_vertices": self.head.num_vertices,
@@ -135,6 +168,9 @@ class AnnotationService:
     def _object(self, row: ImageRow, h: Head) -> dict[str, Any]:
         s = h.state
         suggestion = self.store.suggestion(row.id)
+        if suggestion is not None:
+            suggestion = on_the_prior(suggestion)
+            suggestion["pin_names"] = self.head.names.of_pins(suggestion.get("pins") or [])
         out = {
             "id": row.id,
             "file": row.file,
@@ -146,6 +182,7 @@ class AnnotationService:
             "track": h.track,
             "mode": s["mode"],
             "pins": s["pins"],
+            "pin_names": self.head.names.of_pins(s["pins"] or []),
             "points_68": s["points_68"],
             "attributes": s["attributes"],
             "suggestions": [] if suggestion is None else [suggestion],
@@ -167,12 +204,38 @@ class AnnotationService:
             raise NotFoundError(f"image {image_id}: its file is missing from the project")
         return path, MEDIA_TYPES.get(Path(row.file).suffix, "image")
 
+    def quality(self, image_id: int, tracks: list[str] | None) -> dict[str, Any]:
+        """The image's agreement over ``tracks`` (default every track), per mode
+        (:func:`~.quality.image_quality`)."""
+        from .quality import image_quality
+
+        return image_quality(self.project, image_id, tracks)
+
     def history(self, image_id: int, track: str, states: bool = False) -> list[dict[str, Any]]:
         return self.store.history(image_id, track, with_states=states)
 
     def mesh(self, image_id: int, track: str) -> dict[str, Any]:
-        """The current fit's mesh (or, before the first fit, the prior's), cached by
-        version."""
+        """The current fit's mesh (or, before the first fit, the prior's) as JSON."""
+        out = self.mesh_arrays(image_id, track)
+        return {k: out[k] for k in ("id", "track", "version", "source")} | mesh_json(out)
+
+    def mesh_binary(self, image_id: int, track: str) -> tuple[bytes, dict[str, str]]:
+        """The mesh as :data:`~.head.MESH_LAYOUT` bytes and the headers that describe it."""
+        out = self.mesh_arrays(image_id, track)
+        n = len(out["visible"])
+        headers = {
+            "X-Mesh-Layout": MESH_LAYOUT,
+            "X-Mesh-Vertices": str(n),
+            "X-Mesh-Version": str(out["version"]),
+            "X-Mesh-Source": str(out["source"]),
+            "X-Mesh-Track": str(out["track"]),
+        }
+        return mesh_bytes(out), headers
+
+    def mesh_arrays(self, image_id: int, track: str) -> dict[str, Any]:
+        """The current fit's mesh (or, before the first fit, the prior's) as arrays
+        (:meth:`~.head.HeadContext.mesh_arrays`) with ``id``, ``track``, ``version``,
+        ``source``; cached by version."""
         row = self.store.image(image_id)
         h = self.store.head(image_id, track)
         key = (image_id, track, h.version)
@@ -186,8 +249,13 @@ class AnnotationService:
         else:
             fit = self.head.prior(self.store.suggestion(image_id), row.width, row.height)
             source = "prior"
-        out = {"id": image_id, "track": track, "version": h.version, "source": source}
-        out.update(self.head.mesh(fit))
+        out: dict[str, Any] = {
+            "id": image_id,
+            "track": track,
+            "version": h.version,
+            "source": source,
+        }
+        out.update(self.head.mesh_arrays(fit))
         with self._mesh_lock:
             self._meshes[key] = out
             while len(self._meshes) > _MESH_CACHE:
@@ -214,15 +282,22 @@ class AnnotationService:
         kind: str,
         payload: dict[str, Any],
         state: dict[str, Any],
-        annotator: str,
+        annotator: str | None,
         client_id: str | None,
     ) -> dict[str, Any]:
+        annotator = check_annotator(annotator)
         if kind in ("pins", "points") and state["status"] == "todo":
+            state = {**state, "status": "in_progress"}
+        reopened = kind in REOPENING_EDITS and state["status"] == "done"
+        if reopened:
             state = {**state, "status": "in_progress"}
         new = self.store.edit(
             row.id, h.track, h.version, kind, payload, state, annotator, client_id
         )
-        return self._object(row, new)
+        out = self._object(row, new)
+        if reopened:
+            out["reopened"] = True
+        return out
 
     def _replayed(self, image_id: int, track: str, client_id: str | None) -> dict[str, Any] | None:
         """The current annotation, marked replayed, when the edit ``client_id`` names is
@@ -250,10 +325,11 @@ class AnnotationService:
         track: str,
         pins: Any,
         base_version: int,
-        annotator: str,
+        annotator: str | None,
         client_id: str | None = None,
     ) -> dict[str, Any]:
         """Replace the pins and re-fit (no pin: no fit)."""
+        check_annotator(annotator)
         done = self._replayed(image_id, track, client_id)
         if done is not None:
             return done
@@ -271,10 +347,11 @@ class AnnotationService:
         track: str,
         points: Any,
         base_version: int,
-        annotator: str,
+        annotator: str | None,
         client_id: str | None = None,
     ) -> dict[str, Any]:
         """Replace the 68 placed points (``None`` for one not placed) and fit to them."""
+        check_annotator(annotator)
         done = self._replayed(image_id, track, client_id)
         if done is not None:
             return done
@@ -296,9 +373,10 @@ class AnnotationService:
         track: str,
         status: str,
         base_version: int,
-        annotator: str,
+        annotator: str | None,
         client_id: str | None = None,
     ) -> dict[str, Any]:
+        check_annotator(annotator)
         done = self._replayed(image_id, track, client_id)
         if done is not None:
             return done
@@ -315,12 +393,13 @@ class AnnotationService:
         track: str,
         attributes: Any,
         base_version: int,
-        annotator: str,
+        annotator: str | None,
         client_id: str | None = None,
     ) -> dict[str, Any]:
         """Replace the attributes (the dataset's keys and values only)."""
         from ..data.format import normalise_attributes
 
+        check_annotator(annotator)
         done = self._replayed(image_id, track, client_id)
         if done is not None:
             return done
@@ -338,10 +417,11 @@ class AnnotationService:
         image_id: int,
         track: str,
         base_version: int,
-        annotator: str,
+        annotator: str | None,
         client_id: str | None = None,
     ) -> dict[str, Any]:
         """Undo or redo (``kind``); 409 when there is nothing to undo / redo."""
+        annotator = check_annotator(annotator)
         row = self.store.image(image_id)
         go = self.store.undo if kind == "undo" else self.store.redo
         with self._lock_of(image_id, track):

@@ -120,14 +120,29 @@ def _register_export(verbs: Any) -> None:
     e = verbs.add_parser(
         "export",
         help="write a track's fits as a DAD-3DHeads split",
-        description="Each fitted image becomes a sample (the photo as PNG, the fitted mesh, "
-        "the camera's model-view and projection matrices, the head box, its attributes); the "
-        "split is swapped in whole once complete. Check it with dad3d dataset check.",
+        description="Each fitted image marked done (--all: every fitted image) becomes a "
+        "sample (the photo as PNG, the fitted mesh, the camera's model-view and projection "
+        "matrices, the head box, its attributes); the split is swapped in whole once "
+        "complete. Check it with dad3d dataset check.",
     )
     e.add_argument("project", type=Path, help="the project folder")
     e.add_argument("--out", type=Path, required=True, help="the dataset ROOT")
     e.add_argument("--split", choices=SPLITS, default="train", help="(default: train)")
-    e.add_argument("--only-done", action="store_true", help="only images marked done")
+    which = e.add_mutually_exclusive_group()
+    which.add_argument(
+        "--all",
+        dest="only_done",
+        action="store_false",
+        help="every fitted image, those still in progress or needing review included "
+        "(default: only images marked done)",
+    )
+    which.add_argument(
+        "--only-done",
+        dest="only_done",
+        action="store_true",
+        help="only images marked done (the default; kept for scripts that say it)",
+    )
+    e.set_defaults(only_done=True)
     e.add_argument("--track", type=_track, default="main", help=_TRACK_HELP)
     e.add_argument("--overwrite", action="store_true", help="replace the split if it exists")
     e.add_argument("--json", action="store_true", help="print what was written as JSON")
@@ -140,7 +155,10 @@ def _register_quality(verbs: Any) -> None:
         help="F_Q: the agreement of labellers (one track each) on the same photos",
         description="F_Q = mean over images labelled in >= 2 tracks of the mean pairwise "
         "point distance over sqrt(w h) of the mean labelling's box, per labelling mode "
-        "(pins: the fit's 68 landmarks; points68: the placed points). Lower is better.",
+        "(pins: the fit's 68 landmarks; points68: the placed points). Lower is better. Each "
+        "image (by file name) with its F_Q, its labellers, the best sample (undecided when "
+        "tied, as two labellers always are) and the labellings that never moved from the "
+        "suggestion (F_Q reads those as agreement).",
     )
     q.add_argument("project", type=Path, help="the project folder")
     q.add_argument(
@@ -233,4 +251,15 @@ def run_quality(args: argparse.Namespace) -> int:
     for mode, r in reports.items():
         value = f"n/a ({r.why_none()})" if r.fq is None else f"{r.fq:.4f}"
         print(f"{mode}: F_Q {value} over {r.num_images} image(s)")
+        for name, q in r.images.items():
+            best = q.best if q.best is not None else "undecided (a tie)"
+            line = f"  {name}: F_Q {q.value:.4f}, {', '.join(q.annotators)}; best {best}"
+            if q.unmoved:
+                line += f"; never moved from the suggestion: {', '.join(q.unmoved)}"
+            print(line)
+        if r.num_unmoved:
+            print(
+                f"  warning: {r.num_unmoved} labelling(s) never moved from the suggestion: "
+                "F_Q reads them as agreement, not as checked labels"
+            )
     return 0

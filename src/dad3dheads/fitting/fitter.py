@@ -7,18 +7,21 @@ and the jaw's opening angle. Residuals, in percent of the face's projected size
 ``s`` (so the priors weigh the same at any image scale):
 
 * each target point (pin or visible landmark): ``sqrt(w) (pixel - target) 100 / s``;
-* Gaussian priors: ``sqrt(shape_prior) c`` on shape (the model's PCA units),
-  ``sqrt(expression_prior) c`` on expression, ``sqrt(jaw_prior) jaw``,
-  ``sqrt(rotation_prior) log(R_p^T R)`` on rotation, ``sqrt(depth_prior) log(t_z /
-  t_z,p)`` on depth and ``sqrt(focal_prior) log(f / f_p)`` on the focal, all about a
-  prior pose (a model's prediction, or a frontal head filling the image).
+* Gaussian priors: ``sqrt(shape_prior) (c - c_p)`` on shape (the model's PCA
+  units), ``sqrt(expression_prior) (c - c_p)`` on expression, ``sqrt(jaw_prior)
+  (jaw - jaw_p)``, ``sqrt(rotation_prior) log(R_p^T R)`` on rotation,
+  ``sqrt(depth_prior) log(t_z / t_z,p)`` on depth and ``sqrt(focal_prior) log(f /
+  f_p)`` on the focal, all about a prior (a pre-annotation's fit, or the mean head,
+  frontal, filling the image: its coefficients zero).
 
 A weight of 1 on a prior costs as much as a 1 % error on one point: with a
 dozen pins the pins decide, with one or two the priors keep the head whole.
 The coefficients freed grow with the number of targets ``n``: none below
 :data:`MIN_DEFORM_POINTS` (a rigid fit: 1 pin moves the head, 3 turn it),
 then ``4 (n - 5)`` shape and ``2 (n - 5)`` expression coefficients up to the
-fitter's limits, and the jaw. Solved by Levenberg-Marquardt with the analytic
+fitter's limits, and the jaw. A coefficient not freed keeps the prior's value
+(a pre-annotation's face stays the face it found until pins free it: a pin on
+the prior's own pixel leaves the head where it was). Solved by Levenberg-Marquardt with the analytic
 Jacobian of :func:`~dad3dheads.fitting.points.points_with_jacobian`, warm
 started from the previous fit when given (a new pin costs a few steps);
 coefficients are kept inside the model's bounds by projection after every step.
@@ -258,7 +261,9 @@ class HeadFitter:
         if n == 0:
             return self._result(problem, start, 0, "none")
         if init is None and n >= MIN_DEFORM_POINTS:  # cold: place the rigid head first
-            rigid = replace(problem, points=problem.points.rigid(), K_shape=0, K_expr=0, jaw=False)
+            held = np.r_[prior.shape[: problem.K_shape], prior.expression[: problem.K_expr]]
+            points = problem.points.rigid(held)  # the prior's face, placed
+            rigid = replace(problem, points=points, K_shape=0, K_expr=0, jaw=False)
             start, _ = self._solve(rigid, start, 15)
         iterations = max_iterations or (40 if init is None else 12)
         fit, steps = self._solve(problem, start, iterations)
@@ -297,8 +302,9 @@ class HeadFitter:
         K_expr = min(self.num_expression, 2 * extra)
         sel = np.r_[np.arange(K_shape), self.model_shape + np.arange(K_expr)]
         unit = 100.0 * prior.translation[2] / (prior.focal * self.face_size)
+        held = np.concatenate([prior.shape, prior.expression])
         return Problem(
-            points=MeshPoints.take(self._basis, idx, bary, sel),
+            points=MeshPoints.take(self._basis, idx, bary, sel, held),
             target=target,
             sqrt_w=np.sqrt(w),
             prior=prior,
@@ -348,12 +354,12 @@ class HeadFitter:
 
     def _solve(self, pr: Problem, start: HeadFit, iterations: int) -> tuple[HeadFit, int]:
         fit = start.copy()
-        # coefficients this stage does not free are zero: the optimum must not
+        # coefficients this stage does not free are the prior's: the optimum must not
         # depend on what a previous fit with more pins had found
-        fit.shape[pr.K_shape :] = 0.0
-        fit.expression[pr.K_expr :] = 0.0
+        fit.shape[pr.K_shape :] = pr.prior.shape[pr.K_shape :]
+        fit.expression[pr.K_expr :] = pr.prior.expression[pr.K_expr :]
         if not pr.jaw:
-            fit.jaw = 0.0
+            fit.jaw = pr.prior.jaw
         if not pr.fit_focal:
             fit.focal = pr.prior.focal
         r, J = residuals(pr, fit, self.priors)

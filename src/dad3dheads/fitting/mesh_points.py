@@ -75,10 +75,17 @@ class MeshPoints:
 
     @classmethod
     def take(
-        cls, basis: VertexBasis, corners: np.ndarray, bary: np.ndarray, sel: np.ndarray
+        cls,
+        basis: VertexBasis,
+        corners: np.ndarray,
+        bary: np.ndarray,
+        sel: np.ndarray,
+        held: np.ndarray | None = None,
     ) -> MeshPoints:
         """The points ``sum_k bary[:, k] vertex[corners[:, k]]`` with the coefficient rows
-        ``sel`` (shape then expression, the model's numbering)."""
+        ``sel`` (shape then expression, the model's numbering) free; ``held`` (every
+        coefficient's value, that numbering) fixes the rows not in ``sel`` at their values
+        (default zero)."""
         P = len(corners)
         a = basis.jaw_weights[corners]  # (P, 3)
         wP, wQ = (1 - a) * bary, a * bary
@@ -90,6 +97,15 @@ class MeshPoints:
         P0, Q0 = mix(basis.template[corners])  # (P, 3)
         Pd, Qd = mix(basis.dirs[corners][..., sel])  # (P, 3, K)
         Pj, Qj = mix(basis.jaw_dirs[corners])  # (P, 3, 9)
+        jt = basis.jaw_joint_template
+        if held is not None:
+            fixed = np.asarray(held, np.float64).copy()
+            fixed[sel] = 0.0
+            nz = np.flatnonzero(fixed)
+            if nz.size:
+                oP, oQ = mix(basis.dirs[corners][..., nz] @ fixed[nz])  # (P, 3)
+                P0, Q0 = P0 + oP, Q0 + oQ
+                jt = jt + fixed[nz] @ basis.jaw_joint_dirs[nz]
         return cls(
             P0=P0,
             Q0=Q0,
@@ -98,13 +114,25 @@ class MeshPoints:
             Pj=np.ascontiguousarray(Pj.transpose(2, 0, 1).reshape(9, P * 3)),
             Qj=np.ascontiguousarray(Qj.transpose(2, 0, 1).reshape(9, P * 3)),
             omega=wQ.sum(1)[:, None],
-            jt=basis.jaw_joint_template,
+            jt=jt,
             jd=basis.jaw_joint_dirs[sel],
         )
 
-    def rigid(self) -> MeshPoints:
-        """The same points with no free coefficient."""
-        return replace(self, Pd=self.Pd[:0], Qd=self.Qd[:0], jd=self.jd[:0])
+    def rigid(self, c: np.ndarray | None = None) -> MeshPoints:
+        """The same points with no free coefficient: the free ones held at ``c`` (default
+        zero)."""
+        if c is None or not np.any(c):
+            return replace(self, Pd=self.Pd[:0], Qd=self.Qd[:0], jd=self.jd[:0])
+        c = np.asarray(c, np.float64)
+        return replace(
+            self,
+            P0=self.P0 + np.tensordot(c, self.Pd, 1),
+            Q0=self.Q0 + np.tensordot(c, self.Qd, 1),
+            jt=self.jt + c @ self.jd,
+            Pd=self.Pd[:0],
+            Qd=self.Qd[:0],
+            jd=self.jd[:0],
+        )
 
     def evaluate(self, c: np.ndarray, jaw: float) -> tuple[np.ndarray, ...]:
         """``l (P, 3)``, ``dl/dc (K, P, 3)``, ``dl/djaw (P, 3)`` (``docs`` of points.py)."""

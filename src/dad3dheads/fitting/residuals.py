@@ -79,8 +79,12 @@ def residuals(
         pri["rotation"] * rot,
         [pri["depth"] * np.log(fit.translation[2] / pr.prior.translation[2])],
         [pri["focal"] * np.log(fit.focal / pr.prior.focal)] if pr.fit_focal else [],
-        w_c * np.concatenate([fit.shape[:S], fit.expression[:E]]),
-        [pri["jaw"] * fit.jaw] if pr.jaw else [],
+        w_c
+        * (
+            np.concatenate([fit.shape[:S], fit.expression[:E]])
+            - np.concatenate([pr.prior.shape[:S], pr.prior.expression[:E]])
+        ),
+        [pri["jaw"] * (fit.jaw - pr.prior.jaw)] if pr.jaw else [],
     ]
     r = np.concatenate([np.asarray(p, np.float64).ravel() for p in parts])
     if J is None:
