@@ -294,3 +294,19 @@ def test_the_360_view_is_paused_without_a_gpu(page_of):
     page.evaluate("() => document.activeElement.blur()")
     page.keyboard.press("t")
     assert button.inner_text() == "pause (t)"
+
+
+def test_pins_are_listed_by_name_the_track_is_shown_and_the_mesh_comes_as_bytes(suggested, page_of):
+    """Defect 12 (pins listed as ``f3315 -> x, y``), the track in the page, the binary mesh."""
+    page = page_of_server(page_of, suggested)
+    assert page.locator("[data-testid=track]").inner_text() == "main"
+    page.keyboard.press("a")  # accept every suggestion
+    tool.idle(page)
+    names = page.locator("[data-testid=pin-name]").all_inner_texts()
+    assert names and not any(n.startswith(("v", "f")) and n[1].isdigit() for n in names), names
+    assert any(n.startswith("nose tip") for n in names), names
+    meshes = page.evaluate(
+        "() => performance.getEntriesByType('resource').map(e => e.name)"
+        ".filter(n => n.includes('/mesh'))"
+    )
+    assert meshes and all("format=binary" in m for m in meshes), meshes

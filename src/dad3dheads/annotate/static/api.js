@@ -69,7 +69,9 @@ export function createApi({ annotator, token, track = "main", onReachable = () =
     annotation: (id) => request("GET", image(id)),
     // Through fetch, not <img src>, so that the token header goes along.
     imageFile: (id) => request("GET", `images/${id}/file`),
-    mesh: (id) => request("GET", image(id, "/mesh")),
+    // The fitted mesh as little-endian float32 bytes (docs/annotate.md): 114 KB against
+    // 255 KB of JSON for the open head model, parsed without a JSON pass.
+    mesh: async (id) => decodeMesh(await request("GET", `${image(id, "/mesh")}&format=binary`)),
     putPins: (id, pins, baseVersion) =>
       request("PUT", image(id, "/pins"), { pins, base_version: baseVersion }),
     putPoints: (id, points, baseVersion) =>
@@ -81,4 +83,17 @@ export function createApi({ annotator, token, track = "main", onReachable = () =
     undo: (id, baseVersion) => request("POST", image(id, "/undo"), { base_version: baseVersion }),
     redo: (id, baseVersion) => request("POST", image(id, "/redo"), { base_version: baseVersion }),
   };
+}
+
+/** The binary mesh (float32 vertices_px V x 3, float32 vertices_camera V x 3, V bytes of
+ * visible) as the JSON form's arrays of rows. */
+async function decodeMesh(blob) {
+  const buf = await blob.arrayBuffer();
+  const V = buf.byteLength / 25;
+  if (!Number.isInteger(V)) throw new Error(`a mesh of ${buf.byteLength} bytes is not 25 per vertex`);
+  const px = new Float32Array(buf, 0, 3 * V);
+  const cam = new Float32Array(buf, 12 * V, 3 * V);
+  const vis = new Uint8Array(buf, 24 * V, V);
+  const rows = (a) => Array.from({ length: V }, (_, v) => [a[3 * v], a[3 * v + 1], a[3 * v + 2]]);
+  return { vertices_px: rows(px), vertices_camera: rows(cam), visible: Array.from(vis, Boolean) };
 }

@@ -252,7 +252,7 @@ function refresh() {
     ...state.pins.map((p, i) => ({ point: p, color: i === state.selected ? "#ffe14d" : "#33e07a" })),
     ...(state.pending ? [{ point: state.pending, color: "#ff5cf0", size: 6 }] : []),
   ]);
-  renderPinList($("pin-list"), state.pins, residuals, state.selected, { select, remove: removePin });
+  renderPinList($("pin-list"), state.pins, residuals, state.selected, { select, remove: removePin }, pinName);
   renderRms(fit, pinFit, sent);
   $("mode").value = state.mode;
   updateHint();
@@ -548,12 +548,28 @@ function readTopology(topology) {
   state.keypoints = Array.isArray(kp) ? kp.flat() : Object.values(kp).flat();
   $("keypoints-toggle").hidden = !state.keypoints.length;
   imageView.setTopology(state.faces, uniqueEdges(state.faces), state.keypoints);
+  state.vertexNames = topology.vertex_names || null; // {names: [...], index: [V]}
+}
+
+/** A pin's name: its vertex's (a 68-landmark, else its region), or that of the face's
+ * vertex with the largest weight; "" when the server names none. */
+function pinName(pin) {
+  const vn = state.vertexNames;
+  if (!vn) return "";
+  let v = pin.vertex;
+  if (v === undefined || v === null) {
+    const k = pin.bary.indexOf(Math.max(...pin.bary));
+    v = state.faces[3 * pin.face + k];
+  }
+  const i = vn.index[v];
+  return i === undefined || i < 0 ? "" : vn.names[i];
 }
 
 async function start() {
   state.info = await api.info();
   showMessage(""); // past the token check: an earlier "needs a token" no longer holds
   if (state.info.token_required) $("token-field").hidden = false;
+  $("track").textContent = state.info.track || track;
   readTopology(await api.topology());
   state.images = await api.images();
   const fromHash = Number(new URLSearchParams(location.hash.slice(1)).get("image"));

@@ -67,7 +67,7 @@ function pinWhat(pin) {
  * The pin list: target pixel and residual per pin; click selects, the button removes.
  * @param {{select: (i: number) => void, remove: (i: number) => void}} on
  */
-export function renderPinList(ol, pins, residuals, selected, on) {
+export function renderPinList(ol, pins, residuals, selected, on, nameOf = () => "") {
   ol.replaceChildren(
     ...pins.map((pin, i) => {
       const r = residuals ? residuals[i] : undefined;
@@ -80,7 +80,11 @@ export function renderPinList(ol, pins, residuals, selected, on) {
           onclick: () => on.select(i),
         },
         el("span", { class: "index" }, `${i + 1}.`),
-        el("span", {}, `${pinWhat(pin)} → ${pin.x.toFixed(1)}, ${pin.y.toFixed(1)}`),
+        el(
+          "span",
+          { class: "pin-name", "data-testid": "pin-name", title: pinWhat(pin) },
+          `${nameOf(pin) || pinWhat(pin)} → ${pin.x.toFixed(1)}, ${pin.y.toFixed(1)}`,
+        ),
         el("span", { class: "residual", "data-testid": "pin-residual" }, Number.isFinite(r) ? `${r.toFixed(2)} px` : ""),
         el(
           "button",
