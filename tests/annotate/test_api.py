@@ -534,3 +534,35 @@ def test_one_images_quality_over_its_tracks(client, head):
     r = client.get("/api/images/1/quality?track=nobody")
     assert r.status_code == 422 and "no track named 'nobody'" in r.json()["detail"]
     assert client.get("/api/images/2/quality").json()["modes"]["pins"] is None
+
+
+def test_a_review_accepts_or_sends_back_with_a_comment(client, head):
+    """Issue 38, review: accept marks the labelling done; reject needs a comment and sends
+    it back to in progress; both are signed edits, kept in the history, version-checked."""
+    pins = pins_of(head, known_head(head), count=8)
+    v = client.put("/api/images/1/pins", json={"pins": pins, "base_version": 0}).json()["version"]
+    r = client.put("/api/images/1/review", json={"verdict": "reject", "base_version": v})
+    assert r.status_code == 422 and "what to fix" in r.text
+    r = client.put(
+        "/api/images/1/review",
+        json={"verdict": "reject", "comment": "the chin is too low", "base_version": v},
+    )
+    a = r.json()
+    assert r.status_code == 200 and a["status"] == "in_progress"
+    assert a["review"] == {
+        "verdict": "reject", "comment": "the chin is too low", "by": ANNOTATOR, "version": v,
+    }  # fmt: skip
+    stale = client.put("/api/images/1/review", json={"verdict": "accept", "base_version": v})
+    assert stale.status_code == 409
+    a = client.put(
+        "/api/images/1/review", json={"verdict": "accept", "base_version": a["version"]}
+    ).json()
+    assert a["status"] == "done" and a["review"]["verdict"] == "accept"
+    kinds = [e["kind"] for e in client.get("/api/images/1/history").json()]
+    assert kinds[-2:] == ["review", "review"]
+    anonymous = client.put(
+        "/api/images/1/review",
+        json={"verdict": "accept", "base_version": a["version"]},
+        headers={"X-Annotator": ""},
+    )
+    assert anonymous.status_code == 422

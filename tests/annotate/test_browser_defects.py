@@ -310,3 +310,46 @@ def test_pins_are_listed_by_name_the_track_is_shown_and_the_mesh_comes_as_bytes(
         ".filter(n => n.includes('/mesh'))"
     )
     assert meshes and all("format=binary" in m for m in meshes), meshes
+
+
+def test_reviewer_mode_shows_fq_compares_tracks_and_accepts_or_rejects(suggested, page_of):
+    """Review: the panel (v) shows the image's F_Q over its tracks and offers the other
+    track to compare; reject needs a comment and sends the image back, accept marks it done."""
+    ann = tool.get_json(suggested, "api/images/1")
+    suggestions = [p for s in ann["suggestions"] for p in s["pins"]]
+    keys = ("vertex", "face", "bary", "x", "y")
+    pins = [{k: p[k] for k in keys if k in p} for p in suggestions[:10]]
+    for track in ("main", "second"):
+        version = tool.get_json(suggested, f"api/images/1?track={track}")["version"]
+        body = json.dumps({"pins": pins, "base_version": version}).encode()
+        req = urllib.request.Request(
+            suggested + f"api/images/1/pins?track={track}",
+            data=body,
+            method="PUT",
+            headers={"Content-Type": "application/json", "X-Annotator": f"labeller-{track}"},
+        )
+        urllib.request.urlopen(req, timeout=60).close()
+    page = page_of_server(page_of, suggested)
+    page.keyboard.press("v")
+    panel = page.locator("[data-testid=review-panel]")
+    assert panel.is_visible()
+    page.wait_for_function("() => document.querySelector('#review-fq').textContent !== ''")
+    assert page.locator("[data-testid=review-fq]").inner_text().startswith("F_Q ")
+    options = page.locator("[data-testid=compare-track] option").all_inner_texts()
+    assert "second" in options
+    page.select_option("[data-testid=compare-track]", "second")
+    page.check("[data-testid=show-suggestion]")
+    page.click("[data-testid=review-reject]")
+    assert "what to fix" in page.locator("#message").inner_text()
+    page.fill("[data-testid=review-comment]", "the chin is too low")
+    page.click("[data-testid=review-reject]")
+    tool.idle(page)
+    after = tool.get_json(suggested, "api/images/1")
+    assert after["status"] == "in_progress" and after["review"]["comment"] == "the chin is too low"
+    page.click("[data-testid=review-accept]")
+    tool.idle(page)
+    after = tool.get_json(suggested, "api/images/1")
+    assert after["status"] == "done" and after["review"]["verdict"] == "accept"
+    page.wait_for_function(
+        "() => document.querySelector('#review-last').textContent.startsWith('accepted')"
+    )

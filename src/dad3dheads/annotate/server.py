@@ -107,6 +107,11 @@ class VersionBody(_Edit):
     pass
 
 
+class ReviewBody(_Edit):
+    verdict: Literal["accept", "reject"]
+    comment: str = Field(default="", max_length=2000, description="what to fix (a reject's)")
+
+
 def is_loopback(host: str) -> bool:
     """Whether ``host`` (a name or an address) is this machine only."""
     if host == "localhost":
@@ -383,6 +388,13 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
     ) -> Response:
         args = (body.attributes, body.base_version, annotator, body.client_id)
         return _json(s.put_attributes(image_id, track, *args))
+
+    @r.put("/images/{image_id}/review", summary="a reviewer's accept / reject, with a comment")
+    def review(
+        image_id: int, body: ReviewBody, annotator: Annotator = None, track: Track = "main"
+    ) -> Response:
+        args = (body.verdict, body.comment, body.base_version, annotator, body.client_id)
+        return _json(s.put_review(image_id, track, *args))
 
     @r.post("/images/{image_id}/undo", summary="undo the last edit (409: nothing to undo)")
     def undo(

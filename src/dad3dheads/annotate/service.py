@@ -91,6 +91,11 @@ def _serialised(method: _F) -> _F:
     return run  # type: ignore[return-value]
 
 
+#: a reviewer's verdicts (``put_review``): accept marks the labelling done, reject sends
+#: it back to its labeller with a comment
+REVIEW_VERDICTS = ("accept", "reject")
+MAX_COMMENT = 2000
+
 class AnnotationService:
     """One project's annotation operations (module docstring).
 
@@ -187,6 +192,7 @@ class AnnotationService:
             "attributes": s["attributes"],
             "suggestions": [] if suggestion is None else [suggestion],
             "fit": s["fit"],
+            "review": s.get("review"),
             "can_undo": h.undo_to is not None,
             "can_redo": h.redo_to is not None,
         }
@@ -410,6 +416,38 @@ class AnnotationService:
         state = {**h.state, "attributes": clean}
         payload = {"attributes": clean}
         return self._commit(row, h, "attributes", payload, state, annotator, client_id)
+
+    @_serialised
+    def put_review(
+        self,
+        image_id: int,
+        track: str,
+        verdict: str,
+        comment: str,
+        base_version: int,
+        annotator: str | None,
+        client_id: str | None = None,
+    ) -> dict[str, Any]:
+        """A reviewer's verdict on the track's labelling: ``accept`` marks it done,
+        ``reject`` sends it back (``in_progress``) with the comment saying what to fix.
+        Kept in the state as ``review`` ``{verdict, comment, by, version}`` (the version
+        reviewed) and in the history as an edit of kind ``review``."""
+        reviewer = check_annotator(annotator)
+        done = self._replayed(image_id, track, client_id)
+        if done is not None:
+            return done
+        if verdict not in REVIEW_VERDICTS:
+            raise InputError(f"verdict must be one of {list(REVIEW_VERDICTS)}, got {verdict!r}")
+        comment = str(comment or "").strip()
+        if len(comment) > MAX_COMMENT:
+            raise InputError(f"comment: at most {MAX_COMMENT} characters, got {len(comment)}")
+        if verdict == "reject" and not comment:
+            raise InputError("comment: a rejection must say what to fix")
+        row, h = self._current(image_id, track, base_version)
+        review = {"verdict": verdict, "comment": comment, "by": reviewer, "version": h.version}
+        status = "done" if verdict == "accept" else "in_progress"
+        state = {**h.state, "status": status, "review": review}
+        return self._commit(row, h, "review", review, state, annotator, client_id)
 
     def travel(
         self,

@@ -80,6 +80,10 @@ export function createApi({ annotator, token, track = "main", onReachable = () =
       request("PUT", image(id, "/status"), { status, base_version: baseVersion }),
     putAttributes: (id, attributes, baseVersion) =>
       request("PUT", image(id, "/attributes"), { attributes, base_version: baseVersion }),
+    putReview: (id, verdict, comment, baseVersion) =>
+      request("PUT", image(id, "/review"), { verdict, comment, base_version: baseVersion }),
+    quality: (id) => request("GET", `images/${id}/quality`),
+    annotationIn: (id, otherTrack) => request("GET", `images/${id}?track=${encodeURIComponent(otherTrack)}`),
     undo: (id, baseVersion) => request("POST", image(id, "/undo"), { base_version: baseVersion }),
     redo: (id, baseVersion) => request("POST", image(id, "/redo"), { base_version: baseVersion }),
   };

@@ -247,6 +247,7 @@ function refresh() {
     suggestions: suggestedPins(state.current),
     landmarks: fit ? fit.landmarks_68 : meshLandmarks(),
     points68: state.points,
+    compare: compareLayers(),
   });
   textured.setMarkers([
     ...state.pins.map((p, i) => ({ point: p, color: i === state.selected ? "#ffe14d" : "#33e07a" })),
@@ -400,7 +401,9 @@ async function openImage(id) {
   state.mode = ann.mode === "points68" ? "points68" : "pins";
   imageView.setImage(image);
   textured.setImage(image);
+  review.other = null;
   await applyAnnotation(ann, { force: true });
+  if (review.on) await showReview();
 }
 
 /** The next image after the current one (in project order, wrapping) that is not done. */
@@ -418,6 +421,78 @@ function openNextUnfinished() {
   const next = nextUnfinished();
   if (next) openImage(next.id).catch(onError);
   else showMessage("Every image is done.");
+}
+
+// ------------------------------------------------------------ review
+
+const COMPARE = { track: "#c08cff", suggestion: "#9fd8ff" };
+const review = { on: false, other: null }; // other: the compared track's annotation
+
+/** The 68 landmarks drawn beside the fit's in reviewer mode: the compared track's and the
+ * suggestion's. */
+function compareLayers() {
+  if (!review.on) return [];
+  const layers = [];
+  const fit = review.other && review.other.fit;
+  if (fit && fit.landmarks_68) layers.push({ points: fit.landmarks_68, color: COMPARE.track });
+  const s = state.current && state.current.suggestions && state.current.suggestions[0];
+  if ($("show-suggestion").checked && s && s.landmarks_68) {
+    layers.push({ points: s.landmarks_68, color: COMPARE.suggestion });
+  }
+  return layers;
+}
+
+function setReviewMode(on) {
+  review.on = on;
+  $("review-panel").hidden = !on;
+  $("review-mode").setAttribute("aria-pressed", String(on));
+  if (on) showReview().catch(onError);
+  refresh();
+}
+
+/** The review panel of the current image: its last review, its F_Q, the tracks to compare. */
+async function showReview() {
+  if (!review.on || state.imageId === null) return;
+  const id = state.imageId;
+  const last = state.current && state.current.review;
+  $("review-last").textContent = last
+    ? `${last.verdict === "accept" ? "accepted" : "rejected"} by ${last.by} (version ${last.version})` +
+      (last.comment ? `: ${last.comment}` : "")
+    : "not reviewed yet";
+  const q = await api.quality(id);
+  if (id !== state.imageId) return;
+  const mode = (q.modes && (q.modes[state.mode] || q.modes.pins || q.modes.points68)) || null;
+  $("review-fq").textContent = mode && Number.isFinite(mode.fq) ? `F_Q ${mode.fq.toFixed(3)}` : "F_Q: one track only";
+  const select = $("compare-track");
+  const chosen = select.value;
+  const others = (q.tracks || []).filter((t) => t !== track);
+  select.replaceChildren(
+    new Option("none", ""),
+    ...others.map((t) => new Option(t, t, false, t === chosen)),
+  );
+  await loadCompared();
+}
+
+async function loadCompared() {
+  const other = $("compare-track").value;
+  review.other = other && state.imageId !== null ? await api.annotationIn(state.imageId, other) : null;
+  refresh();
+}
+
+function submitReview(verdict) {
+  const comment = $("review-comment").value.trim();
+  if (verdict === "reject" && !comment) {
+    showMessage("Say what to fix in the comment before rejecting.", { error: true });
+    $("review-comment").focus();
+    return;
+  }
+  edit((id, v) => api.putReview(id, verdict, comment, v));
+  idle()
+    .then(() => {
+      $("review-comment").value = "";
+      return showReview();
+    })
+    .catch(onError);
 }
 
 /** "Done and next" (d): mark this image done, then open the next unfinished one. */
@@ -482,6 +557,7 @@ function bindControls() {
     toggleMode: () => setMode(state.mode === "pins" ? "points68" : "pins"),
     doneAndNext,
     nextUnfinished: openNextUnfinished,
+    toggleReview: () => setReviewMode(!review.on),
     toggleHelp,
     helpOpen: () => $("help").open,
     removeSelected: () => removePin(state.selected),
@@ -496,6 +572,11 @@ function bindControls() {
   });
   $("prev").addEventListener("click", () => step(-1));
   $("image-filter").addEventListener("change", showImageList);
+  $("review-mode").addEventListener("click", () => setReviewMode(!review.on));
+  $("review-accept").addEventListener("click", () => submitReview("accept"));
+  $("review-reject").addEventListener("click", () => submitReview("reject"));
+  $("compare-track").addEventListener("change", () => loadCompared().catch(onError));
+  $("show-suggestion").addEventListener("change", refresh);
   $("image-search").addEventListener("input", showImageList);
   $("next").addEventListener("click", () => step(1));
   $("undo").addEventListener("click", () => undoRedo("undo"));

@@ -23,6 +23,7 @@ export function bindKeyboard(a) {
     m: a.toggleMode,
     d: a.doneAndNext,
     u: a.nextUnfinished,
+    v: a.toggleReview,
     "?": a.toggleHelp,
     Delete: a.removeSelected,
     Backspace: a.removeSelected,

@@ -349,6 +349,7 @@ export class ImageView {
       this._drawPoints68();
     } else {
       if (this.show.keypoints) this._drawKeypoints();
+      for (const c of this.scene.compare || []) this._drawLandmarks(c.points, c.color, 2.5);
       if (this.show.landmarks && this.scene.landmarks) this._drawLandmarks(this.scene.landmarks, COLORS.landmark, 2.5);
       this._drawSuggestions();
       this._drawPins();
