@@ -566,3 +566,31 @@ def test_a_review_accepts_or_sends_back_with_a_comment(client, head):
         headers={"X-Annotator": ""},
     )
     assert anonymous.status_code == 422
+
+
+def test_the_annotator_chooses_the_face_of_a_group_photo(tmp_path):
+    """Issue 38, defect 9: on a photo of several faces the pre-annotation took the highest
+    score. The suggestion lists every face; a suggestion for a chosen box replaces it (its
+    markers with it)."""
+    import skimage.data
+
+    from dad3dheads.cli.main import main
+
+    face = np.asarray(skimage.data.astronaut())[:300, 80:400]
+    group = np.concatenate([face, face[:, ::-1]], axis=1)  # two faces side by side
+    Image.fromarray(group).save(tmp_path / "group.png")
+    assert main(["annotate", "init", str(tmp_path / "p"), "--images", str(tmp_path)]) == 0
+    headers = {"X-Annotator": ANNOTATOR}
+    with TestClient(create_app(tmp_path / "p"), headers=headers) as client:
+        first = client.get("/api/images/1").json()["suggestions"][0]
+        assert len(first["faces"]) == 2
+        other = next(f for f in first["faces"] if abs(f["bbox"][0] - first["bbox"][0]) > 50)
+        r = client.post("/api/images/1/suggest", json={"box": other["bbox"]})
+        assert r.status_code == 200, r.text
+        again = r.json()["suggestions"][0]
+        assert again["chosen"] and abs(again["bbox"][0] - other["bbox"][0]) < 20
+        moved = np.abs(np.array(again["landmarks_68"]) - np.array(first["landmarks_68"]))
+        assert moved[:, 0].mean() > 100  # the markers moved to the other face
+        bad = client.post("/api/images/1/suggest", json={"box": [5000, 0, 40, 40]})
+        assert bad.status_code == 422 and "outside" in bad.text
+        assert client.post("/api/images/1/suggest").status_code == 200  # the best face again

@@ -353,3 +353,30 @@ def test_reviewer_mode_shows_fq_compares_tracks_and_accepts_or_rejects(suggested
     page.wait_for_function(
         "() => document.querySelector('#review-last').textContent.startsWith('accepted')"
     )
+
+
+def test_on_a_group_photo_the_annotator_chooses_the_face(tmp_path, page_of):
+    """Defect 9: the pre-annotation took the highest score; the page now offers each face,
+    and the suggestion (its hollow markers) moves to the one chosen."""
+    import numpy as np
+    import skimage.data
+    from PIL import Image
+
+    face = np.asarray(skimage.data.astronaut())[:300, 80:400]
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    Image.fromarray(np.concatenate([face, face[:, ::-1]], axis=1)).save(photos / "group.png")
+    out = tool.dad3d("annotate", "init", str(tmp_path / "proj"), "--images", str(photos))
+    assert out.returncode == 0, out.stderr
+    with tool.serve(tmp_path / "proj", tmp_path / "server.log") as base:
+        page = page_of_server(page_of, base)
+        choice = page.locator("[data-testid=face-choice]")
+        assert choice.is_visible() and choice.locator("option").count() == 2
+        before = tool.get_json(base, "api/images/1")["suggestions"][0]["bbox"]
+        other = next(o for o in ("0", "1") if o != choice.evaluate("(e) => e.value"))
+        choice.select_option(other)
+        tool.idle(page)
+        after = tool.get_json(base, "api/images/1")["suggestions"][0]
+        assert after["chosen"] and abs(after["bbox"][0] - before[0]) > 50
+        shown = page.evaluate("() => window.dad3d.suggestions()")
+        assert abs(shown[0]["x"] - after["pins"][0]["x"]) < 0.01  # the page's markers moved

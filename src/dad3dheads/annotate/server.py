@@ -107,6 +107,16 @@ class VersionBody(_Edit):
     pass
 
 
+class SuggestBody(BaseModel):
+    box: list[float] | None = Field(
+        default=None,
+        min_length=4,
+        max_length=4,
+        description="the face box [x, y, w, h] (pixels) to pre-annotate; default the "
+        "detector's best face",
+    )
+
+
 class ReviewBody(_Edit):
     verdict: Literal["accept", "reject"]
     comment: str = Field(default="", max_length=2000, description="what to fix (a reject's)")
@@ -411,8 +421,8 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
         return _json(s.travel("redo", image_id, track, *args))
 
     @r.post("/images/{image_id}/suggest", summary="run the network on the image (pre-annotation)")
-    def suggest(image_id: int, track: Track = "main") -> Response:
-        return _json(s.suggest(image_id, track))
+    def suggest(image_id: int, body: SuggestBody | None = None, track: Track = "main") -> Response:
+        return _json(s.suggest(image_id, track, None if body is None else body.box))
 
 
 def _add_front_end(app: FastAPI) -> None:

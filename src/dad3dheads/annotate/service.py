@@ -96,6 +96,7 @@ def _serialised(method: _F) -> _F:
 REVIEW_VERDICTS = ("accept", "reject")
 MAX_COMMENT = 2000
 
+
 class AnnotationService:
     """One project's annotation operations (module docstring).
 
@@ -466,10 +467,20 @@ class AnnotationService:
             head = go(image_id, track, base_version, annotator, client_id)
         return self._object(row, head)
 
-    def suggest(self, image_id: int, track: str) -> dict[str, Any]:
-        """Run the network on the image and store its suggestion (the new prior)."""
+    def suggest(self, image_id: int, track: str, box: list[float] | None = None) -> dict[str, Any]:
+        """Run the network on the image and store its suggestion (the new prior): for the
+        detector's best face, or for the face box ``box`` ``[x, y, w, h]`` the annotator
+        chose (another face of a group photo, or one the detector missed)."""
         row = self.store.image(image_id)
-        self.store.set_suggestion(image_id, self.suggester(self.project.image_path(row)))
+        chosen = None
+        if box is not None:
+            x, y, w, h = (float(v) for v in box)
+            if not all(math.isfinite(v) for v in (x, y, w, h)) or w < 8 or h < 8:
+                raise InputError(f"box: [x, y, w, h] with w, h >= 8 px expected, got {box}")
+            if x + w <= 0 or y + h <= 0 or x >= row.width or y >= row.height:
+                raise InputError(f"box: {box} lies outside the {row.width} x {row.height} image")
+            chosen = (x, y, w, h)
+        self.store.set_suggestion(image_id, self.suggester(self.project.image_path(row), chosen))
         return self.annotation(image_id, track)
 
     def add_image(self, data: bytes, name: str, suggest: bool = False) -> dict[str, Any]:

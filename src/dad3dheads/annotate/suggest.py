@@ -46,20 +46,32 @@ class Suggester:
             self._predictor = Predictor.load(self.checkpoint)
         return self._predictor
 
-    def __call__(self, path: str | Path) -> dict[str, Any]:
-        """The suggestion for the photo at ``path`` (read as displayed)."""
+    def __call__(
+        self, path: str | Path, box: tuple[float, float, float, float] | None = None
+    ) -> dict[str, Any]:
+        """The suggestion for the photo at ``path`` (read as displayed): for the face the
+        detector scores highest, or for the face box ``box`` ``[x, y, w, h]`` (pixels) the
+        annotator chose. It lists every face found (``faces``: box and score, best first)
+        so that the annotator can choose another."""
         from ..data.images import load_rgb
 
         image = load_rgb(path)
         height, width = image.shape[:2]
         with self._lock:
-            prediction = self._load().predict(image)
-        if not prediction.heads:
-            return self.head.suggestion(
+            predictor = self._load()
+            found = predictor.predict(image)
+            chosen = found if box is None else predictor.predict(image, boxes=[box])
+        faces = [
+            {"bbox": [round(float(v), 2) for v in h.bbox], "score": round(float(h.score), 5)}
+            for h in sorted(found.heads, key=lambda h: -h.score)
+        ]
+        if not chosen.heads:
+            out = self.head.suggestion(
                 width, height, None, model=self.model_name, score=None, bbox=None
             )
-        best = max(prediction.heads, key=lambda h: h.score)
-        return self.head.suggestion(
+            return {**out, "faces": faces}
+        best = max(chosen.heads, key=lambda h: h.score)
+        out = self.head.suggestion(
             width,
             height,
             # the jaw on the model's own points (the fit's), not on the silhouette
@@ -67,6 +79,7 @@ class Suggester:
             if (fixed := getattr(best, "landmarks_68_3d", None)) is not None
             else best.landmarks_68,
             model=self.model_name,
-            score=round(float(best.score), 5),
+            score=None if box is not None else round(float(best.score), 5),
             bbox=[round(float(v), 2) for v in best.bbox],
         )
+        return {**out, "faces": faces, "chosen": box is not None}

@@ -83,6 +83,7 @@ export function createApi({ annotator, token, track = "main", onReachable = () =
     putReview: (id, verdict, comment, baseVersion) =>
       request("PUT", image(id, "/review"), { verdict, comment, base_version: baseVersion }),
     quality: (id) => request("GET", `images/${id}/quality`),
+    suggest: (id, box) => request("POST", image(id, "/suggest"), box ? { box } : {}),
     annotationIn: (id, otherTrack) => request("GET", `images/${id}?track=${encodeURIComponent(otherTrack)}`),
     undo: (id, baseVersion) => request("POST", image(id, "/undo"), { base_version: baseVersion }),
     redo: (id, baseVersion) => request("POST", image(id, "/redo"), { base_version: baseVersion }),

@@ -178,6 +178,7 @@ async function applyAnnotation(ann, { force = false } = {}) {
   $("undo").disabled = ann.can_undo === false;
   $("redo").disabled = ann.can_redo === false;
   writeAttributes($("attributes"), ann.attributes);
+  showFaces();
   if (listStale) showImageList(); // not on every edit: a project may hold thousands
   if (fitChanged) await loadMesh();
   refresh();
@@ -423,6 +424,34 @@ function openNextUnfinished() {
   else showMessage("Every image is done.");
 }
 
+// ------------------------------------------------------------ faces of a group photo
+
+/** The face chooser: shown when the detector found more than one face; the suggestion's
+ * face selected. */
+function showFaces() {
+  const s = state.current && state.current.suggestions && state.current.suggestions[0];
+  const faces = (s && s.faces) || [];
+  $("face-choice-field").hidden = faces.length < 2;
+  if (faces.length < 2) return;
+  const near = (f) => Math.hypot(f.bbox[0] - s.bbox[0], f.bbox[1] - s.bbox[1]);
+  const current = s.bbox ? faces.indexOf(faces.reduce((a, b) => (near(b) < near(a) ? b : a))) : -1;
+  $("face-choice").replaceChildren(
+    ...faces.map((f, i) => new Option(`face ${i + 1} (${f.score.toFixed(2)})`, String(i), false, i === current)),
+  );
+}
+
+/** Pre-annotate the chosen face: a new suggestion (its markers replace the old ones). */
+function suggestFace(index) {
+  const s = state.current && state.current.suggestions && state.current.suggestions[0];
+  const face = s && s.faces && s.faces[index];
+  if (!face) return;
+  const id = state.imageId;
+  enqueue(async () => {
+    const ann = await api.suggest(id, face.bbox);
+    if (id === state.imageId) await applyAnnotation(ann, { force: true });
+  });
+}
+
 // ------------------------------------------------------------ review
 
 const COMPARE = { track: "#c08cff", suggestion: "#9fd8ff" };
@@ -573,6 +602,7 @@ function bindControls() {
   $("prev").addEventListener("click", () => step(-1));
   $("image-filter").addEventListener("change", showImageList);
   $("review-mode").addEventListener("click", () => setReviewMode(!review.on));
+  $("face-choice").addEventListener("change", (e) => suggestFace(Number(e.target.value)));
   $("review-accept").addEventListener("click", () => submitReview("accept"));
   $("review-reject").addEventListener("click", () => submitReview("reject"));
   $("compare-track").addEventListener("change", () => loadCompared().catch(onError));
@@ -676,6 +706,7 @@ window.dad3d = {
     turntable.render();
   },
   state: () => ({ imageId: state.imageId, version: state.current && state.current.version, pins: state.pins }),
+  suggestions: () => suggestedPins(state.current),
 };
 
 bindControls();
