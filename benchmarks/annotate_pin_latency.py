@@ -63,7 +63,8 @@ def main() -> None:
             if playing != args.playing:
                 page.keyboard.press("t")
             tool.zoom_on(page, 225, 130, 2.0)
-            pins = [p for s in tool.get_json(base, "api/images/1")["suggestions"] for p in s["pins"]]
+            ann = tool.get_json(base, "api/images/1")
+            pins = [p for s in ann["suggestions"] for p in s["pins"]]
             total, put, mesh = [], [], []
             for n, pin in enumerate(pins[: args.drags]):
                 a = tool.to_client(page, pin["x"], pin["y"])
@@ -80,8 +81,7 @@ def main() -> None:
                 )
                 dt = time.perf_counter() - t0
                 timings = page.evaluate(
-                    "() => performance.getEntriesByType('resource').map(e => "
-                    "[e.name, e.duration])"
+                    "() => performance.getEntriesByType('resource').map(e => [e.name, e.duration])"
                 )
                 if n == 0:
                     continue  # the first: caches, JIT
@@ -94,7 +94,8 @@ def main() -> None:
     def line(label: str, xs: list[float]) -> str:
         if not xs:
             return f"{label}: none"
-        return f"{label}: median {statistics.median(xs):.0f} ms ({min(xs):.0f}-{max(xs):.0f}), n={len(xs)}"
+        med = statistics.median(xs)
+        return f"{label}: median {med:.0f} ms ({min(xs):.0f}-{max(xs):.0f}), n={len(xs)}"
 
     print(
         f"{time.strftime('%Y-%m-%d %H:%M')}; Chromium WebGL renderer {renderer!r}; 360-degree "

@@ -12,11 +12,13 @@ down -> up -> a fast half turn) with its exact pose per frame, written as an H.2
 then ``predict_video`` runs on it for each mode (``default``: ``Predictor.load()``;
 ``fast``: ``dad3d predict --fast``'s settings and model), with the tracker's defaults.
 
-Per mode it prints: clips whose head got more than one track id, frames with two or more
-heads, frames with none, the yaw MAE per band of the exact |yaw| (0-30, 30-60, 60-95
-degrees), the pitch MAE, the smoothed yaw's jitter (std of the second difference) over
-the exact pose's, and frames whose rotation was repaired (``pose_repaired``). Medians
-over clips where said; the load average before and after.
+Per mode it prints, for the heads reported on the turning head (their box on its exact
+head box; a photo's other faces are counted apart, as "other heads"): clips whose head
+got more than one track id, frames with two or more heads on it, frames with none on it,
+the yaw MAE per band of the exact |yaw| (0-30, 30-60, 60-95 degrees), the pitch MAE, the
+smoothed yaw's jitter (std of the second difference) over the exact pose's, and frames
+whose rotation was repaired (``pose_repaired``). Medians over clips where said; the load
+average before and after.
 """
 
 from __future__ import annotations
@@ -34,22 +36,39 @@ import numpy as np
 BANDS = ((0, 30), (30, 60), (60, 95))
 
 
-def score(records: list[dict], pose: np.ndarray) -> dict[str, float]:
-    """One clip's figures (module docstring) from its JSON Lines records."""
-    counts = [len(r["heads"]) for r in records]
-    ids = {h["track_id"] for r in records for h in r["heads"]}
+def _on(head: dict, box: np.ndarray) -> bool:
+    """Whether a reported head is the clip's turning head: its head box overlaps the exact
+    one by 0.3, or its centre lies inside it (a photo may hold other faces)."""
+    from dad3dheads.data.boxes import box_iou
+
+    x, y, w, h = head["head_box"]
+    cx, cy = x + w / 2, y + h / 2
+    inside = box[0] <= cx <= box[0] + box[2] and box[1] <= cy <= box[1] + box[3]
+    return inside or box_iou(tuple(head["head_box"]), tuple(box)) >= 0.3
+
+
+def score(records: list[dict], pose: np.ndarray, boxes: np.ndarray) -> dict[str, float]:
+    """One clip's figures (module docstring) from its JSON Lines records, for the heads on
+    the clip's turning head (``boxes``: its exact head box per frame); heads elsewhere (a
+    photo's other faces) are counted apart."""
     yaw = np.full(len(records), np.nan)
     pitch = np.full(len(records), np.nan)
-    repaired = 0
+    repaired, ids, multi, none, others = 0, set(), 0, 0, 0
     for r in records:
-        if r["heads"]:
-            h = r["heads"][0]
+        on = [h for h in r["heads"] if _on(h, boxes[r["frame"]])]
+        others += len(r["heads"]) - len(on)
+        multi += len(on) > 1
+        none += not on
+        ids |= {h["track_id"] for h in on}
+        if on:
+            h = on[0]
             yaw[r["frame"]], pitch[r["frame"]] = h["euler_deg"]["yaw"], h["euler_deg"]["pitch"]
             repaired += h.get("pose_repaired") is not None
     out = {
         "ids": len(ids),
-        "multi": sum(c > 1 for c in counts),
-        "none": sum(c == 0 for c in counts),
+        "multi": multi,
+        "none": none,
+        "others": others,
         "pitch": float(np.nanmean(np.abs(pitch - pose[:, 1]))),
         "repaired": repaired,
     }
@@ -103,7 +122,8 @@ def main() -> None:
                 out = Path(tmp) / f"{m}{n}"
                 predict_video(loaded[m], path, out, "clip", VideoOptions(progress=False))
                 lines = (out / "clip.jsonl").read_text().splitlines()
-                rows[m].append(score([json.loads(x) for x in lines], clip.pose_deg))
+                recs = [json.loads(x) for x in lines]
+                rows[m].append(score(recs, clip.pose_deg, clip.head_boxes))
             print(f"clip {n + 1}/{len(picks)}: {rec['image']} ({len(clip.frames)} frames)")
     load_after = os.getloadavg()
     print(
@@ -113,15 +133,15 @@ def main() -> None:
     )
     cols = [f"yaw {lo}-{hi}" for lo, hi in BANDS] + ["pitch", "jitter"]
     head = "| mode | clips with > 1 id | frames with > 1 head | frames with none | "
-    print(head + " | ".join(f"{c} (median)" for c in cols) + " | repaired frames |")
-    print("|---|---:|---:|---:|" + "---:|" * (len(cols) + 1))
+    print(head + " | ".join(f"{c} (median)" for c in cols) + " | repaired frames | other heads |")
+    print("|---|---:|---:|---:|" + "---:|" * (len(cols) + 2))
     for m in modes:
         r = rows[m]
         med = [statistics.median(x[c] for x in r if np.isfinite(x[c])) for c in cols]
         print(
             f"| {m} | {sum(x['ids'] > 1 for x in r)} / {len(r)} | {sum(x['multi'] for x in r)} | "
             f"{sum(x['none'] for x in r)} | " + " | ".join(f"{v:.1f}" for v in med)
-            + f" | {sum(x['repaired'] for x in r)} |"
+            + f" | {sum(x['repaired'] for x in r)} | {sum(x['others'] for x in r)} |"
         )  # fmt: skip
 
 

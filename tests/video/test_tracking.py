@@ -222,6 +222,14 @@ def test_a_flip_to_the_mirror_profile_is_repaired_and_a_real_turn_is_not():
     assert check.check(0.0, _yaw(80.0))[1] is None
     R, how = check.check(dt, _yaw(-78.0))  # the other profile: 158 degrees in 33 ms
     assert how == "mirror" and rotation_angle_deg(R, _yaw(78.0)) < 1e-6
+    # the network reads the wrong side for a whole profile (longer than max_held): every
+    # frame is repaired, a continuous mirror is not given up
+    for k in range(2, 14):
+        R, how = check.check(k * dt, _yaw(-78.0 + 0.5 * k))
+        assert how == "mirror" and rotation_angle_deg(R, _yaw(78.0 - 0.5 * k)) < 1e-6
+    check = PoseContinuity(max_held=3)
+    check.check(0.0, _yaw(80.0))
+    check.check(dt, _yaw(78.0))
     assert check.check(2 * dt, _yaw(70.0))[1] is None  # 8 degrees a frame: a real turn
     R, how = check.check(3 * dt, _yaw(70.0) @ np.diag([1.0, -1.0, -1.0]))  # 180 degrees
     assert how == "held" and rotation_angle_deg(R, _yaw(70.0)) < 1e-6

@@ -370,9 +370,11 @@ class PoseContinuity:
       is within the bound: that one is used;
     * ``"held"``: else the last accepted rotation is kept.
 
-    After ``max_held`` faults in a row the frame's own rotation is accepted again
-    (the head did turn, while the track was not confirmed). :meth:`check` returns the
-    rotation to use and the repair made (``None``: none).
+    A mirror repair that stays continuous goes on as long as the network keeps reading
+    the wrong side (a whole profile); after ``max_held`` frames held in a row the
+    frame's own rotation is accepted again (the head did turn, while the track was not
+    confirmed). :meth:`check` returns the rotation to use and the repair made (``None``:
+    none).
     """
 
     def __init__(self, max_held: int = 8) -> None:
@@ -390,9 +392,9 @@ class PoseContinuity:
         if rotation_angle_deg(R0, R) <= bound or self._held >= self.max_held:
             self._last, self._held = (t, R), 0
             return R, None
-        self._held += 1
         mirrored = _MIRROR @ R @ _MIRROR
         if rotation_angle_deg(R0, mirrored) <= bound:
-            self._last = (t, mirrored)
+            self._last, self._held = (t, mirrored), 0
             return mirrored, "mirror"
+        self._held += 1
         return R0, "held"
