@@ -594,3 +594,11 @@ def test_the_annotator_chooses_the_face_of_a_group_photo(tmp_path):
         bad = client.post("/api/images/1/suggest", json={"box": [5000, 0, 40, 40]})
         assert bad.status_code == 422 and "outside" in bad.text
         assert client.post("/api/images/1/suggest").status_code == 200  # the best face again
+
+
+def test_a_thumbnail_is_a_small_jpeg(client):
+    r = client.get("/api/images/1/thumb")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+    im = Image.open(io.BytesIO(r.content))
+    assert max(im.size) == 96 and im.format == "JPEG"
+    assert client.get("/api/images/99/thumb").status_code == 404

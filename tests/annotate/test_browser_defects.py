@@ -255,6 +255,10 @@ def test_the_work_queue_counts_filters_searches_and_done_and_next(three, page_of
     count = page.locator("[data-testid=queue-count]")
     items = page.locator("[data-testid=image-item]")
     assert count.inner_text() == "0 / 3 done" and items.count() == 3
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('[data-testid=thumb]')]"
+        ".filter(i => i.complete && i.naturalWidth > 0).length === 3"
+    )  # a thumbnail per image, loaded through the API
     first = page.evaluate("() => window.dad3d.state().imageId")
     page.evaluate("() => document.activeElement.blur()")
     page.keyboard.press("d")  # done and next

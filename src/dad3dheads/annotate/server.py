@@ -316,6 +316,11 @@ def _read_routes(r: APIRouter, s: AnnotationService) -> None:
         path, media = s.image_file(image_id)
         return FileResponse(path, media_type=media, headers={"Cache-Control": "max-age=86400"})
 
+    @r.get("/images/{image_id}/thumb", summary="a small JPEG of the image (the work queue's)")
+    def thumb(image_id: int) -> Response:
+        data = s.thumbnail(image_id)
+        return Response(data, media_type="image/jpeg", headers={"Cache-Control": "max-age=3600"})
+
     @r.get("/images/{image_id}/mesh", summary="the fitted mesh: pixels, camera frame, visibility")
     def mesh(
         request: Request,

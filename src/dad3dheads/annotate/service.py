@@ -91,6 +91,11 @@ def _serialised(method: _F) -> _F:
     return run  # type: ignore[return-value]
 
 
+#: the work queue's thumbnails: longer side (pixels), and how many the server keeps
+#: (about 4 KB each)
+THUMB_SIZE = 96
+MAX_THUMBS = 5000
+
 #: a reviewer's verdicts (``put_review``): accept marks the labelling done, reject sends
 #: it back to its labeller with a comment
 REVIEW_VERDICTS = ("accept", "reject")
@@ -123,6 +128,8 @@ class AnnotationService:
                 f"project {project.root} was made with {want} ({project.head_model!r})"
             )
         self.suggester = Suggester(self.head, checkpoint)
+        self._thumbs: OrderedDict[tuple[int, int], bytes] = OrderedDict()
+        self._thumb_lock = threading.Lock()
         self._meshes: OrderedDict[tuple[Any, ...], dict[str, Any]] = OrderedDict()
         self._mesh_lock = threading.Lock()
         self._edit_locks: dict[tuple[int, str], threading.Lock] = {}
@@ -210,6 +217,31 @@ class AnnotationService:
             log.error("image %d: its copy %s is missing from the project", image_id, path)
             raise NotFoundError(f"image {image_id}: its file is missing from the project")
         return path, MEDIA_TYPES.get(Path(row.file).suffix, "image")
+
+    def thumbnail(self, image_id: int, size: int = THUMB_SIZE) -> bytes:
+        """A JPEG of the image, its longer side ``size`` pixels at most (EXIF orientation
+        applied, as the page shows the photo), kept in memory for the server's life."""
+        key = (image_id, size)
+        with self._thumb_lock:
+            if key in self._thumbs:
+                self._thumbs.move_to_end(key)
+                return self._thumbs[key]
+        import io
+
+        from PIL import Image, ImageOps
+
+        path, _ = self.image_file(image_id)
+        with Image.open(path) as opened:
+            small = ImageOps.exif_transpose(opened).convert("RGB")
+            small.thumbnail((size, size), Image.Resampling.LANCZOS)
+            buf = io.BytesIO()
+            small.save(buf, "JPEG", quality=80)
+        data = buf.getvalue()
+        with self._thumb_lock:
+            self._thumbs[key] = data
+            while len(self._thumbs) > MAX_THUMBS:
+                self._thumbs.popitem(last=False)
+        return data
 
     def quality(self, image_id: int, tracks: list[str] | None) -> dict[str, Any]:
         """The image's agreement over ``tracks`` (default every track), per mode

@@ -69,6 +69,7 @@ export function createApi({ annotator, token, track = "main", onReachable = () =
     annotation: (id) => request("GET", image(id)),
     // Through fetch, not <img src>, so that the token header goes along.
     imageFile: (id) => request("GET", `images/${id}/file`),
+    thumb: (id) => request("GET", `images/${id}/thumb`),
     // The fitted mesh as little-endian float32 bytes (docs/annotate.md): 114 KB against
     // 255 KB of JSON for the open head model, parsed without a JSON pass.
     mesh: async (id) => decodeMesh(await request("GET", `${image(id, "/mesh")}&format=binary`)),

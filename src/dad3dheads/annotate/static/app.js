@@ -201,7 +201,7 @@ function showImageList() {
   const ul = $("image-list");
   const done = state.images.filter((im) => im.status === "done").length;
   $("queue-count").textContent = `${done} / ${state.images.length} done`;
-  renderImageList(ul, shownImages(), state.imageId, openImage);
+  renderImageList(ul, shownImages(), state.imageId, openImage, api.thumb);
   listShows = state.imageId;
   const current = ul.querySelector("[aria-current='true']");
   if (current) current.scrollIntoView({ block: "nearest" });

@@ -28,7 +28,38 @@ function el(tag, props = {}, ...children) {
 const statusLabel = (s) => (s || "todo").replace("_", " ");
 
 /** The sidebar: one button per image, its status, the current one marked. */
-export function renderImageList(ul, images, currentId, onOpen) {
+/** Thumbnails, loaded when their item scrolls into view (through the API, so that the
+ * token goes along), kept as object URLs for the page's life. */
+const thumbs = new Map();
+let thumbObserver = null;
+
+function observeThumb(img, id, loadThumb) {
+  if (thumbs.has(id)) {
+    img.src = thumbs.get(id);
+    return;
+  }
+  if (!thumbObserver) {
+    thumbObserver = new IntersectionObserver((entries) => {
+      for (const e of entries) {
+        if (!e.isIntersecting) continue;
+        thumbObserver.unobserve(e.target);
+        const tid = Number(e.target.dataset.thumb);
+        e.target._load(tid)
+          .then((blob) => {
+            const url = URL.createObjectURL(blob);
+            thumbs.set(tid, url);
+            e.target.src = url;
+          })
+          .catch(() => e.target.remove()); // no thumbnail: the name is enough
+      }
+    });
+  }
+  img.dataset.thumb = String(id);
+  img._load = loadThumb;
+  thumbObserver.observe(img);
+}
+
+export function renderImageList(ul, images, currentId, onOpen, loadThumb = null) {
   ul.replaceChildren(
     ...images.map((im) =>
       el(
@@ -44,12 +75,19 @@ export function renderImageList(ul, images, currentId, onOpen) {
             dataset: { id: String(im.id) },
             onclick: () => onOpen(im.id),
           },
+          ...(loadThumb ? [thumbImg(im.id, loadThumb)] : []),
           el("span", { class: "file" }, im.original_name || im.file || `image ${im.id}`),
           el("span", { class: `badge ${im.status || "todo"}` }, statusLabel(im.status)),
         ),
       ),
     ),
   );
+}
+
+function thumbImg(id, loadThumb) {
+  const img = el("img", { class: "thumb", alt: "", "data-testid": "thumb", width: "48", height: "48" });
+  observeThumb(img, id, loadThumb);
+  return img;
 }
 
 export function renderStatus(span, status) {
