@@ -1,4 +1,5 @@
-"""Fixtures of the annotation tool's tests: photos, projects, a client, a known head."""
+"""Fixtures of the annotation tool's tests: photos, projects (on SQLite, or on either back
+end: ``any_project``), a client, a known head, a PostgreSQL server (:mod:`.postgres`)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 from scipy.spatial.transform import Rotation
+
+from .postgres import pg_cluster, pg_url  # noqa: F401 (fixtures)
 
 W, H = 320, 240
 #: the name the ``client`` fixture's edits are made under (every edit must name one)
@@ -53,6 +56,28 @@ def project(template_project, tmp_path) -> Path:
     dst = tmp_path / "proj"
     shutil.copytree(template_project, dst)
     return dst
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def backend(request) -> str:
+    """The store's back end: each test that takes it runs on both."""
+    return str(request.param)
+
+
+@pytest.fixture
+def any_project(backend, template_project, tmp_path, request) -> Path:
+    """A three-photo project on ``backend`` (PostgreSQL: a new database of the session's
+    server, its URL in ``project.json``)."""
+    if backend == "sqlite":
+        dst = tmp_path / "proj"
+        shutil.copytree(template_project, dst)
+        return dst
+    from dad3dheads.annotate.project import init_project
+
+    url = request.getfixturevalue("pg_url")
+    write_photos(tmp_path / "photos")
+    init_project(tmp_path / "proj", tmp_path / "photos", suggest=False, database=url)
+    return tmp_path / "proj"
 
 
 @pytest.fixture

@@ -1,5 +1,6 @@
-"""The store: versions, conflicts, undo / redo chains from the history, an append-only
-history, replayed client ids and the durability settings."""
+"""The store, on both back ends (SQLite and PostgreSQL: ``backend``): versions, conflicts,
+undo / redo chains from the history, an append-only history, replayed client ids and the
+durability settings."""
 
 from __future__ import annotations
 
@@ -12,11 +13,22 @@ from dad3dheads.annotate.store import ConflictError, ImageRow, NotFoundError, St
 
 
 @pytest.fixture
-def store(tmp_path):
-    s = Store(tmp_path / "a.sqlite", create=True)
+def store(backend, tmp_path, request):
+    where = tmp_path / "a.sqlite" if backend == "sqlite" else request.getfixturevalue("pg_url")
+    s = Store(where, create=True)
+    assert s.backend == backend
     s.add_images([ImageRow(0, "aa.png", "aa" * 32, "a.png", 10, 20, now())])
     yield s
     s.close()
+
+
+def _refusal(store) -> type[Exception]:
+    """What the database raises when a trigger refuses a statement."""
+    if store.backend == "sqlite":
+        return sqlite3.DatabaseError
+    import psycopg
+
+    return psycopg.errors.RaiseException
 
 
 def _state(n: int) -> dict:
@@ -24,11 +36,22 @@ def _state(n: int) -> dict:
             "fit": None}  # fmt: skip
 
 
-def test_pragmas_are_the_durable_ones(store):
+def test_pragmas_are_the_durable_ones(tmp_path):
+    store = Store(tmp_path / "a.sqlite", create=True)
     conn = store._conn()
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
     assert conn.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
+    store.close()
+
+
+def test_postgres_commits_are_durable(pg_url):
+    store = Store(pg_url, create=True)
+    conn = store._conn()
+    assert conn.execute("SHOW synchronous_commit").fetchone()[0] != "off"
+    assert conn.execute("SHOW fsync").fetchone()[0] == "on"
+    assert conn.execute("SHOW transaction_isolation").fetchone()[0] == "read committed"
+    store.close()
 
 
 def test_versions_count_up_and_a_stale_base_is_a_conflict(store):
@@ -74,10 +97,13 @@ def test_undo_redo_chains_follow_the_history(store):
 def test_the_history_is_append_only(store):
     store.edit(1, "main", 0, "pins", {}, _state(1), "a")
     conn = store._conn()
-    with pytest.raises(sqlite3.DatabaseError, match="append-only"):
+    with pytest.raises(_refusal(store), match="append-only: no UPDATE"):
         conn.execute("UPDATE edits SET annotator = 'mallory'")
-    with pytest.raises(sqlite3.DatabaseError, match="append-only"):
+    with pytest.raises(_refusal(store), match="append-only: no DELETE"):
         conn.execute("DELETE FROM edits")
+    if store.backend == "postgresql":
+        with pytest.raises(_refusal(store), match="append-only: no TRUNCATE"):
+            conn.execute("TRUNCATE edits")
     assert [h["annotator"] for h in store.history(1, "main")] == ["", "a"]
 
 

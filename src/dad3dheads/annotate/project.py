@@ -4,8 +4,16 @@
 
     PROJECT/
       project.json                  head model, creation time, format version
-      annotations.sqlite            the store (:mod:`.store`)
+                                    (a PostgreSQL project: its database URL, no password)
+      annotations.sqlite            the store (:mod:`.store`), unless on PostgreSQL
       images/<sha256[:16]>.<ext>    copies of the photos, named by their content
+
+A project made with ``database=`` (``init --database postgresql://...``) keeps its store
+in that PostgreSQL database: ``project.json`` keeps the URL without its password
+(``database``) and the id the database's store must carry (``store_id``). Opening it
+takes the URL from, first, the ``database`` argument (``--database``), then
+``DAD3D_DATABASE_URL``, then ``project.json``; a password comes with the URL given, or
+from libpq's ``PGPASSWORD``, ``~/.pgpass`` or a service file.
 
 Photos are copied (the project does not depend on where they came from) and
 named by content, so adding the same photo twice adds it once and a re-run of
@@ -25,6 +33,7 @@ import logging
 import os
 import shutil
 import tempfile
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +42,7 @@ from typing import Any
 from .. import __version__
 from ..errors import InputError
 from ..io import atomic_write_bytes, atomic_write_json, shown_path
+from .database import DATABASE_ENV, is_database_url, redact
 from .store import ImageRow, Store, now
 
 __all__ = [
@@ -45,6 +55,7 @@ __all__ = [
     "STORE_FILE",
     "InitReport",
     "Project",
+    "check_database_url",
     "check_image",
     "collect_images",
     "init_project",
@@ -78,8 +89,14 @@ class Project:
     store: Store
 
     @classmethod
-    def open(cls, root: str | Path) -> Project:
-        """Open ``root``; an error names what is missing or wrong."""
+    def open(cls, root: str | Path, database: str | None = None) -> Project:
+        """Open ``root``; an error names what is missing or wrong.
+
+        Args:
+            database: (a PostgreSQL project) the database URL to use instead of
+                ``DAD3D_DATABASE_URL`` or the one ``project.json`` keeps (which has no
+                password); refused for a project whose store is its SQLite file.
+        """
         root = Path(root)
         meta_path = root / PROJECT_FILE
         try:
@@ -100,7 +117,13 @@ class Project:
             )
         if not isinstance(meta.get("head_model"), str) or not meta["head_model"]:
             raise InputError(f"{meta_path}: 'head_model' must name the project's head model")
-        return cls(root, meta, Store(root / STORE_FILE))
+        return cls(root, meta, _open_store(root, meta, database))
+
+    @property
+    def database(self) -> str | None:
+        """The PostgreSQL URL ``project.json`` keeps (no password), or None (SQLite)."""
+        value = self.meta.get("database")
+        return str(value) if value else None
 
     @property
     def head_model(self) -> str:
@@ -115,6 +138,34 @@ class Project:
 
     def close(self) -> None:
         self.store.close()
+
+
+def _open_store(root: Path, meta: dict[str, Any], database: str | None) -> Store:
+    """The project's store: its SQLite file, or the database ``project.json`` names
+    (``database``, then ``DAD3D_DATABASE_URL``, then the URL kept there)."""
+    kept = meta.get("database")
+    if not kept:
+        if database is not None:
+            raise InputError(
+                f"{root}: the project keeps its annotations in {STORE_FILE}, not in a "
+                f"database; --database is for projects made with init --database (given "
+                f"{redact(database)})"
+            )
+        return Store(root / STORE_FILE)
+    if not isinstance(kept, str) or not is_database_url(kept):
+        raise InputError(f"{root / PROJECT_FILE}: 'database' must be a postgresql:// URL")
+    url = database or os.environ.get(DATABASE_ENV) or kept
+    check_database_url(url)
+    return Store(url, project_id=str(meta.get("store_id") or "") or None)
+
+
+def check_database_url(url: str) -> None:
+    """Refuse a store location that is not a ``postgresql://`` URL (shown without its
+    password)."""
+    if not is_database_url(url):
+        raise InputError(
+            f"--database: expected a postgresql://USER@HOST[:PORT]/DBNAME URL, got {redact(url)!r}"
+        )
 
 
 @dataclass
@@ -217,9 +268,16 @@ def stage_image(data: bytes, original_name: str, images_dir: Path) -> ImageRow:
     return ImageRow(0, file, sha, original_name, width, height, now())
 
 
-def _new_project(root: Path, head_model: str, num_vertices: int) -> None:
+def _new_project(
+    root: Path,
+    head_model: str,
+    num_vertices: int,
+    database: str | None = None,
+    store_id: str | None = None,
+) -> None:
     """Write ``project.json`` and the empty store into a new folder, moved into place
-    whole (a failed init leaves no half-made project)."""
+    whole (a failed init leaves no half-made project; on PostgreSQL it may leave an empty
+    store, which the next init of a project there takes over)."""
     try:
         root.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
@@ -234,9 +292,15 @@ def _new_project(root: Path, head_model: str, num_vertices: int) -> None:
             "created_at": now(),
             "created_by": f"dad3d {__version__}",
         }
+        if database is not None:
+            sid = store_id or uuid.uuid4().hex
+            meta["database"] = redact(database)  # never the password
+            meta["store_id"] = sid
+            Store(database, create=True, project_id=sid).close()
         atomic_write_json(tmp / PROJECT_FILE, meta)
         (tmp / IMAGES_DIR).mkdir()
-        Store(tmp / STORE_FILE, create=True).close()
+        if database is None:
+            Store(tmp / STORE_FILE, create=True).close()
         os.rename(tmp, root)
     except OSError as exc:  # the staging folder's name is ours: name the user's
         shutil.rmtree(tmp, ignore_errors=True)
@@ -253,6 +317,7 @@ def init_project(
     suggest: bool = True,
     checkpoint: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    database: str | None = None,
 ) -> InitReport:
     """Make a project at ``path`` (or add to it) from photos (a folder, files, or both).
 
@@ -261,12 +326,20 @@ def init_project(
     (:class:`~dad3dheads.annotate.suggest.Suggester`); then the copies and their rows (and
     suggestions) are written, the rows in one transaction. An existing project keeps its
     head model: naming another is an error.
+
+    ``database`` (a ``postgresql://`` URL) keeps a new project's store in that PostgreSQL
+    database (empty, or holding this project's store) instead of ``annotations.sqlite``;
+    ``project.json`` keeps the URL without its password. For an existing PostgreSQL
+    project it is the URL to reach its database by (:meth:`Project.open`).
     """
     root = Path(path)
+    if database is not None:
+        check_database_url(database)
     files = collect_images(images)
     exists = (root / PROJECT_FILE).exists()
+    store_id = None
     if exists:
-        project = Project.open(root)
+        project = Project.open(root, database)
         if project.head_model != head_model:
             raise InputError(
                 f"{root}: the project's head model is {project.head_model!r}, not {head_model!r}"
@@ -278,14 +351,18 @@ def init_project(
         store = None
     report = InitReport(root)
     pending = _check_new(files, store, report)
+    if database is not None and not exists:
+        # the database reached and made ready before the (slow) pre-annotation
+        store_id = uuid.uuid4().hex
+        Store(database, create=True, project_id=store_id).close()
     suggestions = _suggest_all(pending, head_model, checkpoint, report, progress) if suggest else {}
     if not pending:
         if not exists:
-            _create(root, head_model)
+            _create(root, head_model, database, store_id)
         return report
     if not exists:
-        _create(root, head_model)
-        store = Project.open(root).store
+        _create(root, head_model, database, store_id)
+        store = Project.open(root, database).store
     assert store is not None
     # a file name that is not UTF-8 is kept as text the store takes (\xNN for its bytes)
     rows: list[ImageRow] = []
@@ -302,11 +379,13 @@ def init_project(
     return report
 
 
-def _create(root: Path, head_model: str) -> None:
+def _create(
+    root: Path, head_model: str, database: str | None = None, store_id: str | None = None
+) -> None:
     from .head import load_head
 
     data, _ = load_head(head_model)
-    _new_project(root, head_model, int(data.num_vertices))
+    _new_project(root, head_model, int(data.num_vertices), database, store_id)
 
 
 def _check_new(files: list[Path], store: Store | None, report: InitReport) -> list[Path]:

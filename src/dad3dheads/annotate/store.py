@@ -1,4 +1,5 @@
-"""The annotation store: one SQLite file per project, every edit kept.
+"""The annotation store: every edit kept, in SQLite (one file per project, the default)
+or PostgreSQL (a team's server: ``init --database postgresql://...``).
 
 Tables (``docs/annotate.md``): ``images`` (the project's photos), ``annotations``
 (the current state and version per ``(image_id, track)``), ``edits`` (the
@@ -11,7 +12,10 @@ client is committed to disk before the answer leaves, so killing the server
 writer. One transaction per edit (``BEGIN IMMEDIATE``): the version check, the
 history row and the new head are written together or not at all; a stale
 ``base_version`` raises :class:`ConflictError` carrying the current version, so two
-annotators never overwrite each other silently.
+annotators never overwrite each other silently. On PostgreSQL the same holds with
+one ``BEGIN`` ... ``COMMIT`` per edit, the image's row locked first (so the version
+read is the one the edit replaces) and ``synchronous_commit`` on; the two back ends'
+differences are :mod:`.database`'s.
 
 Undo and redo are edits too, computed from the stored history. Each edit row
 keeps ``undo_to`` and ``redo_to`` (versions of the same annotation):
@@ -30,10 +34,9 @@ thread pool; a SQLite connection must not be shared between threads).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
-import os
-import sqlite3
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -41,9 +44,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from .database import PostgresDriver, SqliteDriver, StoreUnavailableError, is_database_url
 from .schema import (
-    BUSY_TIMEOUT_MS,
-    SCHEMA,
     STATUSES,
     ConflictError,
     Head,
@@ -63,86 +65,88 @@ __all__ = [
     "ImageRow",
     "NotFoundError",
     "Store",
+    "StoreUnavailableError",
     "initial_state",
     "now",
 ]
 
+#: an ``images`` row's columns, in :class:`ImageRow`'s order
+_IMAGE_COLUMNS = "id, file, sha256, original_name, width, height, added_at"
+
 
 class Store:
-    """The project's SQLite store (module docstring).
+    """The project's store (module docstring).
 
     Args:
-        path: ``PROJECT/annotations.sqlite``.
+        path: ``PROJECT/annotations.sqlite``, or a PostgreSQL URL
+            (``postgresql://user@host/dbname``; its password is never shown).
         create: make the file and its tables if missing (otherwise a missing
-            file is an :class:`~dad3dheads.errors.InputError`).
+            file is an :class:`~dad3dheads.errors.InputError`); on PostgreSQL, make the
+            tables in a database that has none.
+        project_id: (PostgreSQL) the project's ``store_id``: a database holding another
+            project's store is refused.
     """
 
-    def __init__(self, path: str | Path, *, create: bool = False) -> None:
-        self.path = Path(path)
-        if not create and not self.path.is_file():
-            raise InputError(f"{self.path}: no annotation store (run dad3d annotate init)")
-        if not create and self.path.stat().st_size == 0:
-            raise InputError(
-                f"{self.path}: the annotation store is empty (0 bytes): it lost its data; "
-                "restore it from a copy"
-            )
+    def __init__(
+        self, path: str | Path, *, create: bool = False, project_id: str | None = None
+    ) -> None:
+        self._driver: SqliteDriver | PostgresDriver
+        if isinstance(path, str) and is_database_url(path):
+            self._driver = PostgresDriver(path, create=create, project_id=project_id)
+        else:
+            self._driver = SqliteDriver(Path(path), create=create)
+        #: the SQLite file (None on PostgreSQL)
+        self.path: Path | None = self._driver.path
+        #: where the store is, as shown in messages: the file, or the URL without password
+        self.location = self._driver.where
+        #: ``sqlite`` or ``postgresql``
+        self.backend = self._driver.kind
         #: a store (or its folder) this process may not write is opened read-only: reading
         #: verbs work, and a write says so (:meth:`_write`)
-        self.read_only = not create and not (
-            os.access(self.path, os.W_OK) and os.access(self.path.parent, os.W_OK)
-        )
+        self.read_only = self._driver.read_only
         self._local = threading.local()
         self._lock = threading.Lock()
-        self._all: list[sqlite3.Connection] = []
+        self._all: list[Any] = []
         try:
-            conn = self._conn()
-            if not self.read_only:
-                conn.executescript("BEGIN IMMEDIATE;" + SCHEMA + "COMMIT;")
-            check = conn.execute("PRAGMA quick_check").fetchone()
-            if check is None or check[0] != "ok":
-                raise sqlite3.DatabaseError(f"integrity check: {check[0] if check else 'none'}")
-        except sqlite3.DatabaseError as exc:
+            self._driver.setup(self._conn(), create=create, project_id=project_id)
+        except BaseException:
             self.close()
-            raise InputError(f"{self.path}: not a readable annotation store ({exc})") from None
+            raise
+        if isinstance(self._driver, PostgresDriver):
+            self._driver.serving = True
 
     # ------------------------------------------------------------------ connections
-    def _conn(self) -> sqlite3.Connection:
-        conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
-        if conn is None:
-            # used by this thread only; close() may run in another, hence no same-thread check
-            target = self.path.resolve().as_uri() + "?mode=ro&immutable=1"
-            conn = sqlite3.connect(
-                target if self.read_only else str(self.path),
-                isolation_level=None,
-                timeout=BUSY_TIMEOUT_MS / 1000,
-                check_same_thread=False,
-                uri=self.read_only,
-            )
-            conn.row_factory = sqlite3.Row
-            if not self.read_only:
-                conn.execute("PRAGMA journal_mode=WAL")
-            conn.execute("PRAGMA foreign_keys=ON")
-            conn.execute("PRAGMA synchronous=FULL")
-            conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+    def _conn(self) -> Any:
+        """This thread's connection (``sqlite3.Connection``, or the PostgreSQL driver's,
+        which takes the same ``?`` placeholders)."""
+        conn = getattr(self._local, "conn", None)
+        if conn is None or not self._driver.usable(conn):
+            conn = self._driver.connect()
             self._local.conn = conn
             with self._lock:
                 self._all.append(conn)
         return conn
 
     @contextmanager
-    def _write(self) -> Iterator[sqlite3.Connection]:
-        """One write transaction (``BEGIN IMMEDIATE``: the write lock from the start, so
-        the version read inside it is the one the write replaces)."""
+    def _write(self) -> Iterator[Any]:
+        """One write transaction (SQLite: ``BEGIN IMMEDIATE``, the write lock from the
+        start, so the version read inside it is the one the write replaces; PostgreSQL:
+        ``BEGIN``, then the callers lock what they change)."""
         if self.read_only:
-            raise InputError(f"{self.path.parent} is read-only: this needs to write to it")
+            raise InputError(f"{self._where_folder()} is read-only: this needs to write to it")
         conn = self._conn()
-        conn.execute("BEGIN IMMEDIATE")
+        self._driver.begin(conn)
         try:
             yield conn
         except BaseException:
-            conn.execute("ROLLBACK")
+            # a connection lost mid-transaction has rolled back already
+            with contextlib.suppress(StoreUnavailableError):
+                conn.execute("ROLLBACK")
             raise
         conn.execute("COMMIT")
+
+    def _where_folder(self) -> str:
+        return str(self.path.parent) if self.path is not None else self.location
 
     def close(self) -> None:
         """Close every thread's connection."""
@@ -160,15 +164,17 @@ class Store:
         (by ``sha256``), in one transaction; return the rows inserted, with their ids."""
         added: list[ImageRow] = []
         with self._write() as conn:
+            self._driver.lock_images(conn)
             for r in rows:
                 if conn.execute("SELECT 1 FROM images WHERE sha256 = ?", (r.sha256,)).fetchone():
                     continue
-                cur = conn.execute(
+                new_id = self._driver.insert_id(
+                    conn,
                     "INSERT INTO images (file, sha256, original_name, width, height, added_at)"
                     " VALUES (?, ?, ?, ?, ?, ?)",
-                    (r.file, r.sha256, r.original_name, r.width, r.height, r.added_at),
+                    _fields(r),
                 )
-                row = ImageRow(int(cur.lastrowid or 0), *_fields(r))
+                row = ImageRow(new_id, *_fields(r))
                 added.append(row)
                 if suggestions and r.sha256 in suggestions:
                     self._put_suggestion(conn, row.id, suggestions[r.sha256])
@@ -177,26 +183,30 @@ class Store:
     def image(self, image_id: int) -> ImageRow:
         if not 0 <= image_id < 2**63:  # beyond SQLite's integers: no such image either
             raise NotFoundError(f"no image {image_id}")
-        row = self._conn().execute("SELECT * FROM images WHERE id = ?", (image_id,)).fetchone()
+        row = (
+            self._conn()
+            .execute(f"SELECT {_IMAGE_COLUMNS} FROM images WHERE id = ?", (image_id,))
+            .fetchone()
+        )
         if row is None:
             raise NotFoundError(f"no image {image_id}")
-        return ImageRow(**dict(row))
+        return ImageRow(*row)
 
     def image_by_sha(self, sha256: str) -> ImageRow | None:
-        row = self._conn().execute("SELECT * FROM images WHERE sha256 = ?", (sha256,)).fetchone()
-        return None if row is None else ImageRow(**dict(row))
+        row = (
+            self._conn()
+            .execute(f"SELECT {_IMAGE_COLUMNS} FROM images WHERE sha256 = ?", (sha256,))
+            .fetchone()
+        )
+        return None if row is None else ImageRow(*row)
 
     def images(self) -> list[ImageRow]:
-        rows = self._conn().execute("SELECT * FROM images ORDER BY id").fetchall()
-        return [ImageRow(**dict(r)) for r in rows]
+        rows = self._conn().execute(f"SELECT {_IMAGE_COLUMNS} FROM images ORDER BY id").fetchall()
+        return [ImageRow(*r) for r in rows]
 
     # ------------------------------------------------------------------ suggestions
-    def _put_suggestion(self, conn: sqlite3.Connection, image_id: int, s: dict[str, Any]) -> None:
-        conn.execute(
-            "INSERT OR REPLACE INTO suggestions (image_id, suggestion, created_at)"
-            " VALUES (?, ?, ?)",
-            (image_id, dumps(s), now()),
-        )
+    def _put_suggestion(self, conn: Any, image_id: int, s: dict[str, Any]) -> None:
+        conn.execute(self._driver.UPSERT_SUGGESTION, (image_id, dumps(s), now()))
 
     def set_suggestion(self, image_id: int, suggestion: dict[str, Any]) -> None:
         """Store (replace) an image's pre-annotation."""
@@ -218,7 +228,7 @@ class Store:
         self.image(image_id)
         return self._head(self._conn(), image_id, track)
 
-    def _head(self, conn: sqlite3.Connection, image_id: int, track: str) -> Head:
+    def _head(self, conn: Any, image_id: int, track: str) -> Head:
         row = conn.execute(
             "SELECT a.version, a.state, e.undo_to, e.redo_to FROM annotations a"
             " JOIN edits e ON e.image_id = a.image_id AND e.track = a.track"
@@ -237,7 +247,7 @@ class Store:
             state = None
         if not isinstance(state, dict):
             raise InputError(
-                f"{self.path}: the annotation of image {image_id} in track {track!r} is "
+                f"{self.location}: the annotation of image {image_id} in track {track!r} is "
                 "damaged (not a JSON object); restore the store from a copy"
             )
         return state
@@ -259,8 +269,8 @@ class Store:
 
     def tracks(self) -> list[str]:
         """Every track with at least one edit, sorted."""
-        rows = self._conn().execute("SELECT DISTINCT track FROM annotations ORDER BY track")
-        return [r[0] for r in rows]
+        rows = self._conn().execute("SELECT DISTINCT track FROM annotations")
+        return sorted(r[0] for r in rows)  # in Python: one order whatever the collation
 
     def edit(
         self,
@@ -281,6 +291,7 @@ class Store:
         """
         self.image(image_id)
         with self._write() as conn:
+            self._driver.lock_image(conn, image_id)
             replay = self._replay(conn, image_id, track, client_id)
             if replay is not None:
                 return replay
@@ -310,6 +321,7 @@ class Store:
     ) -> Head:
         self.image(image_id)
         with self._write() as conn:
+            self._driver.lock_image(conn, image_id)
             replay = self._replay(conn, image_id, track, client_id)
             if replay is not None:
                 return replay
@@ -341,9 +353,7 @@ class Store:
         )
         return row is not None
 
-    def _replay(
-        self, conn: sqlite3.Connection, image_id: int, track: str, client_id: str | None
-    ) -> Head | None:
+    def _replay(self, conn: Any, image_id: int, track: str, client_id: str | None) -> Head | None:
         """The current head, marked replayed, when an edit with ``client_id`` is stored
         already (a client retrying a request whose answer it lost)."""
         if client_id is None:
@@ -357,9 +367,7 @@ class Store:
         h = self._head(conn, image_id, track)
         return Head(h.image_id, h.track, h.version, h.state, h.undo_to, h.redo_to, replayed=True)
 
-    def _checked_head(
-        self, conn: sqlite3.Connection, image_id: int, track: str, base_version: int
-    ) -> Head:
+    def _checked_head(self, conn: Any, image_id: int, track: str, base_version: int) -> Head:
         """The head, its version 0 row written first if the annotation is new; raises
         :class:`ConflictError` unless its version is ``base_version``."""
         h = self._head(conn, image_id, track)
@@ -391,7 +399,7 @@ class Store:
 
     def _append(
         self,
-        conn: sqlite3.Connection,
+        conn: Any,
         h: Head,
         kind: str,
         payload: dict[str, Any],

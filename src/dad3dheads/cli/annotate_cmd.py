@@ -77,7 +77,19 @@ def _register_init(verbs: Any) -> None:
         default="open",
         help="the head model to fit: open (default), flame:PATH or npz:PATH (fixed per project)",
     )
+    _add_database(i, "keep a new project's store in this PostgreSQL database (empty, made "
+                  "with createdb) instead of PROJECT/annotations.sqlite")  # fmt: skip
     i.set_defaults(func=run_init)
+
+
+def _add_database(parser: Any, what: str) -> None:
+    parser.add_argument(
+        "--database",
+        metavar="URL",
+        help=f"postgresql://USER@HOST[:PORT]/DBNAME: {what}. The password is never stored: "
+        "give it by PGPASSWORD, ~/.pgpass, a libpq service file or DAD3D_DATABASE_URL "
+        "(docs/annotate.md)",
+    )
 
 
 #: the shortest ``--token`` accepted (``secrets.token_urlsafe(24)``, what serve makes, has 32)
@@ -113,6 +125,8 @@ def _register_serve(verbs: Any) -> None:
     )
     s.add_argument("--head-model", help="the head model to fit (default: the project's)")
     s.add_argument("--checkpoint", help=_CKPT_HELP)
+    _add_database(s, "the project's database, instead of DAD3D_DATABASE_URL or the URL "
+                  "project.json keeps (a PostgreSQL project only)")  # fmt: skip
     s.set_defaults(func=run_serve)
 
 
@@ -179,6 +193,8 @@ def run_init(args: argparse.Namespace) -> int:
         if args.verbose:
             print(message, file=sys.stderr)
 
+    if args.database is not None:
+        require("annotate", "dad3d annotate init --database")
     report = init_project(
         args.project,
         args.images,
@@ -186,6 +202,7 @@ def run_init(args: argparse.Namespace) -> int:
         suggest=not args.no_suggest,
         checkpoint=args.checkpoint,
         progress=progress,
+        database=args.database,
     )
     line = f"{args.project}: added {len(report.added)} image(s)"
     if report.already_present:
@@ -193,6 +210,17 @@ def run_init(args: argparse.Namespace) -> int:
     if report.suggested:
         line += f"; pre-annotated {report.suggested} ({report.no_face} without a face found)"
     print(line)
+    if args.database is not None:
+        from ..annotate.database import has_password, redact
+
+        print(f"{args.project}: the store is in {redact(args.database)}")
+        if has_password(args.database):
+            print(
+                f"note: the password given in --database is not kept in "
+                f"{args.project}/project.json; give it to serve and the other verbs by "
+                "PGPASSWORD, ~/.pgpass, a service file or DAD3D_DATABASE_URL",
+                file=sys.stderr,
+            )
     return 0
 
 
@@ -202,6 +230,14 @@ def run_serve(args: argparse.Namespace) -> int:
 
     if not (args.project / "project.json").is_file():
         raise InputError(f"{args.project}: not an annotation project (dad3d annotate init)")
+    if args.database is not None:
+        import os
+
+        from ..annotate.database import DATABASE_ENV
+        from ..annotate.project import Project
+
+        Project.open(args.project, args.database).close()  # a bad URL: one line, now
+        os.environ[DATABASE_ENV] = args.database  # what Project.open reads first after it
     serve(
         args.project,
         host=args.host,
