@@ -366,7 +366,9 @@ def test_suggested_pins_on_their_own_pixels_leave_the_pre_annotation(real_projec
             version = r.json()["version"]
             moved = np.linalg.norm(np.asarray(fit["landmarks_68"]) - prior_lm, axis=1)
             assert moved.max() < 0.5, (n, moved.mean(), moved.max())
-            assert fit["stage"] == ("full" if n >= 6 else "rigid")
+            # the suggestion's other landmarks anchor the fit (service.ANCHOR_WEIGHT): the
+            # whole head is fitted, and stays where the pre-annotation put it
+            assert fit["stage"] == "full"
             np.testing.assert_allclose(
                 fit["params"]["shape"], s["fit"]["params"]["shape"], atol=1e-3
             )
@@ -602,3 +604,25 @@ def test_a_thumbnail_is_a_small_jpeg(client):
     im = Image.open(io.BytesIO(r.content))
     assert max(im.size) == 96 and im.format == "JPEG"
     assert client.get("/api/images/99/thumb").status_code == 404
+
+
+@pytest.mark.parametrize("image", [1, 2])
+def test_moving_one_suggested_point_moves_that_point_not_the_head(real_project, tmp_path, image):
+    """Issue 38: a suggested lower-lip point dragged 8 px down moved the whole head 8 px (a
+    rigid fit to one pin). The pre-annotation's other landmarks now anchor the fit
+    (ANCHOR_WEIGHT each): the eyes stay within a pixel, the lip follows the pin."""
+    import shutil
+
+    proj = tmp_path / "p"
+    shutil.copytree(real_project, proj)
+    with TestClient(create_app(proj), headers={"X-Annotator": ANNOTATOR}) as c:
+        (s,) = c.get(f"/api/images/{image}").json()["suggestions"]
+        prior = np.asarray(s["fit"]["landmarks_68"])
+        lip = {**s["pins"][57], "y": s["pins"][57]["y"] + 8.0}
+        fit = c.put(f"/api/images/{image}/pins", json={"pins": [lip], "base_version": 0})
+        assert fit.status_code == 200, fit.text
+        lm = np.asarray(fit.json()["fit"]["landmarks_68"])
+        eyes = np.linalg.norm(lm[36:48] - prior[36:48], axis=1)
+        assert eyes.max() < 1.0, eyes
+        assert lm[57, 1] - prior[57, 1] > 3.0  # the lip went down
+        assert len(fit.json()["fit"]["residuals_px"]) == 1  # the annotator's pins only

@@ -33,6 +33,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..fitting import pins_to_json
+from ..fitting.pins import Pin
 from .head import MESH_LAYOUT, mesh_bytes, mesh_json, on_the_prior, shared_head
 from .project import IMAGES_DIR, Project, stage_image
 from .store import STATUSES, ConflictError, Head, ImageRow, NotFoundError
@@ -89,6 +90,45 @@ def _serialised(method: _F) -> _F:
             return method(self, image_id, track, *args, **kw)
 
     return run  # type: ignore[return-value]
+
+
+#: the weight of each suggested landmark the annotator has not pinned, in a pin fit of a
+#: pre-annotated image (a pin weighs 1): the pre-annotation anchors what no pin moved, so
+#: that moving one point moves that point (its lip, its brow), not the whole head; with a
+#: dozen pins the pins decide (12 against 56 x 0.1)
+ANCHOR_WEIGHT = 0.1
+
+
+def _pin_key(vertex: Any, face: Any, bary: Any) -> tuple[Any, ...]:
+    if vertex is not None:
+        return ("v", int(vertex))
+    return ("f", int(face), tuple(round(float(b), 4) for b in bary))
+
+
+def anchors(suggestion: dict[str, Any] | None, pins: list[Pin]) -> list[Pin]:
+    """The suggestion's pins (on the prior fit's pixels) that no pin of the annotator holds,
+    at :data:`ANCHOR_WEIGHT`; none without a suggestion."""
+    if not suggestion:
+        return []
+    from .head import on_the_prior
+
+    taken = {_pin_key(p.vertex, p.face, p.bary) for p in pins}
+    out = []
+    for p in on_the_prior(suggestion).get("pins") or []:
+        if _pin_key(p.get("vertex"), p.get("face"), p.get("bary")) in taken:
+            continue
+        bary = None if p.get("bary") is None else tuple(float(b) for b in p["bary"])
+        out.append(
+            Pin(
+                x=float(p["x"]),
+                y=float(p["y"]),
+                vertex=p.get("vertex"),
+                face=p.get("face"),
+                bary=bary,  # type: ignore[arg-type]
+                weight=ANCHOR_WEIGHT,
+            )
+        )
+    return out
 
 
 #: the work queue's thumbnails: longer side (pixels), and how many the server keeps
@@ -351,10 +391,21 @@ class AnnotationService:
         """Fit the image to ``targets`` (``pins`` or ``landmarks`` + ``visibility``), warm
         started from the annotation's current fit, about the image's prior; the fit
         object the API returns."""
-        prior = self.head.prior(self.store.suggestion(row.id), row.width, row.height)
+        suggestion = self.store.suggestion(row.id)
+        prior = self.head.prior(suggestion, row.width, row.height)
         old = h.state["fit"]
         init = None if old is None else self.head.head_fit(old, row.width, row.height, "fit")
+        pins = targets.get("pins")
+        if pins:
+            targets = {**targets, "pins": [*pins, *anchors(suggestion, pins)]}
         result = self.head.fitter.fit(row.width, row.height, init=init, prior=prior, **targets)
+        if pins:  # the anchors' residuals are not the annotator's: theirs only
+            from dataclasses import replace
+
+            n = len(pins)
+            user = result.residuals_px[:n]
+            rms = float(np.sqrt(np.mean(user**2))) if n else 0.0
+            result = replace(result, residuals_px=user, points_px=result.points_px[:n], rms_px=rms)
         return self.head.fit_object(result.fit, result)
 
     @_serialised
