@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+if shutil.which("chromium") is None and os.environ.get("DAD3D_REQUIRE_BROWSER"):
+    raise RuntimeError("DAD3D_REQUIRE_BROWSER is set but chromium is not on the PATH")
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.skipif(shutil.which("chromium") is None, reason="no chromium on the PATH"),

@@ -19,9 +19,10 @@ from typing import Any
 
 import pytest
 
+from tests.annotate import test_browser
 from tests.annotate.test_browser import sync_api, tool
 
-pytestmark = [pytest.mark.browser]
+pytestmark = [pytest.mark.browser, *test_browser.pytestmark]
 
 
 @pytest.fixture(scope="module")

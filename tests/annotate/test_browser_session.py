@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.annotate import test_browser
 from tests.annotate.test_browser import sync_api, tool
 
-pytestmark = [pytest.mark.browser]
+pytestmark = [pytest.mark.browser, *test_browser.pytestmark]
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "real-faces" / "val"
 #: the corrected points: jaw ends, quarters and chin, brows, nose tip, outer eye corners,
