@@ -626,3 +626,49 @@ def test_moving_one_suggested_point_moves_that_point_not_the_head(real_project, 
         assert eyes.max() < 1.0, eyes
         assert lm[57, 1] - prior[57, 1] > 3.0  # the lip went down
         assert len(fit.json()["fit"]["residuals_px"]) == 1  # the annotator's pins only
+
+
+def test_team_accounts_sign_edits_and_assignments_hold(project, tmp_path):
+    """Issue 38, users: `annotate user add` prints a token once; that token names its
+    member on every edit (X-Annotator is ignored); an annotator may edit only the images
+    assigned to them (or unassigned ones) and not review; a reviewer may do both; a bad
+    token is a 401 on a server that needs one."""
+    import contextlib as _contextlib
+    import io as _io
+
+    from dad3dheads.cli.main import main
+
+    def add(name, role):
+        out = _io.StringIO()
+        with _contextlib.redirect_stdout(out):
+            assert main(["annotate", "user", "add", str(project), name, "--role", role]) == 0
+        return out.getvalue().rsplit(" ", 1)[-1].strip()
+
+    ann, rev = add("ana", "annotator"), add("rui", "reviewer")
+    assert main(["annotate", "user", "add", str(project), "ana"]) == 1  # exists
+    assert main(["annotate", "assign", str(project), "--to", "rui", "--images", "2-3"]) == 0
+    assert main(["annotate", "assign", str(project), "--to", "nobody", "--images", "1"]) == 1
+    assert main(["annotate", "assign", str(project), "--to", "ana", "--images", "9"]) == 1
+    with TestClient(create_app(project, token="the-servers-own-token-0123456789")) as c:
+        as_ana = {"X-Dad3d-Token": ann, "X-Annotator": "someone else"}
+        info = c.get("/api/info", headers=as_ana).json()
+        assert info["user"] == {"name": "ana", "role": "annotator"}
+        listing = c.get("/api/images", headers=as_ana).json()
+        assert [i["assigned_to"] for i in listing] == [None, "rui", "rui"]
+        pins = [{"vertex": 10, "x": 30.0, "y": 40.0}]
+        r = c.put("/api/images/1/pins", json={"pins": pins, "base_version": 0}, headers=as_ana)
+        assert r.status_code == 200
+        (edit,) = c.get("/api/images/1/history", headers=as_ana).json()[-1:]
+        assert edit["annotator"] == "ana"  # the account, not the header
+        r = c.put("/api/images/2/pins", json={"pins": pins, "base_version": 0}, headers=as_ana)
+        assert r.status_code == 403 and "assigned to rui" in r.text
+        review = {"verdict": "accept", "base_version": 1}
+        r = c.put("/api/images/1/review", json=review, headers=as_ana)
+        assert r.status_code == 403 and "reviewer" in r.text
+        as_rui = {"X-Dad3d-Token": rev}
+        assert c.put("/api/images/1/review", json=review, headers=as_rui).status_code == 200
+        r = c.put("/api/images/2/pins", json={"pins": pins, "base_version": 0}, headers=as_rui)
+        assert r.status_code == 200
+        assert c.get("/api/info", headers={"X-Dad3d-Token": "wrong"}).status_code == 401
+    assert main(["annotate", "user", "remove", str(project), "ana"]) == 0
+    assert main(["annotate", "user", "remove", str(project), "ana"]) == 1

@@ -34,6 +34,10 @@ __all__ = [
 ]
 
 STATUSES = ("todo", "in_progress", "done", "needs_review")
+#: a team member's role (``dad3d annotate user add --role``): annotators label the
+#: images assigned to them (or any, where none are assigned); reviewers may edit and
+#: review every image
+ROLES = ("annotator", "reviewer")
 #: how long a writer waits for another writer's transaction before giving up (ms)
 BUSY_TIMEOUT_MS = 30_000
 
@@ -80,6 +84,17 @@ CREATE TABLE IF NOT EXISTS suggestions (
     image_id INTEGER PRIMARY KEY REFERENCES images(id),
     suggestion TEXT NOT NULL,
     created_at TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS users (
+    name TEXT PRIMARY KEY,
+    token_sha256 TEXT NOT NULL UNIQUE,
+    role TEXT NOT NULL CHECK (role IN ('annotator', 'reviewer')),
+    created_at TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS assignments (
+    image_id INTEGER PRIMARY KEY REFERENCES images(id),
+    annotator TEXT NOT NULL,
+    assigned_at TEXT NOT NULL
 );
 """
 
@@ -138,6 +153,17 @@ CREATE TABLE suggestions (
     image_id BIGINT PRIMARY KEY REFERENCES images(id),
     suggestion TEXT NOT NULL,
     created_at TEXT NOT NULL
+);
+CREATE TABLE users (
+    name TEXT PRIMARY KEY,
+    token_sha256 TEXT NOT NULL UNIQUE,
+    role TEXT NOT NULL CHECK (role IN ('annotator', 'reviewer')),
+    created_at TEXT NOT NULL
+);
+CREATE TABLE assignments (
+    image_id BIGINT PRIMARY KEY REFERENCES images(id),
+    annotator TEXT NOT NULL,
+    assigned_at TEXT NOT NULL
 );
 """
 

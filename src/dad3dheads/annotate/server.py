@@ -18,6 +18,7 @@ another site is refused (403) either way.
 from __future__ import annotations
 
 import errno
+import hashlib
 import ipaddress
 import logging
 import secrets
@@ -58,15 +59,26 @@ LOOPBACK_HOSTS = ["localhost", "127.0.0.1", "::1", "[::1]"]
 _TRACK = r"^[A-Za-z0-9_.\-]{1,64}$"
 
 Track = Annotated[str, Query(pattern=_TRACK, description="the annotation's track")]
-Annotator = Annotated[
-    str | None,
-    Header(
-        alias="X-Annotator",
-        max_length=100,
-        description="who makes this edit (required on every edit: 422 without one, or with "
-        "'anonymous'); recorded with it",
-    ),
-]
+
+
+def _annotator(
+    request: Request,
+    header: Annotated[
+        str | None,
+        Header(
+            alias="X-Annotator",
+            max_length=100,
+            description="who makes this edit (required on every edit: 422 without one, or "
+            "with 'anonymous'); recorded with it. A team member's own token names them "
+            "instead (``dad3d annotate user add``)",
+        ),
+    ] = None,
+) -> str | None:
+    user = getattr(request.state, "user", None)
+    return user[0] if user is not None else header
+
+
+Annotator = Annotated[str | None, Depends(_annotator)]
 #: the mesh as bytes: ``?format=binary`` or this ``Accept`` type
 BINARY = "application/octet-stream"
 
@@ -275,19 +287,46 @@ def _add_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(OSError, system)
 
 
-def _token_check(token: str | None) -> Any:
-    async def check(request: Request) -> None:
-        if token is None:
-            return
+def _token_check(token: str | None, s: AnnotationService) -> Any:
+    """The server's token, or a team member's own (``dad3d annotate user add``: it names
+    them, ``request.state.user = (name, role)``); none needed on a loopback server
+    without users' tokens given."""
+
+    def check(request: Request) -> None:
+        request.state.user = None
         given = request.headers.get(TOKEN_HEADER) or request.query_params.get("token") or ""
-        if not secrets.compare_digest(given.encode(), token.encode()):
+        if token is not None and secrets.compare_digest(given.encode(), token.encode()):
+            return
+        if given:
+            user = s.store.user_by_token(hashlib.sha256(given.encode()).hexdigest())
+            if user is not None:
+                request.state.user = user
+                return
+        if token is not None or given:
             raise HTTPException(401, f"a valid {TOKEN_HEADER} header is required")
 
     return check
 
 
+def _may_edit(s: AnnotationService) -> Any:
+    """A team annotator edits the images assigned to them (or unassigned ones); a reviewer
+    any; a review needs a reviewer. Without accounts everyone may (the server's token)."""
+
+    def check(request: Request, image_id: int) -> None:
+        user = getattr(request.state, "user", None)
+        if user is None or user[1] == "reviewer":
+            return
+        if request.url.path.endswith("/review"):
+            raise HTTPException(403, f"{user[0]} is an annotator: a review needs a reviewer")
+        owner = s.store.assignments().get(image_id)
+        if owner is not None and owner != user[0]:
+            raise HTTPException(403, f"image {image_id} is assigned to {owner}")
+
+    return check
+
+
 def _api(s: AnnotationService, token: str | None) -> APIRouter:
-    r = APIRouter(prefix="/api", dependencies=[Depends(_token_check(token))])
+    r = APIRouter(prefix="/api", dependencies=[Depends(_token_check(token, s))])
     _read_routes(r, s)
     _edit_routes(r, s)
     return r
@@ -297,7 +336,9 @@ def _read_routes(r: APIRouter, s: AnnotationService) -> None:
     @r.get("/info", summary="head model, vertex and face counts, tool version, track, annotator")
     def info(request: Request, track: Track = "main", annotator: Annotator = None) -> Response:
         out = s.info(track, annotator)
-        return _json({**out, "token_required": request.app.state.token_required})
+        user = getattr(request.state, "user", None)
+        member = None if user is None else {"name": user[0], "role": user[1]}
+        return _json({**out, "token_required": request.app.state.token_required, "user": member})
 
     @r.get("/topology", summary="faces, the 68-landmark embedding, the 191 keypoints")
     def topology() -> Response:
@@ -359,6 +400,8 @@ def _read_routes(r: APIRouter, s: AnnotationService) -> None:
 
 
 def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
+    may_edit = [Depends(_may_edit(s))]
+
     @r.post("/images", summary="add a photo (multipart form or raw body)", status_code=201)
     async def upload(
         request: Request,
@@ -373,28 +416,34 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
         out = await run_in_threadpool(s.add_image, data, filename, suggest)
         return _json(out, 201 if out["added"] else 200)
 
-    @r.put("/images/{image_id}/pins", summary="replace the pins and re-fit")
+    @r.put("/images/{image_id}/pins", summary="replace the pins and re-fit", dependencies=may_edit)
     def pins(
         image_id: int, body: PinsBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.pins, body.base_version, annotator, body.client_id)
         return _json(s.put_pins(image_id, track, *args))
 
-    @r.put("/images/{image_id}/points", summary="the plain 68-point labelling mode")
+    @r.put(
+        "/images/{image_id}/points",
+        summary="the plain 68-point labelling mode",
+        dependencies=may_edit,
+    )
     def points(
         image_id: int, body: PointsBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.points, body.base_version, annotator, body.client_id)
         return _json(s.put_points(image_id, track, *args))
 
-    @r.put("/images/{image_id}/status", summary="set the review status")
+    @r.put("/images/{image_id}/status", summary="set the review status", dependencies=may_edit)
     def status(
         image_id: int, body: StatusBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.status, body.base_version, annotator, body.client_id)
         return _json(s.put_status(image_id, track, *args))
 
-    @r.put("/images/{image_id}/attributes", summary="set the dataset attributes")
+    @r.put(
+        "/images/{image_id}/attributes", summary="set the dataset attributes", dependencies=may_edit
+    )
     def attributes(
         image_id: int,
         body: AttributesBody,
@@ -404,21 +453,33 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
         args = (body.attributes, body.base_version, annotator, body.client_id)
         return _json(s.put_attributes(image_id, track, *args))
 
-    @r.put("/images/{image_id}/review", summary="a reviewer's accept / reject, with a comment")
+    @r.put(
+        "/images/{image_id}/review",
+        summary="a reviewer's accept / reject, with a comment",
+        dependencies=may_edit,
+    )
     def review(
         image_id: int, body: ReviewBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.verdict, body.comment, body.base_version, annotator, body.client_id)
         return _json(s.put_review(image_id, track, *args))
 
-    @r.post("/images/{image_id}/undo", summary="undo the last edit (409: nothing to undo)")
+    @r.post(
+        "/images/{image_id}/undo",
+        summary="undo the last edit (409: nothing to undo)",
+        dependencies=may_edit,
+    )
     def undo(
         image_id: int, body: VersionBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:
         args = (body.base_version, annotator, body.client_id)
         return _json(s.travel("undo", image_id, track, *args))
 
-    @r.post("/images/{image_id}/redo", summary="redo the edit last undone (409: none)")
+    @r.post(
+        "/images/{image_id}/redo",
+        summary="redo the edit last undone (409: none)",
+        dependencies=may_edit,
+    )
     def redo(
         image_id: int, body: VersionBody, annotator: Annotator = None, track: Track = "main"
     ) -> Response:

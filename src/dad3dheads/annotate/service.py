@@ -199,6 +199,7 @@ class AnnotationService:
 
     def list_images(self, track: str) -> list[dict[str, Any]]:
         heads = self.store.heads(track)
+        assigned = self.store.assignments()
         out = []
         for row in self.store.images():
             version, state = heads.get(row.id, (0, {"status": "todo"}))
@@ -211,6 +212,7 @@ class AnnotationService:
                     "height": row.height,
                     "status": state["status"],
                     "version": version,
+                    "assigned_to": assigned.get(row.id),
                 }
             )
         return out

@@ -267,6 +267,58 @@ class Store:
                 out[image_id] = (version, {"status": "damaged", "error": str(exc)})
         return out
 
+    # ------------------------------------------------------------ team: users, assignments
+
+    def add_user(self, name: str, token_sha256: str, role: str) -> None:
+        """A team member: ``name`` (unique), the SHA-256 of their token, their role."""
+        with self._write() as conn:
+            if conn.execute("SELECT 1 FROM users WHERE name = ?", (name,)).fetchone():
+                raise InputError(f"user {name!r} exists: remove it first to give a new token")
+            conn.execute(
+                "INSERT INTO users (name, token_sha256, role, created_at) VALUES (?, ?, ?, ?)",
+                (name, token_sha256, role, now()),
+            )
+
+    def remove_user(self, name: str) -> bool:
+        """Remove a team member (their edits stay, signed with their name)."""
+        with self._write() as conn:
+            gone = conn.execute("SELECT 1 FROM users WHERE name = ?", (name,)).fetchone()
+            conn.execute("DELETE FROM users WHERE name = ?", (name,))
+        return gone is not None
+
+    def users(self) -> list[tuple[str, str]]:
+        """``(name, role)`` of every team member, by name."""
+        rows = self._conn().execute("SELECT name, role FROM users").fetchall()
+        return sorted((str(n), str(r)) for n, r in rows)
+
+    def user_by_token(self, token_sha256: str) -> tuple[str, str] | None:
+        """``(name, role)`` of the member whose token has this SHA-256."""
+        row = (
+            self._conn()
+            .execute("SELECT name, role FROM users WHERE token_sha256 = ?", (token_sha256,))
+            .fetchone()
+        )
+        return None if row is None else (str(row[0]), str(row[1]))
+
+    def assign(self, image_ids: list[int], annotator: str | None) -> None:
+        """Assign images to ``annotator`` (``None``: unassign them), in one transaction."""
+        for i in image_ids:
+            self.image(i)
+        with self._write() as conn:
+            for i in image_ids:
+                conn.execute("DELETE FROM assignments WHERE image_id = ?", (i,))
+                if annotator is not None:
+                    conn.execute(
+                        "INSERT INTO assignments (image_id, annotator, assigned_at)"
+                        " VALUES (?, ?, ?)",
+                        (i, annotator, now()),
+                    )
+
+    def assignments(self) -> dict[int, str]:
+        """Image id -> the annotator it is assigned to."""
+        rows = self._conn().execute("SELECT image_id, annotator FROM assignments").fetchall()
+        return {int(i): str(a) for i, a in rows}
+
     def tracks(self) -> list[str]:
         """Every track with at least one edit, sorted."""
         rows = self._conn().execute("SELECT DISTINCT track FROM annotations")

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..defaults import SPLITS
-from ..errors import InputError
+from ..errors import InputError, UsageError
 from ..extras import require
 
 _CKPT_HELP = (
@@ -54,6 +54,7 @@ def register(sub: Any) -> None:
     _register_serve(verbs)
     _register_export(verbs)
     _register_quality(verbs)
+    _register_team(verbs)
 
 
 def _register_init(verbs: Any) -> None:
@@ -273,6 +274,106 @@ def run_export(args: argparse.Namespace) -> int:
             f"{len(report.skipped)} image(s) left out"
         )
     return 0
+
+
+def _register_team(verbs: Any) -> None:
+    u = verbs.add_parser(
+        "user",
+        help="team accounts: each member's own token names them on every edit",
+        description="add NAME prints a new token once (the store keeps only its SHA-256): "
+        "the member types it in the page's Token field (or opens the URL with ?token=), "
+        "and every edit they make is signed with their name. Roles: annotator (labels the "
+        "images assigned to them, or any unassigned one) and reviewer (edits and reviews "
+        "every image).",
+    )
+    u.add_argument("action", choices=("add", "list", "remove"))
+    u.add_argument("project", type=Path, help="the project folder")
+    u.add_argument("name", nargs="?", help="the member's name (add, remove)")
+    u.add_argument("--role", choices=("annotator", "reviewer"), default="annotator")
+    u.set_defaults(func=run_user)
+    a = verbs.add_parser(
+        "assign",
+        help="assign images to a team member (their work queue)",
+        description="IMAGES: ids and ranges, such as 1-20,25 (the ids of the page and the "
+        "API), or 'all'. An annotator may edit only the images assigned to them and the "
+        "unassigned ones; --to none unassigns.",
+    )
+    a.add_argument("project", type=Path, help="the project folder")
+    a.add_argument("--to", required=True, help="the member's name, or none")
+    a.add_argument("--images", required=True, help="ids and ranges (1-20,25) or all")
+    a.set_defaults(func=run_assign)
+
+
+def _image_ids(spec: str, known: list[int]) -> list[int]:
+    if spec.strip().lower() == "all":
+        return known
+    out: list[int] = []
+    for part in spec.split(","):
+        part = part.strip()
+        try:
+            lo, _, hi = part.partition("-")
+            first, last = int(lo), int(hi or lo)
+        except ValueError:
+            raise InputError(
+                f"--images: expected ids and ranges such as 1-20,25, got {part!r}"
+            ) from None
+        if first > last:
+            raise InputError(f"--images: {part!r} is an empty range")
+        out += range(first, last + 1)
+    missing = sorted(set(out) - set(known))
+    if missing:
+        raise InputError(
+            f"--images: no image {missing[0]} in the project (ids 1 to {max(known, default=0)})"
+        )
+    return sorted(set(out))
+
+
+def run_user(args: argparse.Namespace) -> int:
+    import hashlib
+    import secrets
+
+    from ..annotate.project import Project
+
+    project = Project.open(args.project)
+    try:
+        if args.action == "list":
+            for name, role in project.store.users():
+                print(f"{name}\t{role}")
+            return 0
+        if not args.name or not args.name.strip() or len(args.name) > 100:
+            raise UsageError(
+                f"annotate user {args.action}: give the member's NAME (1 to 100 characters)"
+            )
+        name = args.name.strip()
+        if args.action == "remove":
+            if not project.store.remove_user(name):
+                raise InputError(f"{args.project}: no user {name!r}")
+            print(f"removed {name} (their edits stay, signed with their name)")
+            return 0
+        if name.lower() == "anonymous":
+            raise InputError("a user cannot be called 'anonymous'")
+        token = secrets.token_urlsafe(24)
+        project.store.add_user(name, hashlib.sha256(token.encode()).hexdigest(), args.role)
+        print(f"added {name} ({args.role}); their token, shown once: {token}")
+        return 0
+    finally:
+        project.close()
+
+
+def run_assign(args: argparse.Namespace) -> int:
+    from ..annotate.project import Project
+
+    project = Project.open(args.project)
+    try:
+        to = None if args.to.strip().lower() == "none" else args.to.strip()
+        if to is not None and to not in {n for n, _ in project.store.users()}:
+            raise InputError(f"{args.project}: no user {to!r} (dad3d annotate user add first)")
+        ids = _image_ids(args.images, [r.id for r in project.store.images()])
+        project.store.assign(ids, to)
+        print(f"{len(ids)} image(s) {'assigned to ' + to if to else 'unassigned'}")
+        return 0
+    finally:
+        project.close()
 
 
 def run_quality(args: argparse.Namespace) -> int:

@@ -192,7 +192,10 @@ function shownImages() {
   const words = $("image-search").value.trim().toLowerCase();
   return state.images.filter((im) => {
     const status = im.status || "todo";
-    if (filter === "unfinished" ? status === "done" : filter !== "all" && status !== filter) return false;
+    if (filter === "mine") {
+      const me = (state.info && state.info.user && state.info.user.name) || $("annotator").value.trim();
+      if (im.assigned_to !== me) return false;
+    } else if (filter === "unfinished" ? status === "done" : filter !== "all" && status !== filter) return false;
     return !words || String(im.original_name || im.file || "").toLowerCase().includes(words);
   });
 }
@@ -681,6 +684,12 @@ async function start() {
   showMessage(""); // past the token check: an earlier "needs a token" no longer holds
   if (state.info.token_required) $("token-field").hidden = false;
   $("track").textContent = state.info.track || track;
+  if (state.info.user) {
+    // a team member's own token: their name signs every edit
+    $("annotator").value = state.info.user.name;
+    $("annotator").readOnly = true;
+    $("annotator").title = `signed in as ${state.info.user.name} (${state.info.user.role}) by your token`;
+  }
   readTopology(await api.topology());
   state.images = await api.images();
   const fromHash = Number(new URLSearchParams(location.hash.slice(1)).get("image"));
