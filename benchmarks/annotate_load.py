@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import os
 import signal
 import socket
@@ -319,14 +320,11 @@ class Crash:
     at: float = 0.0
 
     def outage_s(self, res: LoadResult) -> float:
-        """The time without an acknowledgement around the kill: from the last one before
-        it to the first one after it."""
+        """The longest time without an acknowledgement from the kill on (answers already
+        on their way at the kill arrive just after it: the gap is the outage)."""
         times = sorted(res.ack_times)
-        before = [t for t in times if t <= self.at]
-        after = [t for t in times if t > self.at]
-        if not after:
-            return float("nan")
-        return after[0] - (before[-1] if before else self.at)
+        gaps = [b - a for a, b in itertools.pairwise(times) if b > self.at]
+        return max(gaps) if gaps else float("nan")
 
 
 def crash_when(fraction_of: int, kill: Any, restart: Any, crash: Crash, wait_s: float = 0.0) -> Any:
@@ -412,8 +410,8 @@ def main(argv: list[str] | None = None) -> int:
             f"crash ({args.crash}, SIGKILL) after {crash.acknowledged_before} acknowledged "
             f"edits with {crash.in_flight} request(s) in flight; restarted in "
             f"{crash.down_s:.1f} s; no edit acknowledged for "
-            f"{crash.outage_s(res):.1f} s; {res.unanswered} "
-            f"unanswered request(s) retried, {res.replayed} answered as replays"
+            f"{crash.outage_s(res):.1f} s; {res.unanswered} retries of unanswered "
+            f"requests (every 50 ms), {res.replayed} edit(s) answered as replays"
         )
     for e in res.errors[:5] + res.gaps[:5]:
         print(e)

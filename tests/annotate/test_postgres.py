@@ -218,3 +218,15 @@ def test_a_pg_dump_restores_the_store_with_its_guarantees(pg_cluster, tmp_path):
     with pytest.raises(psycopg.errors.RaiseException, match="append-only"):
         again._conn().execute("DELETE FROM edits")
     again.close()
+
+
+def test_a_bad_url_in_the_environment_is_named_as_from_there(pg_url, tmp_path, monkeypatch):
+    proj = tmp_path / "proj"
+    assert main(["annotate", "init", str(proj), "--images", _photos(tmp_path), "--no-suggest",
+                 "--database", pg_url]) == 0  # fmt: skip
+    monkeypatch.setenv("DAD3D_DATABASE_URL", "mysql://u:pw123456@db/x")
+    with pytest.raises(ValueError, match=r"^DAD3D_DATABASE_URL: expected a postgresql://") as e:
+        Project.open(proj)
+    assert "pw123456" not in str(e.value)
+    monkeypatch.delenv("DAD3D_DATABASE_URL")
+    Project.open(proj).close()

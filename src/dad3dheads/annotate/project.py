@@ -152,19 +152,24 @@ def _open_store(root: Path, meta: dict[str, Any], database: str | None) -> Store
                 f"{redact(database)})"
             )
         return Store(root / STORE_FILE)
-    if not isinstance(kept, str) or not is_database_url(kept):
+    if not isinstance(kept, str):
         raise InputError(f"{root / PROJECT_FILE}: 'database' must be a postgresql:// URL")
-    url = database or os.environ.get(DATABASE_ENV) or kept
-    check_database_url(url)
+    if database is not None:
+        url, source = database, "--database"
+    elif os.environ.get(DATABASE_ENV):
+        url, source = os.environ[DATABASE_ENV], DATABASE_ENV
+    else:
+        url, source = kept, f"{root / PROJECT_FILE}: 'database'"
+    check_database_url(url, source)
     return Store(url, project_id=str(meta.get("store_id") or "") or None)
 
 
-def check_database_url(url: str) -> None:
+def check_database_url(url: str, source: str = "--database") -> None:
     """Refuse a store location that is not a ``postgresql://`` URL (shown without its
-    password)."""
+    password), naming where it came from (``source``)."""
     if not is_database_url(url):
         raise InputError(
-            f"--database: expected a postgresql://USER@HOST[:PORT]/DBNAME URL, got {redact(url)!r}"
+            f"{source}: expected a postgresql://USER@HOST[:PORT]/DBNAME URL, got {redact(url)!r}"
         )
 
 
