@@ -198,6 +198,18 @@ def test_dragging_a_suggestion_accepts_it_where_it_is_dropped_in_one_edit(sugges
         pytest.approx(first["x"] + 12, abs=0.6),
         pytest.approx(first["y"] + 8, abs=0.6),
     )
+    # that point moved, the rest of the face stayed (the suggestion anchors it): the
+    # dragged jaw point follows most of the 14.4 px drag, its jaw line bends with it, the
+    # face's inner points (brows, nose, eyes, mouth) move less than a quarter of it
+    # (measured: 11.1 px; 2.4, 1.8, 2.9, 1.8 px at most)
+    import numpy as np
+
+    prior = np.asarray(before["suggestions"][0]["fit"]["landmarks_68"])
+    now = np.asarray(after["fit"]["landmarks_68"])
+    moved = np.linalg.norm(now - prior, axis=1)
+    drag = float(np.hypot(12, 8))
+    assert moved[0] > 0.6 * drag, moved[0]
+    assert moved[17:].max() < 0.25 * drag, moved[17:].max()
 
 
 def test_switching_to_68_points_on_a_pin_fit_asks_first(suggested, page_of):
