@@ -286,10 +286,19 @@ def _register_team(verbs: Any) -> None:
         "images assigned to them, or any unassigned one) and reviewer (edits and reviews "
         "every image).",
     )
-    u.add_argument("action", choices=("add", "list", "remove"))
+    u.add_argument(
+        "action",
+        choices=("add", "list", "remove"),
+        help="add NAME (prints the token), list, or remove NAME",
+    )
     u.add_argument("project", type=Path, help="the project folder")
     u.add_argument("name", nargs="?", help="the member's name (add, remove)")
-    u.add_argument("--role", choices=("annotator", "reviewer"), default="annotator")
+    u.add_argument(
+        "--role",
+        choices=("annotator", "reviewer"),
+        default="annotator",
+        help="add: annotator (default; labels their images) or reviewer (edits and reviews all)",
+    )
     u.set_defaults(func=run_user)
     a = verbs.add_parser(
         "assign",
