@@ -51,6 +51,8 @@ from typing import Any
 import numpy as np
 
 W, H = 320, 240
+#: how long a client retries one unanswered edit before it gives up (s)
+RETRY_FOR_S = 120.0
 
 
 @dataclass
@@ -142,33 +144,38 @@ class ServerThread:
 
 
 class ServerProcess:
-    """``dad3d annotate serve PROJECT`` in a child process (killable), on a loopback port."""
+    """``dad3d annotate serve PROJECT`` in a child process (killable), on a loopback port.
+    Its output goes to a file (a pipe nobody reads would fill up with the log lines of an
+    outage and stop the server), shown if it fails to start."""
 
     def __init__(self, project: Path, port: int, options: tuple[str, ...] = ()) -> None:
         self.project, self.port, self.options = project, port, options
         self.url = f"http://127.0.0.1:{port}"
-        self.proc: subprocess.Popen[str] | None = None
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.output = tempfile.TemporaryFile()  # noqa: SIM115 (closed by __exit__)
 
     def start(self, timeout: float = 120) -> ServerProcess:
         import httpx
 
         cmd = [sys.executable, "-m", "dad3dheads.cli.main", "annotate", "serve"]
         cmd += [str(self.project), "--port", str(self.port), *self.options]
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-        )
+        self.proc = subprocess.Popen(cmd, stdout=self.output, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                out = self.proc.stdout.read() if self.proc.stdout else ""
-                raise RuntimeError(f"the server exited: {out}")
+                raise RuntimeError(f"the server exited: {self.tail()}")
             try:
                 if httpx.get(f"{self.url}/api/info", timeout=2).status_code == 200:
                     return self
             except httpx.TransportError:
                 time.sleep(0.2)
         self.kill()
-        raise RuntimeError(f"the server did not answer in {timeout:.0f} s")
+        raise RuntimeError(f"the server did not answer in {timeout:.0f} s: {self.tail()}")
+
+    def tail(self, size: int = 4000) -> str:
+        """The end of what the server printed (every run so far)."""
+        self.output.seek(0)
+        return self.output.read().decode(errors="replace")[-size:]
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -180,8 +187,6 @@ class ServerProcess:
         with contextlib.suppress(ProcessLookupError):
             os.kill(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=30)
-        if self.proc.stdout:
-            self.proc.stdout.close()
         self.proc = None
 
     def __enter__(self) -> ServerProcess:
@@ -189,6 +194,7 @@ class ServerProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.kill()
+        self.output.close()
 
 
 def _pin_pool() -> list[dict[str, float]]:
@@ -243,6 +249,9 @@ def _client(url: str, k: int, edits: int, images: int, pool: list, out: LoadResu
                         return
                     with out.lock:
                         out.unanswered += 1
+                    if time.perf_counter() - start > RETRY_FOR_S:
+                        out.errors.append(f"{cid}: no answer in {RETRY_FOR_S:.0f} s of retries")
+                        return
                     retried = True
                     time.sleep(0.05)  # the server or its database is down: the same edit again
                     continue
@@ -295,8 +304,9 @@ def run_load(
         if during is not None:
             during(out)
     finally:
+        deadline = time.monotonic() + 600
         for t in threads:
-            t.join(timeout=600)
+            t.join(timeout=max(0.0, deadline - time.monotonic()))
     if any(t.is_alive() for t in threads):
         out.errors.append("a client did not finish in 600 s")
     with httpx.Client(base_url=url, timeout=60) as c:

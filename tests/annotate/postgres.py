@@ -90,7 +90,12 @@ class Cluster:
             cmd = ["runuser", "-u", self.user, "--", *cmd]
         with self.log.open("ab") as log:
             self.proc = subprocess.Popen(
-                cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=log,
+                start_new_session=True,
+                preexec_fn=_die_with_parent,
             )
         deadline = time.monotonic() + timeout
         while True:
@@ -158,6 +163,15 @@ class Cluster:
     def new_database(self) -> str:
         """A new empty database's URL (the superuser's, no password)."""
         return self.url(self.create_database())
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when this test process dies (a pytest killed by a timeout
+    leaves no server running; runuser passes it on to the postmaster)."""
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _children(pid: int) -> list[int]:
