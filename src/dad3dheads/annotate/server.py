@@ -318,7 +318,7 @@ def _may_edit(s: AnnotationService) -> Any:
             return
         if request.url.path.endswith("/review"):
             raise HTTPException(403, f"{user[0]} is an annotator: a review needs a reviewer")
-        owner = s.store.assignments().get(image_id)
+        owner = s.store.assignee(image_id)  # one row, not the whole table, per edit
         if owner is not None and owner != user[0]:
             raise HTTPException(403, f"image {image_id} is assigned to {owner}")
 

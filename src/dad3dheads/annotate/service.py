@@ -19,6 +19,7 @@ what was checked is no longer what is there.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -99,36 +100,21 @@ def _serialised(method: _F) -> _F:
 ANCHOR_WEIGHT = 0.1
 
 
-def _pin_key(vertex: Any, face: Any, bary: Any) -> tuple[Any, ...]:
-    if vertex is not None:
-        return ("v", int(vertex))
-    return ("f", int(face), tuple(round(float(b), 4) for b in bary))
+def _mesh_point(p: Pin) -> tuple[Any, ...]:
+    """The mesh point a pin holds (its vertex, or its face and weights)."""
+    bary = None if p.bary is None else tuple(round(float(b), 4) for b in p.bary)
+    return (p.vertex, p.face, bary)
 
 
-def anchors(suggestion: dict[str, Any] | None, pins: list[Pin]) -> list[Pin]:
-    """The suggestion's pins (on the prior fit's pixels) that no pin of the annotator holds,
-    at :data:`ANCHOR_WEIGHT`; none without a suggestion."""
-    if not suggestion:
-        return []
-    from .head import on_the_prior
-
-    taken = {_pin_key(p.vertex, p.face, p.bary) for p in pins}
-    out = []
-    for p in on_the_prior(suggestion).get("pins") or []:
-        if _pin_key(p.get("vertex"), p.get("face"), p.get("bary")) in taken:
-            continue
-        bary = None if p.get("bary") is None else tuple(float(b) for b in p["bary"])
-        out.append(
-            Pin(
-                x=float(p["x"]),
-                y=float(p["y"]),
-                vertex=p.get("vertex"),
-                face=p.get("face"),
-                bary=bary,  # type: ignore[arg-type]
-                weight=ANCHOR_WEIGHT,
-            )
-        )
-    return out
+def anchors(suggested: list[Pin], pins: list[Pin]) -> list[Pin]:
+    """The suggested pins (on the prior fit's pixels) whose mesh point no pin of the
+    annotator holds, at :data:`ANCHOR_WEIGHT`."""
+    taken = {_mesh_point(p) for p in pins}
+    return [
+        dataclasses.replace(p, weight=ANCHOR_WEIGHT)
+        for p in suggested
+        if _mesh_point(p) not in taken
+    ]
 
 
 #: the work queue's thumbnails: longer side (pixels), and how many the server keeps
@@ -398,16 +384,17 @@ class AnnotationService:
         old = h.state["fit"]
         init = None if old is None else self.head.head_fit(old, row.width, row.height, "fit")
         pins = targets.get("pins")
-        if pins:
-            targets = {**targets, "pins": [*pins, *anchors(suggestion, pins)]}
+        if pins and suggestion:
+            suggested = self.head.pins(on_the_prior(suggestion).get("pins") or [])
+            targets = {**targets, "pins": [*pins, *anchors(suggested, pins)]}
         result = self.head.fitter.fit(row.width, row.height, init=init, prior=prior, **targets)
         if pins:  # the anchors' residuals are not the annotator's: theirs only
-            from dataclasses import replace
-
             n = len(pins)
             user = result.residuals_px[:n]
-            rms = float(np.sqrt(np.mean(user**2))) if n else 0.0
-            result = replace(result, residuals_px=user, points_px=result.points_px[:n], rms_px=rms)
+            rms = float(np.sqrt(np.mean(user**2)))
+            result = dataclasses.replace(
+                result, residuals_px=user, points_px=result.points_px[:n], rms_px=rms
+            )
         return self.head.fit_object(result.fit, result)
 
     @_serialised

@@ -314,6 +314,15 @@ class Store:
                         (i, annotator, now()),
                     )
 
+    def assignee(self, image_id: int) -> str | None:
+        """The annotator ``image_id`` is assigned to, if any."""
+        row = (
+            self._conn()
+            .execute("SELECT annotator FROM assignments WHERE image_id = ?", (image_id,))
+            .fetchone()
+        )
+        return None if row is None else str(row[0])
+
     def assignments(self) -> dict[int, str]:
         """Image id -> the annotator it is assigned to."""
         rows = self._conn().execute("SELECT image_id, annotator FROM assignments").fetchall()
