@@ -44,7 +44,13 @@ import numpy as np
 from ..defaults import OVERLAY_SIZE
 from ..errors import InputError
 from .io import Frame
-from .smoothing import DEFAULT_SMOOTHING, HeadSmoother, PoseContinuity, SmoothingParams
+from .smoothing import (
+    DEFAULT_SMOOTHING,
+    HeadSmoother,
+    PoseContinuity,
+    SmoothingParams,
+    face_euler_deg,
+)
 from .tracking import Box, Track, Tracker, TrackerParams
 from .verify import RegionVerifier
 
@@ -229,19 +235,12 @@ def _mesh_head_box(head: Any, index: np.ndarray | None) -> Box:
 def _repair(head: Any, R: np.ndarray) -> Any:
     """``head`` with its rotation replaced by ``R`` (the view rotation corrected alike, the
     Euler angles recomputed)."""
-    import torch
-
-    from ..geometry.euler import matrix_to_euler
-    from ..inference.predictor import EULER_CONVENTION
-
     C = R @ np.asarray(head.rotation_matrix, np.float64).T
-    A = np.asarray(head.face_frame, np.float64)
-    euler = np.degrees(matrix_to_euler(torch.from_numpy(R @ A.T), EULER_CONVENTION).numpy())
     return replace(
         head,
         rotation_matrix=R,
         rotation_view=C @ np.asarray(head.rotation_view, np.float64),
-        euler_deg=dict(zip(("yaw", "pitch", "roll"), map(float, euler), strict=True)),
+        euler_deg=face_euler_deg(R, head.face_frame),
     )
 
 

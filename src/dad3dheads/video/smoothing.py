@@ -59,6 +59,7 @@ __all__ = [
     "PoseContinuity",
     "RotationFilter",
     "SmoothingParams",
+    "face_euler_deg",
     "low_pass_alpha",
 ]
 
@@ -287,6 +288,20 @@ class RotationFilter:
         return quaternion_to_matrix(self.quaternion)
 
 
+def face_euler_deg(R: np.ndarray, face_frame: np.ndarray) -> dict[str, float]:
+    """``{"yaw", "pitch", "roll"}`` (degrees, ``dad3d`` convention) of the face-frame pose
+    ``R @ face_frame.T``, as :class:`~dad3dheads.inference.HeadPrediction` reports them."""
+    import torch
+
+    from ..geometry.euler import matrix_to_euler
+    from ..inference.predictor import EULER_CONVENTION
+
+    A = np.asarray(face_frame, np.float64)
+    pose = torch.from_numpy(np.asarray(R, np.float64) @ A.T)
+    euler = np.degrees(matrix_to_euler(pose, EULER_CONVENTION).numpy())
+    return dict(zip(("yaw", "pitch", "roll"), map(float, euler), strict=True))
+
+
 class HeadSmoother:
     """One track's smoothing: every frame's :class:`~dad3dheads.inference.HeadPrediction`
     in, the smoothed one out (module docstring: what moves with what).
@@ -309,11 +324,6 @@ class HeadSmoother:
 
     def __call__(self, t: float, head: HeadPrediction) -> HeadPrediction:
         """``head`` (this frame's, at ``t`` seconds) smoothed with this track's past."""
-        import torch
-
-        from ..geometry.euler import matrix_to_euler
-        from ..inference.predictor import EULER_CONVENTION
-
         unit = float(max(head.head_box[2], head.head_box[3]))
         lm68 = self._points.filter(t, head.landmarks_68, unit)
         a = self._points.alpha
@@ -324,8 +334,6 @@ class HeadSmoother:
         camera = self._follow("camera", np.array([*head.translation, head.scale], np.float64), a)
         R = self._rotation.filter(t, head.rotation_matrix)
         R_view = self._rotation_view.filter(t, head.rotation_view)
-        A = np.asarray(head.face_frame, np.float64)
-        euler = np.degrees(matrix_to_euler(torch.from_numpy(R @ A.T), EULER_CONVENTION).numpy())
         return replace(
             head,
             landmarks_68=lm68,
@@ -335,7 +343,7 @@ class HeadSmoother:
             mesh_vertices=self._follow("mesh", head.mesh_vertices, a),
             rotation_matrix=R,
             rotation_view=R_view,
-            euler_deg=dict(zip(("yaw", "pitch", "roll"), map(float, euler), strict=True)),
+            euler_deg=face_euler_deg(R, head.face_frame),
             translation=[float(v) for v in camera[:-1]],
             scale=float(camera[-1]),
         )
