@@ -1,7 +1,8 @@
 #!/bin/bash
 # Outputs to compare before and after a refactor (issue 25): predict JSON/OBJ on the
 # two public-domain demo photos in several modes, a predict-dataset submission of a
-# fixed synthetic split and its benchmark score.
+# fixed synthetic split and its benchmark score. The synthetic split itself (ds/) is
+# a synth output to compare too.
 #
 #   tools/refactor_outputs.sh OUT [SRC]
 #
@@ -23,6 +24,7 @@ dad3d predict astronaut.png grace_hopper.jpg --out p_default --no-progress >/dev
 dad3d predict astronaut.png grace_hopper.jpg --out p_noflip --no-flip --no-progress >/dev/null
 dad3d predict astronaut.png grace_hopper.jpg --out p_tta --shift 2 --zoom 0.9,1,1.1 --focal 800 --no-progress >/dev/null
 dad3d predict astronaut.png --out p_synth --checkpoint synthetic --no-progress >/dev/null
+dad3d predict astronaut.png grace_hopper.jpg --out p_fast --fast --no-progress >/dev/null
 dad3d predict-dataset --dataset ds --out sub.json --no-progress >/dev/null
 dad3d predict-dataset --dataset ds --out sub_tta.json --shift 2 --zoom 0.9,1 --landmarks head --no-progress >/dev/null
 dad3d benchmark score --dataset ds --submission sub.json --head-model open --json --no-progress --workers 1 > score.json
