@@ -204,6 +204,16 @@ def test_partial_faces_use_the_box_of_their_points_and_score_yaw_alone(tmp_path)
     pred = pts + np.array([3.0, 4.0])
     pred[~vis] = 1e6  # points the face does not have are never looked at
     assert landmark_nme(pred, pts, vis)["nme68"] == pytest.approx(100 * 5 / 60)
+    assert landmark_nme(pred, pts, vis)["nme68_io"] == pytest.approx(100 * 5 / 40)
+    # a profile without its far eye corner has no inter-ocular NME (it was divided
+    # by the 0 px distance of two unmarked points: 1e13 %)
+    profile = vis.copy()
+    profile[45] = False
+    unmarked = pts.copy()
+    unmarked[45] = unmarked[36]
+    e = landmark_nme(pred, unmarked, profile)
+    assert e["nme68"] == pytest.approx(100 * 5 / math.sqrt(20 * 90))
+    assert math.isnan(e["nme68_io"]) and math.isnan(e["nme51_io"])
     samples = [
         LandmarkSample("a", tmp_path / "a.jpg", pts, visible=vis, yaw_deg=-70.0),
         LandmarkSample("b", tmp_path / "b.jpg", pts, visible=vis, yaw_deg=100, yaw_beyond_90=True),

@@ -7,7 +7,10 @@ Per face (``docs/conventions.md`` §9 for the definitions):
   truth's 68-point box size ``sqrt(w h)``; beside it the same errors divided
   by the inter-ocular distance (outer eye corners, points 36 and 45). Only
   points the ground truth marks visible are scored when it has a mask, and
-  the box is then that of the visible points (AFLW's 21-point protocol).
+  the box is then that of the visible points (AFLW's 21-point protocol). A
+  face without both outer eye corners (a profile of AFLW's protocol) has no
+  inter-ocular NME: it is left out of those two means, not divided by a
+  distance the ground truth does not give.
 * **Pose MAE**: absolute yaw, pitch and roll differences in the AFLW2000-3D
   convention (``geometry.euler`` ``"aflw2000"``), wrapped to [-180, 180);
   faces whose reference has an angle beyond +-99 degrees are left out of the
@@ -90,7 +93,9 @@ def landmark_nme(
     shown = gt[vis] if vis.any() else gt  # the box of the points the face has
     lo, hi = shown.min(0), shown.max(0)
     box = math.sqrt(max(float(np.prod(hi - lo)), 1e-12))
-    io_dist = max(float(np.linalg.norm(gt[INTEROCULAR[0]] - gt[INTEROCULAR[1]])), 1e-12)
+    io_dist = float(np.linalg.norm(gt[INTEROCULAR[0]] - gt[INTEROCULAR[1]]))
+    if not vis[list(INTEROCULAR)].all() or io_dist <= 1e-9:
+        io_dist = math.nan  # no inter-ocular distance: the two io NMEs are NaN (left out)
     err = np.linalg.norm(pred - gt, axis=1)
     inner = vis.copy()
     inner[:17] = False
