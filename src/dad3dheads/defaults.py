@@ -35,10 +35,8 @@ ZOOM_RANGE = (0.5, 2.0)
 #: the test-time shifts (crop pixels) inference accepts
 SHIFT_RANGE = (0.0, 16.0)
 #: the test-time shift (crop pixels) of ``dad3d predict`` / ``predict-dataset`` and
-#: :class:`~dad3dheads.inference.Predictor`: 0, one view (with the flip). On the 554
-#: real validation faces the default model's inner-51 NME is 3.29 % in one pass,
-#: 3.20 % with the flip and 3.12 % with flip and 2 px shifts, at 71 / 107 / 385 ms
-#: per one-face photo (docs/results.md): the shifts cost 3.6x the time for 2.5 %
+#: :class:`~dad3dheads.inference.Predictor`: 0, one view (with the flip). Shifted
+#: views add little accuracy for several times the time (docs/results.md has both)
 DEFAULT_SHIFT = 0.0
 
 # the synthetic-data engine's image limits (dad3dheads.synth.SynthConfig, dad3d synth)

@@ -35,7 +35,7 @@ CHIN = 8
 MIN_BAND = 0.003  # metres
 #: the turn of a side away from the camera (degrees) over which its jaw points go from the
 #: fixed skin points to the silhouette: frontal faces keep theirs (300-W's frontal jaw
-#: lines are the model's points; the silhouette cost 9 % NME there, docs/experiments.md)
+#: lines are the model's points, and the silhouette scored worse there: docs/experiments.md)
 BLEND_DEG = (5.0, 25.0)
 
 

@@ -68,8 +68,8 @@ log = logging.getLogger(__name__)
 #: the network backends ``Predictor`` and ``dad3d predict`` take
 BACKENDS = ("torch", "onnx")
 #: the most crops one run of a dynamic-batch graph is given: past about 32 onnxruntime's
-#: time per crop grows again on a 2-core CPU (3.5 ms at 32, 4.8 at 64, 6.4 at 128; the
-#: activations outgrow the caches), so a predict batch's views go through in such pieces
+#: time per crop grows again on a small CPU (the activations outgrow the caches), so a
+#: predict batch's views go through in such pieces
 MAX_RUN_BATCH = 32
 
 

@@ -4,9 +4,8 @@ A frame gets what :func:`~dad3dheads.inference.outputs.draw_head` draws on a
 photo (the mesh wireframe, the face box, the 68 landmarks and the pose axes,
 each head on its own window of the picture) plus the head's track id. Drawing
 a photo's wireframe starts by finding the mesh's unique edges among its
-triangles, some 30 ms for the open head model's 9,000 triangles, and
-sampling them in numpy costs 10 ms more: on a video that is the whole frame
-budget, so :class:`FrameDrawer` finds them once and rasterises them with a
+triangles and sampling them in numpy: on a video that would take most of the
+frame's time, so :class:`FrameDrawer` finds them once and rasterises them with a
 numba kernel (``video/_kernels.py``: the same samples every half pixel along
 each edge, each pixel blended once); the box, landmarks and axes are
 :mod:`dad3dheads.render.overlay`'s own.

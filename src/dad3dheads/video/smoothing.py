@@ -107,12 +107,11 @@ class SmoothingParams:
     ``rotation`` for the head rotation (speed in rad/s).
 
     The defaults were chosen on the synthetic turning-head clip of
-    ``tests/video`` (a 141 degree/s peak turn at 30 frames/s): they cut the
-    frame-to-frame jitter (standard deviation of the second difference) of the
-    landmarks about 2.9 times and of the yaw about 2.4 times, for a lag of about
-    1.1 and 1.3 frames (37 and 44 ms) behind the unsmoothed signal at that speed,
+    ``tests/video`` (a fast turn at 30 frames/s), trading the frame-to-frame
+    jitter (standard deviation of the second difference) of the landmarks and the
+    yaw against a lag of about a frame behind the unsmoothed signal at that speed,
     less when slower; a larger ``beta`` lags less and smooths less
-    (``docs/inference.md``, Video).
+    (``docs/inference.md``, Video, has the measured figures).
     """
 
     points: OneEuroParams = field(

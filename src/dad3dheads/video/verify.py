@@ -10,9 +10,8 @@ The detector's threshold here is lower than for a whole frame
 (``min_score``, default 0.3 against 0.8): the region is known to have held a
 face on the previous frame, and RetinaFace's score falls on profiles (0.5 to 0.7
 at 85 degrees of yaw on the real-photo turning clip of the tests, 0.999 frontal)
-while a region of wall or ceiling scores under 0.1. At 160 pixels a region costs
-about 3 ms (RetinaFace MobileNet-0.25 on onnxruntime, one core of this
-project's 2-core test machine; the whole 512 x 600 frame costs 25 ms).
+while a region of wall or ceiling scores under 0.1. At 160 pixels a region
+costs a fraction of a whole-frame detection.
 """
 
 from __future__ import annotations
