@@ -31,7 +31,6 @@ import hashlib
 import json
 import logging
 import os
-import shutil
 import tempfile
 import uuid
 from collections.abc import Callable, Sequence
@@ -41,7 +40,7 @@ from typing import Any
 
 from .. import __version__
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json, shown_path
+from ..io import atomic_write_bytes, atomic_write_json, shown_path, staged_dir
 from .database import DATABASE_ENV, is_database_url, redact
 from .store import ImageRow, Store, now
 
@@ -284,10 +283,10 @@ def _new_project(
     whole (a failed init leaves no half-made project; on PostgreSQL it may leave an empty
     store, which the next init of a project there takes over)."""
     try:
-        root.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
+        staged = staged_dir(root, replace=False)
     except OSError as exc:
         raise InputError(f"{root}: cannot make the project there ({exc.strerror or exc})") from None
+    tmp = staged.tmp
     try:
         meta = {
             "format": FORMAT,
@@ -306,12 +305,12 @@ def _new_project(
         (tmp / IMAGES_DIR).mkdir()
         if database is None:
             Store(tmp / STORE_FILE, create=True).close()
-        os.rename(tmp, root)
+        staged.commit()
     except OSError as exc:  # the staging folder's name is ours: name the user's
-        shutil.rmtree(tmp, ignore_errors=True)
+        staged.discard()
         raise InputError(f"{root}: cannot make the project there ({exc.strerror or exc})") from None
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        staged.discard()
         raise
 
 

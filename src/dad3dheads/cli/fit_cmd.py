@@ -128,7 +128,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from ..headmodel import HeadAssets, assets_from_model, load_head_model
     from ..headmodel.export import save_obj
     from ..inference.outputs import draw_head
-    from ..io import atomic_write_bytes
+    from ..io import atomic_path, atomic_write_bytes
 
     if args.pins is None and args.landmarks is None:
         raise UsageError("give --pins, --landmarks or both")
@@ -185,9 +185,8 @@ def run_fit(args: argparse.Namespace) -> int:
         head.rotation_matrix,
         head.head_box,
     )
-    tmp = args.out / f"{stem}_overlay.png.tmp"
-    Image.fromarray(overlay).save(tmp, format="PNG")
-    tmp.replace(args.out / f"{stem}_overlay.png")
+    with atomic_path(args.out / f"{stem}_overlay.png") as tmp:
+        Image.fromarray(overlay).save(tmp, format="PNG")
     n = len(pins) + (0 if vis is None else int((vis > 0).sum()))
     print(
         f"{args.image}: fitted {n} points ({result.stage}, {result.iterations} steps), "

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json
+from ..io import atomic_write_bytes, atomic_write_json, fsync_dir
 from .format import (
     DATASET_DIR,
     SPLITS,
@@ -270,7 +270,7 @@ class StagedSplits:
                 self._restore_old_splits()
                 raise
             self._state = "committed"
-        _fsync_dir(self.dataset_dir)
+        fsync_dir(self.dataset_dir)
         self._remove_partial()
         self._state = "done"
         return {s: split_file(self.dataset_dir, s) for s in self.splits}
@@ -361,15 +361,3 @@ def _signals_held() -> Iterator[None]:
             signal.signal(signum, handler)
         for signum in caught:
             signal.raise_signal(signum)
-
-
-def _fsync_dir(path: Path) -> None:
-    """Make the renames in ``path`` durable (best effort; POSIX only)."""
-    if os.name != "posix":
-        return
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)

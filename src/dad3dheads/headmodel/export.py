@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
-import os
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from ..io import atomic_path
 
 __all__ = ["save_mesh", "save_obj", "save_ply"]
 
@@ -29,14 +28,10 @@ def _check(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None) -
 def _write_atomic(path: Path, text: str) -> None:
     """``text`` into ``path`` through a temporary file beside it; a failure names ``path``
     (never the temporary file) and leaves no temporary file."""
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            tmp.write_text(text)
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
         raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
 
 

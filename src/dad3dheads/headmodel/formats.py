@@ -12,7 +12,6 @@ Every loader returns a validated :class:`~dad3dheads.headmodel.modeldata.HeadMod
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ import scipy.sparse
 
 from ..defaults import FLAME_ENV
 from ..errors import InputError
-from ..io import NPY_ERRORS
+from ..io import NPY_ERRORS, atomic_path
 from .errors import HeadModelFileError
 from .modeldata import FLAME_JOINT_NAMES, HeadModelData, content_hash
 from .safe_pickle import safe_load_pickle
@@ -157,10 +156,8 @@ def save_npz(
         if key in arrays:
             raise InputError(f"extra array name {key!r} clashes with a model array")
         arrays[key] = value
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as f:
+    with atomic_path(path) as tmp, tmp.open("wb") as f:
         (np.savez_compressed if compressed else np.savez)(f, **arrays)  # type: ignore[arg-type]
-    os.replace(tmp, path)
 
 
 def load_npz(path: str | Path) -> HeadModelData:

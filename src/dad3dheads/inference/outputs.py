@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import glob
-import os
 from pathlib import Path
 
 import numpy as np
 
 from ..headmodel.export import save_obj
+from ..io import staged_files
 from ..render.overlay import draw_landmarks, draw_pose_axes, draw_wireframe
 from .predictor import ImagePrediction
 
@@ -89,27 +89,19 @@ def write_prediction(
     a failure (or an interrupt) before the move leaves an earlier run's files as they
     were, never one image's files from two runs."""
     import io
-    import shutil
-    import tempfile
 
     import orjson
     from PIL import Image
 
-    out_dir.mkdir(parents=True, exist_ok=True)
     png = io.BytesIO()
     Image.fromarray(overlay_image(image, result, faces)).save(png, format="PNG")
     names = [f"{stem}.json", *(f"{stem}_{k}.obj" for k in range(len(result.heads)))]
     names.append(f"{stem}_overlay.png")
-    staging = Path(tempfile.mkdtemp(prefix=".dad3d-partial-", dir=out_dir))
-    try:
+    with staged_files(out_dir) as staging:
         (staging / names[0]).write_bytes(orjson.dumps(result.to_json(), option=orjson.OPT_INDENT_2))
         for k, h in enumerate(result.heads):
             save_obj(staging / names[1 + k], h.mesh_vertices, faces)
         (staging / names[-1]).write_bytes(png.getvalue())
-        for name in names:
-            os.replace(staging / name, out_dir / name)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     # a previous run on the same image with more heads: its extra meshes would
     # contradict the new JSON, so they go (only this stem's numbered OBJ files)
     for old in out_dir.glob(f"{glob.escape(stem)}_*.obj"):

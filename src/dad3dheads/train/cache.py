@@ -32,6 +32,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from ..data.format import split_file
 from ..data.torch_dataset import DAD3DHeadsDataset
 from ..errors import InputError
+from ..io import atomic_path
 from .augment import augment_batch, flip_batch, normalize_batch
 
 log = logging.getLogger(__name__)
@@ -235,10 +236,8 @@ class CachedSplit(Dataset):
 def _save(path: Path | None, tensors: dict[str, Tensor], ids: list[str]) -> None:
     if path is None:
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save({"tensors": tensors, "item_ids": ids}, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save({"tensors": tensors, "item_ids": ids}, tmp)
 
 
 class MixedBatchSampler(Sampler[list[int]]):

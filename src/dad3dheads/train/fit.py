@@ -15,6 +15,7 @@ import lightning as L
 import torch
 
 from ..errors import InputError
+from ..io import atomic_write_bytes
 from .config import ExperimentConfig
 from .datamodule import DAD3DDataModule
 from .ema import NetEMA
@@ -281,7 +282,7 @@ def fit(cfg: ExperimentConfig, resume: str | Path | None = None, progress: bool 
 
     L.seed_everything(cfg.trainer.seed, workers=True)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    atomic_write_bytes(out / "config.json", json.dumps(cfg.to_dict(), indent=2).encode())
     init = cfg.model.init_from
     module = DAD3DLightning(cfg.to_dict(), init_pretrained=not init)
     if init:

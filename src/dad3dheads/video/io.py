@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from fractions import Fraction
@@ -32,6 +31,7 @@ from typing import Any, cast
 import numpy as np
 
 from ..errors import InputError
+from ..io import atomic_path
 
 __all__ = ["VIDEO_SUFFIXES", "Frame", "VideoInfo", "VideoReader", "VideoWriter"]
 
@@ -198,8 +198,8 @@ class VideoWriter:
         preset: libx264's speed preset (default ``veryfast`` up to 1280 x 720 pixels,
             ``ultrafast`` above: a 1080p frame in about half the time, a larger file).
 
-    Frames go to ``.NAME.PID.partial`` beside ``path``; :meth:`close` flushes the
-    encoder and renames it to ``path``; :meth:`abort` removes it. As a context
+    Frames go to a temporary file beside ``path`` (:func:`~dad3dheads.io.atomic_path`);
+    :meth:`close` flushes the encoder and moves it to ``path``; :meth:`abort` removes it. As a context
     manager it closes on success and aborts on an exception.
     """
 
@@ -221,9 +221,12 @@ class VideoWriter:
             raise InputError(f"{self.path}: a video needs a positive frame rate, got {fps}")
         self.size = (width, height)
         self._padded = (width + width % 2, height + height % 2)
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._container: Any = av.open(str(self._tmp), mode="w", format="mp4")
+        self._file = atomic_path(self.path)
+        try:
+            self._container: Any = av.open(str(self._file.tmp), mode="w", format="mp4")
+        except BaseException:
+            self._file.discard()
+            raise
         codec = "libx264" if "libx264" in av.codecs_available else "mpeg4"
         rate = Fraction(fps).limit_denominator(1001)
         self._stream: Any = cast(Any, self._container.add_stream(codec, rate=rate))
@@ -289,8 +292,7 @@ class VideoWriter:
             self.abort()
             raise
         self._closed = True
-        os.replace(self._tmp, self.path)
-        return self.path
+        return self._file.commit()
 
     def abort(self) -> None:
         """Stop without writing ``path``: the partial file goes."""
@@ -299,4 +301,4 @@ class VideoWriter:
         self._closed = True
         with contextlib.suppress(Exception):  # the partial file goes either way
             self._container.close()
-        self._tmp.unlink(missing_ok=True)
+        self._file.discard()

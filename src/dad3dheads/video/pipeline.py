@@ -30,7 +30,6 @@ output under the real names (and an earlier run's outputs as they were).
 
 from __future__ import annotations
 
-import os
 import shutil
 import sys
 import time
@@ -43,6 +42,7 @@ import numpy as np
 
 from ..defaults import OVERLAY_SIZE
 from ..errors import InputError
+from ..io import atomic_path, staged_dir
 from .io import Frame
 from .smoothing import (
     DEFAULT_SMOOTHING,
@@ -124,47 +124,45 @@ class VideoResult:
 
 
 class _Staged:
-    """The run's outputs under temporary names beside their real ones: ``commit`` renames
-    them into place (the JSON Lines last), ``discard`` removes them."""
+    """The run's outputs under temporary names beside their real ones: ``commit`` moves
+    them into place (the meshes' folder whole, the JSON Lines last), ``discard`` removes
+    them (:func:`~dad3dheads.io.atomic_path`, :func:`~dad3dheads.io.staged_dir`)."""
 
     def __init__(self, out_dir: Path, name: str, options: VideoOptions) -> None:
-        tag = f"{os.getpid()}.partial"
         self.jsonl = out_dir / f"{name}.jsonl"
         self.overlay = out_dir / f"{name}_overlay.mp4"
         self.meshes = out_dir / f"{name}_meshes"
-        self.jsonl_tmp = out_dir / f".{name}.jsonl.{tag}"
-        self.meshes_tmp = out_dir / f".{name}_meshes.{tag}"
         self.options = options
-        if options.meshes:
-            shutil.rmtree(self.meshes_tmp, ignore_errors=True)
-            self.meshes_tmp.mkdir(parents=True)
-        self.stream: IO[bytes] = self.jsonl_tmp.open("wb")
+        self._meshes = staged_dir(self.meshes) if options.meshes else None
+        self._jsonl = atomic_path(self.jsonl)
+        self.stream: IO[bytes] = self._jsonl.tmp.open("wb")
+
+    @property
+    def meshes_tmp(self) -> Path:
+        """The folder the meshes are written into (with ``options.meshes``)."""
+        if self._meshes is None:
+            raise RuntimeError("this run writes no meshes")
+        return self._meshes.tmp
 
     def commit(self) -> list[Path]:
-        self.stream.flush()
-        os.fsync(self.stream.fileno())
         self.stream.close()
         files = []
-        if self.options.meshes:
-            old = self.meshes.with_name(self.meshes.name + f".{os.getpid()}.old")
-            if self.meshes.exists():
-                self.meshes.rename(old)
-            self.meshes_tmp.rename(self.meshes)
-            shutil.rmtree(old, ignore_errors=True)
-            files.append(self.meshes)
+        if self._meshes is not None:
+            files.append(self._meshes.commit())
         elif self.meshes.is_dir():
             shutil.rmtree(self.meshes)  # an earlier run's meshes would contradict the new JSON
         if self.options.overlay:
             files.append(self.overlay)
         else:
             self.overlay.unlink(missing_ok=True)
-        os.replace(self.jsonl_tmp, self.jsonl)
+        self._jsonl.commit()
         return [self.jsonl, *files]
 
     def discard(self) -> None:
         self.stream.close()
-        self.jsonl_tmp.unlink(missing_ok=True)
-        shutil.rmtree(self.meshes_tmp, ignore_errors=True)
+        self._jsonl.discard()
+        if self._meshes is not None:
+            self._meshes.discard()
 
 
 def predict_video(
