@@ -17,9 +17,10 @@ from dad3dheads.data import (
     write_sample,
     write_split,
 )
-from dad3dheads.data.torch_dataset import DAD3DHeadsDataset, crop_image
+from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
 from dad3dheads.geometry import CropTransform, project_to_image
 from dad3dheads.headmodel import assets_from_model, load_head_model
+from dad3dheads.preprocess import crop_image
 
 ATTR = {
     "quality": "hq",

@@ -108,9 +108,9 @@ def test_onnx_backend_matches_torch_on_the_astronaut(model, exported, astronaut,
 def _astronaut_crops(image) -> torch.Tensor:
     """Three normalised crops of the astronaut's head: as predict makes it, mirrored, and
     moved down 5 px (a batch of 3, not the batch the graph was traced with)."""
-    from dad3dheads.data.torch_dataset import EVAL_EXTENSION, crop_image, normalize_images
     from dad3dheads.geometry.crop import extend_bbox, head_crop_transform
     from dad3dheads.inference.detector import face_to_head_box
+    from dad3dheads.preprocess import EVAL_EXTENSION, crop_image, normalize_images
 
     box = extend_bbox(face_to_head_box((177, 56, 95, 120)), (EVAL_EXTENSION,) * 4, (512, 512))
     c = crop_image(image, head_crop_transform(box, 128), 128)
@@ -175,9 +175,9 @@ def test_graph_outputs_are_the_torch_pass_and_its_one_view_pose(
 def test_metadata_holds_the_preprocessing_contract(model, exported):
     import onnxruntime as ort
 
-    from dad3dheads.data.torch_dataset import IMAGENET_MEAN, IMAGENET_STD
     from dad3dheads.inference.onnx_backend import read_metadata
     from dad3dheads.model.onnx_export import weights_sha256
+    from dad3dheads.preprocess import IMAGENET_MEAN, IMAGENET_STD
 
     session = ort.InferenceSession(str(exported), providers=["CPUExecutionProvider"])
     meta = read_metadata(session, exported)

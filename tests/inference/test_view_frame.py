@@ -168,8 +168,8 @@ def test_a_focal_length_for_a_camera_frame_model_is_reported_unused(tiny_checkpo
 
 
 def test_zoom_crops_moves_pixels_about_the_centre_with_black_borders():
-    from dad3dheads.data.torch_dataset import normalize_images
     from dad3dheads.inference.tta import zoom_crops
+    from dad3dheads.preprocess import normalize_images
 
     S = 32
     img = torch.zeros(1, 3, S, S)

@@ -12,12 +12,12 @@ import pytest
 import torch
 from PIL import Image
 
+from dad3dheads import preprocess
 from dad3dheads.cli.main import main
 from dad3dheads.data import images
 from dad3dheads.data.images import load_rgb
 from dad3dheads.data.torch_dataset import DAD3DHeadsDataset
 from dad3dheads.inference import Detection, Predictor, RetinaFaceDetector
-from dad3dheads.inference import predictor as predictor_module
 from dad3dheads.inference.detector import DETECT_MAX_PIXELS
 from dad3dheads.train import DAD3DLightning, load_config
 from tests.helpers import SMALL_MODEL
@@ -122,13 +122,13 @@ def test_large_image_is_detected_reduced_and_cropped_at_full_resolution(
         tiny_checkpoint, detector=fake, flip=False, shift=0, detect_max_pixels=DETECT_MAX_PIXELS
     )
     cropped = []
-    crop_image = predictor_module.crop_image
+    crop_image = preprocess.crop_image
 
     def recording_crop(img, transform, size):
         cropped.append(img.shape)
         return crop_image(img, transform, size)
 
-    monkeypatch.setattr(predictor_module, "crop_image", recording_crop)
+    monkeypatch.setattr(preprocess, "crop_image", recording_crop)
     res = predictor.predict(image)
     assert fake.shapes == [(H // 2, W // 2, 3)]  # the detector saw the reduced copy
     small = fake.arrays[0]

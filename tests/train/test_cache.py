@@ -94,7 +94,6 @@ def test_flip_batch_mirrors_the_scene_with_every_target(synth_root, assets):
     projection matrices re-project its vertices, anchor and landmarks onto its
     crop targets, its crop image is the mirrored photo's crop, and its view-frame
     rotation is the original's mirrored (what flip averaging at test time assumes)."""
-    from dad3dheads.data.torch_dataset import crop_image
     from dad3dheads.geometry.projection import (
         MESH_OFFSET,
         model_view_to_vision_rotation,
@@ -102,6 +101,7 @@ def test_flip_batch_mirrors_the_scene_with_every_target(synth_root, assets):
     )
     from dad3dheads.geometry.view import intrinsics_from_projection, to_view_frame
     from dad3dheads.headmodel.symmetry import mirror_maps
+    from dad3dheads.preprocess import crop_image
     from dad3dheads.train.cache import flip_batch
 
     S = 64

@@ -417,18 +417,17 @@ class Landmark2DDataset:
     def __getitem__(self, index: int) -> dict[str, Any]:
         import torch
 
-        from ..geometry.crop import extend_bbox, head_crop_transform
+        from ..preprocess import head_crop
         from .images import load_rgb
-        from .torch_dataset import EVAL_EXTENSION, crop_image, crop_transform_to_tensor
+        from .torch_dataset import crop_transform_to_tensor
 
         s = self.samples[index]
         # the stored pixels, in which the landmarks are given (no EXIF turn)
         image = load_rgb(s.image, exif_orientation=False)
         H, W = image.shape[:2]
         head = self.head_box(s)
-        box = extend_bbox(head, (EVAL_EXTENSION,) * 4, (W, H))
-        T = head_crop_transform(box, self.image_size)
-        crop = crop_image(image, T, self.image_size).transpose(2, 0, 1)
+        pixels, T = head_crop(image, head, self.image_size)
+        crop = pixels.transpose(2, 0, 1)
         pts = torch.as_tensor(s.landmarks, dtype=torch.float64)
         weight = np.ones(68) if s.visible is None else np.asarray(s.visible, np.float64)
         weight[:17] *= self.jaw_weight

@@ -1,4 +1,5 @@
-"""The torch ``Dataset`` of DAD-3DHeads-format data, with the published preprocessing.
+"""The torch ``Dataset`` of DAD-3DHeads-format data, with the published preprocessing
+(:mod:`dad3dheads.preprocess`).
 
 Per sample (``docs/conventions.md`` for the frames):
 
@@ -31,78 +32,22 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from ..errors import InputError
-from ..geometry.crop import CropTransform, extend_bbox, head_crop_transform
+from ..geometry.crop import CropTransform
 from ..geometry.projection import MESH_OFFSET, model_view_to_vision_rotation, project_to_image
 from ..geometry.view import intrinsics_from_projection
 from ..headmodel.assets import HeadAssets
+from ..preprocess import EVAL_EXTENSION, head_crop, normalize_images
 from .format import ATTRIBUTES, Record, read_annotation, read_split, resolve_root
 from .images import load_rgb
 
 __all__ = [
-    "IMAGENET_MEAN",
-    "IMAGENET_STD",
     "DAD3DHeadsDataset",
     "batch_heatmaps",
-    "crop_image",
     "crop_transform_from_tensor",
     "crop_transform_to_tensor",
     "gaussian_heatmaps",
     "in_crop",
-    "normalize_images",
 ]
-
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
-EVAL_EXTENSION = 0.1  # the mean of 0.05 + 0.1 * U(0, 1)
-
-
-def crop_image(image: np.ndarray, transform: CropTransform, size: int) -> np.ndarray:
-    """Warp ``(H, W, 3)`` uint8 into the ``size x size`` crop of ``transform`` (float32 0..1).
-
-    Output pixel centre ``(i + 0.5, j + 0.5)`` samples the input at
-    ``transform.invert(...)`` with bilinear interpolation (input pixel centres
-    at ``k + 0.5``); outside the image is zero.
-    """
-    scale = transform.scale
-    origin = np.array(transform.origin, np.float64)
-    factor = int(np.floor(1.0 / scale)) if scale < 0.5 else 1
-    # only the part of the image the crop samples (plus 2 pooled pixels for the
-    # bilinear taps), cut on the pooling grid so the result is unchanged
-    H0, W0 = image.shape[:2]
-    lo = origin - np.array(transform.pad) / scale
-    hi = lo + size / scale
-    margin = 2 * factor
-    x0 = max(int(np.floor(lo[0])) - margin, 0) // factor * factor
-    y0 = max(int(np.floor(lo[1])) - margin, 0) // factor * factor
-    x1 = min(int(np.ceil(hi[0])) + margin, W0)
-    y1 = min(int(np.ceil(hi[1])) + margin, H0)
-    if x1 <= x0 or y1 <= y0:  # the crop lies outside the image
-        return np.zeros((size, size, 3), np.float32)
-    if x1 < W0:  # keep the pooling grid's right / bottom edges where the full image has them
-        x1 = x0 + (x1 - x0 + factor - 1) // factor * factor
-    if y1 < H0:
-        y1 = y0 + (y1 - y0 + factor - 1) // factor * factor
-    x1, y1 = min(x1, W0), min(y1, H0)
-    part = np.asarray(image)[y0:y1, x0:x1]
-    origin = origin - np.array([x0, y0], np.float64)
-    img = torch.from_numpy(np.array(part, dtype=np.float32)).permute(2, 0, 1)[None] / 255.0
-    if factor > 1:  # box pre-filter: p -> p / factor exactly in corner-origin pixels
-        H, W = img.shape[-2:]
-        img = torch.nn.functional.avg_pool2d(
-            img[..., : H - H % factor, : W - W % factor], factor, factor
-        )
-        scale, origin = scale * factor, origin / factor
-    H, W = img.shape[-2:]
-    centres = torch.arange(size, dtype=torch.float64) + 0.5
-    xs = (centres - transform.pad[0]) / scale + origin[0]
-    ys = (centres - transform.pad[1]) / scale + origin[1]
-    gx = (2.0 * xs / W - 1.0).float()
-    gy = (2.0 * ys / H - 1.0).float()
-    grid = torch.stack(torch.meshgrid(gy, gx, indexing="ij")[::-1], dim=-1)[None]
-    out = torch.nn.functional.grid_sample(
-        img, grid, mode="bilinear", padding_mode="zeros", align_corners=False
-    )
-    return out[0].permute(1, 2, 0).numpy()
 
 
 def batch_heatmaps(points: Tensor, visible: Tensor, size: int, stride: int, sigma: float) -> Tensor:
@@ -134,13 +79,6 @@ def in_crop(points: Tensor, size: int) -> Tensor:
     """``(*, 2+)`` points strictly inside the ``size x size`` crop -> bool ``(*,)``."""
     x, y = points[..., 0], points[..., 1]
     return (x > 0) & (x < size) & (y > 0) & (y < size)
-
-
-def normalize_images(images: Tensor) -> Tensor:
-    """``(*, 3, H, W)`` images in [0, 1] -> ImageNet-normalised (same dtype and device)."""
-    mean = torch.tensor(IMAGENET_MEAN, dtype=images.dtype, device=images.device)[:, None, None]
-    std = torch.tensor(IMAGENET_STD, dtype=images.dtype, device=images.device)[:, None, None]
-    return (images - mean) / std
 
 
 class DAD3DHeadsDataset(Dataset):
@@ -217,9 +155,8 @@ class DAD3DHeadsDataset(Dataset):
         except ValueError as exc:  # names the file; add the sample
             raise InputError(f"{self.split} sample {rec.item_id!r}: {exc}") from None
         H, W = image.shape[:2]
-        box = extend_bbox(rec.bbox, self._extension(index), (W, H))
-        transform = head_crop_transform(box, self.image_size)
-        crop = torch.from_numpy(crop_image(image, transform, self.image_size).transpose(2, 0, 1))
+        pixels, transform = head_crop(image, rec.bbox, self.image_size, self._extension(index))
+        crop = torch.from_numpy(pixels.transpose(2, 0, 1))
         out: dict[str, Any] = {
             "item_id": rec.item_id,
             "image": normalize_images(crop) if self.normalize else crop.contiguous(),

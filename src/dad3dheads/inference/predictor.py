@@ -12,10 +12,11 @@ each head is then cropped from the image at full resolution, reading only the
 part its crop covers. Every coordinate is in the given image's pixels.
 
 The crop is the dataset's evaluation preprocessing
-(:class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset` with
-``train=False``): the head box extended by 10 % per side, clamped to the
-image, longest side resized to the model's input size, centre-padded. Every
-output is mapped back through that exact crop transform.
+(:func:`~dad3dheads.preprocess.head_crop`, as
+:class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset` with ``train=False``):
+the head box extended by 10 % per side, clamped to the image, longest side
+resized to the model's input size, centre-padded. Every output is mapped back
+through that exact crop transform.
 
 The default (:data:`DEFAULT_SETTINGS`): the mirror flip (two views per face, run as one
 batch), the network as its exported ONNX graph in onnxruntime (``backend="onnx"``,
@@ -41,14 +42,14 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from ..data.torch_dataset import EVAL_EXTENSION, crop_image, normalize_images
 from ..defaults import DEFAULT_SHIFT, JAW_LINES, LANDMARK_SOURCES
 from ..errors import InputError
-from ..geometry.crop import CropBatch, CropTransform, extend_bbox, head_crop_transform
+from ..geometry.crop import CropBatch, CropTransform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
 from ..headmodel.contour import JawContour
 from ..model.regressor import HeadRegressor, pose
+from ..preprocess import head_crop, normalize_images
 from .detector import (
     DEFAULT_DETECT_SIZE,
     Detection,
@@ -403,12 +404,10 @@ class Predictor:
                 dets = self.detect(image)
             else:
                 dets = [Detection(bbox=_box(b), score=1.0) for b in given]
-            H, W = image.shape[:2]
             for d in dets:
                 head = face_to_head_box(d.bbox) if box_kind == "face" else d.bbox
-                box = extend_bbox(head, (EVAL_EXTENSION,) * 4, (W, H))
-                T = head_crop_transform(box, self.size)
-                crops.append(crop_image(image, T, self.size))
+                crop, T = head_crop(image, head, self.size)
+                crops.append(crop)
                 jobs.append(_Job(i, d, head, T))
         results = [
             ImagePrediction(

@@ -28,13 +28,13 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..data.torch_dataset import normalize_images
 from ..defaults import LANDMARK_SOURCES, SHIFT_RANGE, ZOOM_RANGE
 from ..errors import InputError
 from ..geometry.crop import CropBatch
 from ..geometry.rotations import nearest_rotation
 from ..model.regressor import HeadRegressor, Pass, pose_to_crop
 from ..model.spec import HeadParams
+from ..preprocess import normalize_images
 
 __all__ = [
     "CropInference",

@@ -45,7 +45,6 @@ import hashlib
 import io
 import json
 import logging
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,11 +54,12 @@ from torch import Tensor, nn
 
 from .. import __version__
 from ..data.boxes import HEAD_BOX_SCALE, HEAD_BOX_SHIFT
-from ..data.torch_dataset import EVAL_EXTENSION, IMAGENET_MEAN, IMAGENET_STD
 from ..errors import InputError
 from ..geometry.projection import MESH_OFFSET
 from ..geometry.rotations import rotation_6d_to_matrix
 from ..headmodel.layer import HeadModelLayer
+from ..io import atomic_path
+from ..preprocess import EVAL_EXTENSION, IMAGENET_MEAN, IMAGENET_STD
 from .regressor import HeadRegressor
 
 __all__ = [
@@ -398,16 +398,11 @@ def export_onnx(
     program.model.metadata_props.update(meta)
     program.model.producer_name = "dad3dheads"
     program.model.producer_version = __version__
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        program.save(tmp, external_data=False)
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            program.save(tmp, external_data=False)
     except OSError as exc:  # the temporary file's name is ours: name the user's
         raise InputError(f"{out}: cannot write the ONNX file ({exc.strerror or exc})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return ExportInfo(out, meta, batch)
 
 

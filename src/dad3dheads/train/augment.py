@@ -17,9 +17,9 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..data.torch_dataset import normalize_images
 from ..errors import InputError
 from ..geometry.crop import CropBatch
+from ..preprocess import normalize_images
 
 __all__ = ["augment_batch", "flip_batch", "normalize_batch"]
 
