@@ -19,12 +19,12 @@ import zipfile
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 __all__ = [
     "NPY_ERRORS",
     "AtomicPath",
+    "Staged",
     "StagedDir",
     "atomic_path",
     "atomic_write_bytes",
@@ -76,14 +76,10 @@ def fsync_dir(path: str | os.PathLike[str]) -> None:
     if os.name != "posix":
         return
     with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        _fsync_file(path)
 
 
-def _fsync_file(path: Path) -> None:
+def _fsync_file(path: str | os.PathLike[str]) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -119,34 +115,59 @@ def _temporary(path: Path, suffix: str, make: Callable[[Path], object]) -> Path:
     raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
 
 
-class _Staging:
-    """What :class:`AtomicPath` and :class:`StagedDir` share: ``tmp``, and as a context
-    manager a clean exit commits and an error discards."""
-
-    tmp: Path
+class Staged:
+    """An output made under a temporary name and then committed or discarded whole
+    (:class:`AtomicPath`, :class:`StagedDir`, the video writer): as a context manager a
+    clean exit commits and an error discards."""
 
     def commit(self) -> Path:
+        """Put the output in place; returns its path."""
         raise NotImplementedError
 
     def discard(self) -> None:
+        """Remove the temporary output; what was in place stays."""
         raise NotImplementedError
 
-    def __enter__(self) -> Path:
-        return self.tmp
+    def __enter__(self) -> Self:
+        return self
 
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, kind: type[BaseException] | None, *_: object) -> None:
         if kind is None:
             self.commit()
         else:
             self.discard()
 
 
-class AtomicPath(_Staging):
+class _Beside(Staged):
+    """A temporary file or folder (``make``) beside ``path``, moved in by :meth:`_move_in`
+    on :meth:`commit`; what :class:`AtomicPath` and :class:`StagedDir` share."""
+
+    def __init__(self, path: str | os.PathLike[str], suffix: str, make: Callable[[Path], object]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = _temporary(self.path, suffix, make)
+        self._done = False
+
+    def __enter__(self) -> Path:  # type: ignore[override]
+        return self.tmp
+
+    def _move_in(self) -> None:
+        raise NotImplementedError
+
+    def commit(self) -> Path:
+        if self._done:
+            raise RuntimeError(f"{self.path}: already committed or discarded")
+        try:
+            self._move_in()
+        except BaseException:
+            self.discard()
+            raise
+        self._done = True
+        fsync_dir(self.path.parent)
+        return self.path
+
+
+class AtomicPath(_Beside):
     """A file that appears at ``path`` whole or not at all (:func:`atomic_path`).
 
     ``tmp`` is an empty temporary file in ``path``'s folder, made when this is (its name
@@ -156,24 +177,11 @@ class AtomicPath(_Staging):
     context manager, a clean exit commits and an error discards."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = _temporary(self.path, self.path.suffix, lambda p: os.close(_create(p)))
-        self._done = False
+        super().__init__(path, Path(path).suffix, lambda p: os.close(_create(p)))
 
-    def commit(self) -> Path:
-        """Move the written temporary file onto ``path``; returns ``path``."""
-        if self._done:
-            raise RuntimeError(f"{self.path}: already committed or discarded")
-        try:
-            _fsync_file(self.tmp)
-            os.replace(self.tmp, self.path)
-        except BaseException:
-            self.discard()
-            raise
-        self._done = True
-        fsync_dir(self.path.parent)
-        return self.path
+    def _move_in(self) -> None:
+        _fsync_file(self.tmp)
+        os.replace(self.tmp, self.path)
 
     def discard(self) -> None:
         """Remove the temporary file; ``path`` stays as it was."""
@@ -189,47 +197,37 @@ def atomic_path(path: str | os.PathLike[str]) -> AtomicPath:
     return AtomicPath(path)
 
 
-class StagedDir(_Staging):
+class StagedDir(_Beside):
     """A folder that appears at ``path`` whole or not at all (:func:`staged_dir`).
 
     ``tmp`` is an empty temporary folder beside ``path``. Fill it, then :meth:`commit`:
     every file in it is fsynced, an existing ``path`` is moved aside (with ``replace``;
     without it only an empty folder may stand there, taken over by the rename), the folder
-    renamed to ``path``, the old one removed and the parent fsynced. :meth:`discard`
+    renamed to ``path``, the parent fsynced and the old one removed. :meth:`discard`
     removes the temporary folder. As a context manager, a clean exit commits and an error
     discards."""
 
     def __init__(self, path: str | os.PathLike[str], *, replace: bool = True) -> None:
-        self.path = Path(path)
+        super().__init__(path, "", os.mkdir)
         self.replace = replace
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = _temporary(self.path, "", os.mkdir)
-        self._done = False
 
-    def commit(self) -> Path:
-        """Swap the filled temporary folder in for ``path``; returns ``path``."""
-        if self._done:
-            raise RuntimeError(f"{self.path}: already committed or discarded")
-        old: Path | None = None
-        try:
-            _fsync_tree(self.tmp)
-            if self.replace and os.path.lexists(self.path):
-                old = _temporary(self.path, ".old", os.mkdir)
-                os.replace(self.path, old / self.path.name)
+    def _move_in(self) -> None:
+        _fsync_tree(self.tmp)
+        if not (self.replace and os.path.lexists(self.path)):
             os.rename(self.tmp, self.path)
-        except BaseException:
-            if old is not None and not os.path.lexists(self.path):
-                with contextlib.suppress(OSError):
-                    os.replace(old / self.path.name, self.path)
-            self.discard()
-            if old is not None:
+            return
+        old = _temporary(self.path, ".old", os.mkdir)
+        try:
+            os.replace(self.path, old / self.path.name)
+            try:
+                os.rename(self.tmp, self.path)
+            except BaseException:
+                os.replace(old / self.path.name, self.path)
+                raise
+            fsync_dir(self.path.parent)  # the new folder in place before the old one goes
+        finally:
+            if os.path.lexists(self.path):  # else the old folder stays (hidden), not lost
                 shutil.rmtree(old, ignore_errors=True)
-            raise
-        self._done = True
-        fsync_dir(self.path.parent)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-        return self.path
 
     def discard(self) -> None:
         """Remove the temporary folder; ``path`` stays as it was."""

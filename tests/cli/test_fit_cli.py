@@ -10,6 +10,7 @@ from PIL import Image
 
 from dad3dheads.cli.main import main
 from dad3dheads.fitting import HeadFitter
+from dad3dheads.headjson import HeadRecord
 from dad3dheads.headmodel import assets_from_model, load_head_model
 
 W, H = 320, 240
@@ -42,6 +43,10 @@ def test_fit_from_pins_writes_predict_files_and_residuals(scene, tmp_path, capsy
         assert key in head
     fit = head["fit"]
     assert len(fit["pins"]) == 25 and fit["rms_px"] < 1.0
+    # predict's schema: the jaw as the joint's axis-angle (the fit opens it about x)
+    assert HeadRecord.from_json(head, "img.json").to_json() == head
+    jaw = head["params"]["jaw"]
+    assert len(jaw) == 3 and jaw[1:] == [0.0, 0.0] and head["schema_version"] == 1
     assert all(p["residual_px"] < 3.0 for p in fit["pins"])
     np.testing.assert_allclose(head["rotation_matrix"], truth.rotation, atol=0.03)
 

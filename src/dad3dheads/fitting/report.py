@@ -5,7 +5,9 @@
 ``landmarks_191``, ``rotation_matrix``, ``rotation_matrix_view``, ``euler_deg``,
 ``focal_length``, ``params``, ``bbox``, ``head_box``), plus the dataset's
 ``model_view_matrix`` and ``projection_matrix`` and a ``fit`` block: its RMS,
-the per-pin and per-landmark residuals, the stage and the coefficients freed.
+the per-pin and per-landmark residuals, the stage and the coefficients freed. Both are
+written by :class:`~dad3dheads.headjson.HeadRecord` (``params.jaw`` the jaw joint's
+axis-angle, as predict's: the fit's opening angle about x, then two zeros).
 """
 
 from __future__ import annotations
@@ -20,12 +22,11 @@ import torch
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import MESH_OFFSET
 from ..geometry.view import to_view_frame
+from ..headjson import EULER_CONVENTION, HeadRecord
 from .fitter import FitResult, HeadFitter
 from .pins import Pin
 
 __all__ = ["FittedHead", "fit_head_json", "fitted_head"]
-
-EULER_CONVENTION = "dad3d"
 
 
 @dataclass
@@ -84,39 +85,30 @@ def fit_head_json(
 ) -> dict[str, Any]:
     """One head of ``dad3d fit``'s JSON (module docstring)."""
     fit = result.fit
-
-    def pts(a: np.ndarray | None) -> list[list[float]] | None:
-        return None if a is None else np.round(a, 3).tolist()
-
     R = torch.as_tensor(fit.rotation)[None]
     anchor = torch.as_tensor(fit.project(-np.asarray([MESH_OFFSET]))[0])
     R_view = to_view_frame(R, anchor, torch.tensor([fit.intrinsics], dtype=torch.float64))[0]
     euler = np.rad2deg(matrix_to_euler(R, EULER_CONVENTION)[0].numpy())
     n_pins = len(pins)
     res = result.residuals_px
-    out: dict[str, Any] = {
-        "bbox": [round(float(v), 2) for v in head.bbox],
-        "score": None,
-        "head_box": [round(float(v), 2) for v in head.head_box],
-        "landmarks_68": pts(head.landmarks_68),
-        "landmarks_191": pts(head.landmarks_191),
-    }
-    if head.landmarks_445 is not None:
-        out["landmarks_445"] = pts(head.landmarks_445)
-    out.update(
-        rotation_matrix=np.round(fit.rotation, 7).tolist(),
-        rotation_matrix_view=np.round(R_view.numpy(), 7).tolist(),
-        euler_deg={
-            k: round(float(v), 3) for k, v in zip(("yaw", "pitch", "roll"), euler, strict=True)
-        },
-        euler_convention=EULER_CONVENTION,
-        focal_length=round(float(fit.focal), 2),
-        model_view_matrix=np.round(fit.model_view(), 9).tolist(),
-        projection_matrix=np.round(fit.projection(), 9).tolist(),
+    record = HeadRecord(
+        bbox=head.bbox,
+        score=None,
+        head_box=head.head_box,
+        landmarks_68=head.landmarks_68,
+        landmarks_191=head.landmarks_191,
+        landmarks_445=head.landmarks_445,
+        rotation_matrix=fit.rotation,
+        rotation_matrix_view=R_view.numpy(),
+        euler_deg={k: float(v) for k, v in zip(("yaw", "pitch", "roll"), euler, strict=True)},
+        focal_length=float(fit.focal),
+        model_view_matrix=fit.model_view(),
+        projection_matrix=fit.projection(),
         params={
-            "shape": np.round(fit.shape, 6).tolist(),
-            "expression": np.round(fit.expression, 6).tolist(),
-            "jaw": round(float(fit.jaw), 6),
+            "shape": np.asarray(fit.shape, np.float64).tolist(),
+            "expression": np.asarray(fit.expression, np.float64).tolist(),
+            # the jaw joint's axis-angle, as predict writes it: the fit opens it about x
+            "jaw": [float(fit.jaw), 0.0, 0.0],
         },
         fit={
             "rms_px": round(float(result.rms_px), 4),
@@ -132,4 +124,4 @@ def fit_head_json(
             "head_model": fitter.name,
         },
     )
-    return out
+    return record.to_json()

@@ -47,6 +47,7 @@ from ..errors import InputError
 from ..geometry.crop import CropBatch, CropTransform
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
+from ..headjson import EULER_CONVENTION, HeadRecord
 from ..headmodel.contour import JawContour
 from ..model.regressor import HeadRegressor, pose
 from ..preprocess import head_crop, normalize_images
@@ -69,7 +70,6 @@ __all__ = [
     "Predictor",
 ]
 
-EULER_CONVENTION = "dad3d"
 #: ``Predictor()``'s / ``dad3d predict``'s settings (the values of its defaults): the
 #: mirror flip, the ONNX backend, one thread per library, detection at 512 px. One thread
 #: because this network is small: on a 2-core machine a second thread gained nothing when
@@ -165,37 +165,31 @@ class HeadPrediction:
         R = self.rotation_view if view else self.rotation_matrix
         return np.asarray(R, np.float64) @ np.asarray(self.face_frame, np.float64).T
 
-    def to_json(self) -> dict[str, Any]:
-        def pts(a: np.ndarray | None) -> list[list[float]] | None:
-            return None if a is None else np.round(a, 3).tolist()
-
-        out: dict[str, Any] = {
-            "bbox": [round(float(v), 2) for v in self.bbox],
-            "score": round(float(self.score), 5),
-            "head_box": [round(float(v), 2) for v in self.head_box],
-            "landmarks_68": pts(self.landmarks_68),
-            "landmarks_68_3d": pts(self.landmarks_68_3d),
-            "landmarks_191": pts(self.landmarks_191),
-        }
-        if self.landmarks_445 is not None:
-            out["landmarks_445"] = pts(self.landmarks_445)
-        out.update(
-            rotation_matrix=np.round(self.rotation_matrix, 7).tolist(),
-            rotation_matrix_view=np.round(self.rotation_view, 7).tolist(),
-            rotation_matrix_face=np.round(self.pose_rotation(), 7).tolist(),
-            euler_deg={k: round(v, 3) for k, v in self.euler_deg.items()},
-            euler_convention=EULER_CONVENTION,
-            focal_length=None if self.focal_length is None else round(self.focal_length, 2),
-            translation=[round(v, 6) for v in self.translation],
-            scale=round(self.scale, 6),
-            crop={
-                "origin": list(self.crop.origin),
-                "scale": self.crop.scale,
-                "pad": list(self.crop.pad),
-            },
-            params={k: [round(x, 6) for x in v] for k, v in self.params.items()},
+    def record(self) -> HeadRecord:
+        """The head as its JSON holds it (:class:`~dad3dheads.headjson.HeadRecord`)."""
+        return HeadRecord(
+            bbox=self.bbox,
+            score=self.score,
+            head_box=self.head_box,
+            landmarks_68=self.landmarks_68,
+            landmarks_68_3d=self.landmarks_68_3d,
+            landmarks_191=self.landmarks_191,
+            landmarks_445=self.landmarks_445,
+            rotation_matrix=self.rotation_matrix,
+            rotation_matrix_view=self.rotation_view,
+            rotation_matrix_face=self.pose_rotation(),
+            euler_deg=self.euler_deg,
+            focal_length=self.focal_length,
+            translation=self.translation,
+            scale=self.scale,
+            crop=self.crop,
+            params=self.params,
         )
-        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """The head's JSON object (``docs/inference.md``); it reads back with
+        :meth:`HeadRecord.from_json <dad3dheads.headjson.HeadRecord.from_json>`."""
+        return self.record().to_json()
 
 
 @dataclass

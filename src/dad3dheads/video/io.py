@@ -31,7 +31,7 @@ from typing import Any, cast
 import numpy as np
 
 from ..errors import InputError
-from ..io import atomic_path
+from ..io import Staged, atomic_path
 
 __all__ = ["VIDEO_SUFFIXES", "Frame", "VideoInfo", "VideoReader", "VideoWriter"]
 
@@ -185,7 +185,7 @@ def _frames_from_duration(stream: Any, fps: float) -> int | None:
     return max(1, round(seconds * fps)) if seconds > 0 else None
 
 
-class VideoWriter:
+class VideoWriter(Staged):
     """RGB frames to a video file, made whole or not at all.
 
     Args:
@@ -199,8 +199,9 @@ class VideoWriter:
             ``ultrafast`` above: a 1080p frame in about half the time, a larger file).
 
     Frames go to a temporary file beside ``path`` (:func:`~dad3dheads.io.atomic_path`);
-    :meth:`close` flushes the encoder and moves it to ``path``; :meth:`abort` removes it. As a context
-    manager it closes on success and aborts on an exception.
+    :meth:`close` flushes the encoder and moves it to ``path``; :meth:`abort` removes it.
+    As a context manager (:class:`~dad3dheads.io.Staged`) it closes on success and aborts
+    on an exception.
     """
 
     def __init__(
@@ -244,19 +245,13 @@ class VideoWriter:
         self.frames = 0
         self._closed = False
 
-    def __enter__(self) -> VideoWriter:
-        return self
+    def commit(self) -> Path:
+        """:meth:`close` (the :class:`~dad3dheads.io.Staged` protocol)."""
+        return self.close()
 
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        if kind is None:
-            self.close()
-        else:
-            self.abort()
+    def discard(self) -> None:
+        """:meth:`abort` (the :class:`~dad3dheads.io.Staged` protocol)."""
+        self.abort()
 
     def write(self, image: np.ndarray) -> None:
         """Append one ``(H, W, 3)`` uint8 RGB frame of the writer's size."""
