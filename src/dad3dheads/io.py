@@ -1,6 +1,11 @@
 """Writing files atomically (a reader never sees a half-written file), and reading text files
 with one named error for every way they can fail.
 
+:func:`atomic_path` is the one way a file is written: a temporary file beside it, fsynced,
+renamed over it, the folder fsynced (:func:`atomic_write_bytes` and
+:func:`atomic_write_json` write through it). :func:`staged_dir` makes a folder appear
+whole, :func:`staged_files` moves a set of new files into a folder together.
+
 Layer 1 (standard library and ``errors`` at import, numpy when writing JSON): every layer
 that writes results (the dataset writer, the benchmark, the synthetic-data engine, the
 command line) writes through these, and the evaluations' text formats read through
