@@ -13,13 +13,19 @@ import scipy.sparse
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: a small DAD-3DNet for fast tests (dotted config overrides)
+#: a small DAD-3DNet for fast tests (dotted config overrides), with the release's heads
+#: (the model defaults are the shipped network's)
 SMALL_MODEL = [
     "model.encoder=resnet18",
     "model.image_size=64",
     "model.feature_size=32",
     "model.num_shape=10",
     "model.num_expression=52",
+    "model.rotation_frame=camera",
+    "model.heatmap_prior=null",
+    "model.head_dropout=0.3",
+    "model.pool_grid=1",
+    "model.rotation_head=false",
 ]
 
 

@@ -17,7 +17,7 @@ from dad3dheads.data import (
     write_sample,
     write_split,
 )
-from dad3dheads.data.torch_dataset import DAD3DHeadsDataset, crop_image
+from dad3dheads.data.torch_dataset import DAD3DHeadsDataset, crop_image, in_crop
 from dad3dheads.geometry import CropTransform, project_to_image
 from dad3dheads.headmodel import assets_from_model, load_head_model
 
@@ -158,7 +158,7 @@ def test_torch_dataset_targets(tmp_path, open_model):
     assets = assets_from_model(open_model)
     ds = DAD3DHeadsDataset(tmp_path, "train", assets, image_size=128, train=True, seed=3)
     s = ds[0]
-    assert s["image"].shape == (3, 128, 128) and s["heatmaps"].shape == (68, 32, 32)
+    assert s["image"].shape == (3, 128, 128) and "heatmaps" not in s  # made per batch
     assert s["vertices_crop"].shape == (open_model.num_vertices, 2)
     # the targets are the reference projection mapped by the stored crop transform
     from dad3dheads.data.torch_dataset import crop_transform_from_tensor
@@ -171,14 +171,17 @@ def test_torch_dataset_targets(tmp_path, open_model):
     )
     torch.testing.assert_close(T.invert(s["landmarks_crop"].double()), px, atol=1e-4, rtol=0)
     vis = s["landmarks_visible"]
-    assert vis.any() and s["heatmaps"][~vis].abs().max() == 0
-    k = int(torch.nonzero(vis)[0])
-    peak = torch.nonzero(s["heatmaps"][k] == s["heatmaps"][k].max())[0]
-    assert (peak.flip(0).double() + 0.5 - s["landmarks_crop"][k].double() / 4).abs().max() <= 0.5
+    assert vis.any() and torch.equal(vis, in_crop(s["landmarks_crop"], 128))
     torch.testing.assert_close(s["rotation"], torch.diag(torch.tensor([1.0, -1.0, -1.0])))
-    # random extension differs between samples / epochs but is reproducible
-    again = DAD3DHeadsDataset(tmp_path, "train", assets, image_size=128, train=True, seed=3)[0]
-    torch.testing.assert_close(again["crop"], s["crop"])
+    # the random extension is reproducible for a seed and epoch, and another each epoch
+    again = DAD3DHeadsDataset(tmp_path, "train", assets, image_size=128, train=True, seed=3)
+    torch.testing.assert_close(again[0]["crop"], s["crop"])
+    again.set_epoch(1)
+    assert not torch.equal(again[0]["crop"], s["crop"])
+    ds.set_epoch(1)
+    torch.testing.assert_close(ds[0]["crop"], again[0]["crop"])
+    ds.set_epoch(0)
+    torch.testing.assert_close(ds[0]["crop"], s["crop"])
     ev = DAD3DHeadsDataset(tmp_path, "train", assets, image_size=128, train=False)[0]
     assert not torch.equal(ev["crop"], s["crop"])
 

@@ -31,7 +31,6 @@ def test_losses_are_zero_at_the_target_and_positive_elsewhere():
     p = torch.randint(0, 256, (3, 50, 2)).float()  # integers: p + 1 - p is exactly 1
     assert reprojection_loss(p, p, idx) == 0
     assert reprojection_loss(p + 1.0, p, idx) == 1.0
-    assert reprojection_loss(p + 1.0, p, idx, smooth=True) == 0.5
 
 
 def test_landmark_loss_masks_invisible_points():

@@ -65,16 +65,59 @@ def test_forward_backward_every_parameter_gets_a_gradient(encoder, focal, pool_g
     assert zero == []
 
 
-def test_model_config_drops_removed_settings_only_at_their_off_value():
+def test_model_config_of_a_checkpoint_names_the_file_the_key_and_the_value():
     from dad3dheads.model.config import ModelConfig, model_config_from_dict
 
-    old = {"encoder": "resnet18", "rotation_channels": 0, "fold_encoder_bn": False}
-    old |= {"freeze_encoder_stages": 0, "head_channels": 0}
-    assert model_config_from_dict(old, "old.pt") == ModelConfig(encoder="resnet18")
-    with pytest.raises(ValueError, match=r"^old\.pt: model\.freeze_encoder_stages was removed"):
-        model_config_from_dict({"freeze_encoder_stages": 1}, "old.pt")
-    with pytest.raises(ValueError, match="uses fold_encoder_bn=1"):
-        model_config_from_dict({"fold_encoder_bn": 1}, "old.pt")
+    assert model_config_from_dict({"encoder": "resnet18"}, "a.pt") == ModelConfig(
+        encoder="resnet18"
+    )
+    # values of the right kind are read as the YAML file's would be
+    cfg = model_config_from_dict({"image_size": 96.0, "num_shape": "none"}, "a.pt")
+    assert cfg.image_size == 96 and cfg.num_shape is None
+    for raw, message in [
+        ({"fold_encoder_bn": False}, r"^a\.pt: unknown model settings \['fold_encoder_bn'\]"),
+        ({"anchor_head": False}, r"unknown model settings \['anchor_head'\]"),
+        (
+            {"image_size": 100},
+            r"^a\.pt: model\.image_size must be a multiple of 32, >= 32, got 100",
+        ),
+        ({"rotation_head": "on"}, r"model\.rotation_head must be a boolean .*, got 'on'"),
+        ({"pool_grid": True}, r"model\.pool_grid must be an integer, got True"),
+        ({"heatmap_prior": 1.5}, r"model\.heatmap_prior must be in \(0, 1\) or null, got 1\.5"),
+        ({"rotation_frame": "world"}, r"model\.rotation_frame must be 'camera' or 'view'"),
+        ([1], r"^a\.pt: the model config must be a mapping, got list"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            model_config_from_dict(raw, "a.pt")
+
+
+def test_shipped_checkpoints_name_no_machine_paths():
+    """No folder of the machine a shipped model was trained on (absolute paths, /tmp,
+    home folders) is in its metadata."""
+    from dad3dheads.inference.default_model import default_checkpoint
+    from dad3dheads.model.checkpoint import machine_paths, read_checkpoint
+
+    files = sorted(default_checkpoint().parent.glob("*.pt"))
+    assert len(files) >= 3
+    for path in files:
+        assert machine_paths(read_checkpoint(path)["dad3d"]) == [], path
+
+
+def test_exports_reduce_machine_paths_to_file_names(tmp_path):
+    from dad3dheads.model.checkpoint import machine_paths, without_machine_paths
+
+    config = {
+        "data": {"root": "/home/me/data/mix", "real_train": "/a/x.json,rel/y.json"},
+        "model": {"head_model": "flame:/opt/flame.pkl", "init_from": "C:\\runs\\best.ckpt"},
+        "trainer": {"out_dir": "runs/mobile", "devices": [0, 1]},
+    }
+    out = without_machine_paths(config)
+    assert out["data"] == {"root": "mix", "real_train": "x.json,rel/y.json"}
+    assert out["model"] == {"head_model": "flame:/opt/flame.pkl", "init_from": "best.ckpt"}
+    assert out["trainer"] == config["trainer"]
+    # the head model's file is needed to load the network, so it stays (and is reported)
+    assert machine_paths(out) == ["model.head_model: flame:/opt/flame.pkl"]
+    assert len(machine_paths(config)) == 4
 
 
 def test_heatmap_prior_sets_the_initial_heatmap_probability():
@@ -167,14 +210,3 @@ def test_decode_known_values():
     torch.testing.assert_close(v[0], torch.as_tensor(model.v_template))
     posed = (v[0] + torch.tensor([0, 0, 0.05], dtype=torch.float64)) * torch.tensor([1.0, -1, -1])
     torch.testing.assert_close(crop[0, :, :2], (posed[:, :2] + 1) / 2 * 256)
-
-
-def test_anchor_head_predicts_an_offset_per_sample_and_trains():
-    torch.manual_seed(0)
-    kw = dict(feature_size=16, bifpn_blocks=1, predict_focal=True, pool_grid=2)
-    net = DAD3DNet(SPEC, "mobilenetv2_100", anchor_head=True, **kw)
-    out = net(torch.randn(3, 3, 64, 64))
-    assert out.anchor.shape == (3, 2) and torch.isfinite(out.anchor).all()
-    out.anchor.square().sum().backward()
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.anchor_head.parameters())
-    assert DAD3DNet(SPEC, "mobilenetv2_100", **kw)(torch.randn(2, 3, 64, 64)).anchor is None

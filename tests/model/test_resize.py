@@ -1,5 +1,3 @@
-import dataclasses
-
 import pytest
 import torch
 
@@ -60,7 +58,7 @@ def test_resized_network_computes_what_the_original_computes_at_the_new_size(gri
 def test_written_resized_checkpoint_loads_back_with_its_config(grid4_model, tmp_path):
     from dad3dheads.model.checkpoint import checkpoint_meta, save_slim
 
-    config = {"model": dataclasses.asdict(grid4_model.cfg)}
+    config = {"model": grid4_model.cfg.model_dump()}
     meta = {**checkpoint_meta(grid4_model, config), "label": "t"}
     src = save_slim(tmp_path / "src.pt", meta, grid4_model.net.state_dict())
     out = tmp_path / "small.pt"

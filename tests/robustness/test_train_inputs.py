@@ -50,8 +50,7 @@ def three(tmp_path_factory):
         ("optim.lr=fast", "a number"),
         ("optim.lr=nan", "a number"),
         ("model.heatmap_prior=high", "a number or null"),
-        ("data.oversample=3", "a mapping"),
-        ("data.oversample={atypical: lots}", "a mapping of names to numbers"),
+        ("data.real_share=half", "a number"),
     ],
 )
 def test_override_of_the_wrong_type_names_key_value_and_type(override, expected):
@@ -107,14 +106,15 @@ def test_accepted_spellings():
             "data.train_split=010",  # a string field keeps the text as written
             "trainer.precision=16",
             "trainer.devices=[0, 1]",
-            "data.oversample={atypical: 2}",
+            "data.real_val=a.json,b.json",
+            "data.cache=yes",
         ],
     )
     assert cfg.trainer.max_time_minutes is None and cfg.model.assets is None
     assert cfg.model.heatmap_prior is None and cfg.trainer.max_epochs == 5
     assert cfg.optim.lr == 3e-4 and cfg.data.train_split == "010"
     assert cfg.trainer.precision == "16" and cfg.trainer.devices == [0, 1]
-    assert cfg.data.oversample == {"atypical": 2.0}
+    assert cfg.data.real_val == "a.json,b.json"
     assert load_config(None, ["trainer.max_time_minutes=5"]).trainer.max_time_minutes == 5.0
     for path in ("configs/mobile.yaml", "configs/paper.yaml"):
         load_config(path)

@@ -8,7 +8,6 @@ from dad3dheads.data.torch_dataset import (
     DAD3DHeadsDataset,
     batch_heatmaps,
     crop_transform_from_tensor,
-    gaussian_heatmaps,
 )
 from dad3dheads.headmodel import assets_from_model, load_head_model
 from dad3dheads.train.cache import CachedSplit, augment_batch
@@ -80,13 +79,16 @@ def test_augmentation_moves_image_targets_and_crop_transform_together():
     assert not torch.equal(out["landmarks_crop"], pts)
 
 
-def test_batch_heatmaps_equal_the_dataset_heatmaps():
+def test_batch_heatmaps_are_gaussians_at_the_points_zero_where_hidden():
     rng = np.random.default_rng(0)
-    pts = rng.uniform(0, 64, (68, 2)).astype(np.float32)
+    pts = rng.uniform(0, 64, (68, 2))
     vis = rng.uniform(size=68) > 0.2
-    ref = gaussian_heatmaps(pts, vis.astype(np.float32), 64, 4, 2.0)
     got = batch_heatmaps(torch.from_numpy(pts)[None], torch.from_numpy(vis)[None], 64, 4, 2.0)
-    np.testing.assert_allclose(got[0].numpy(), ref, atol=1e-6)
+    c = np.arange(16) + 0.5  # cell centres at stride 4
+    gx = np.exp(-((c[None, :] - pts[:, :1] / 4) ** 2) / 8.0)
+    gy = np.exp(-((c[None, :] - pts[:, 1:] / 4) ** 2) / 8.0)
+    ref = gy[:, :, None] * gx[:, None, :] * vis[:, None, None]
+    np.testing.assert_allclose(got[0].numpy(), ref, atol=1e-12)
 
 
 def test_flip_batch_mirrors_the_scene_with_every_target(synth_root, assets):

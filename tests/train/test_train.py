@@ -5,7 +5,6 @@ import json
 import pytest
 import torch
 
-from dad3dheads.inference.tta import infer
 from dad3dheads.train import DAD3DLightning, load_config
 from tests.helpers import SMALL_MODEL
 
@@ -42,34 +41,52 @@ def test_config_yaml_overrides_and_errors(tmp_path):
         load_config(None, ["model.head_dropout=1"])
     with pytest.raises(ValueError, match="pool_grid"):
         load_config(None, ["model.pool_grid=0"])
-    with pytest.raises(ValueError, match=r"anchor_head needs model\.rotation_frame=view"):
-        load_config(None, ["model.anchor_head=true"])
-    with pytest.raises(ValueError, match=r"data\.aug_flip must be in \[0, 1\]"):
-        load_config(None, ["data.aug_flip=1.5"])
+    with pytest.raises(ValueError, match=r"data\.real_flip must be in \[0, 1\], got '1\.5'"):
+        load_config(None, ["data.real_flip=1.5"])
 
 
-def test_removed_settings_load_at_their_off_value_and_are_refused_otherwise():
-    """Settings removed in 0.2 (train/config.py REMOVED): an old checkpoint's config
-    still builds while they hold their off value; any other value names the key."""
-    from dad3dheads.train.config import _build
+@pytest.mark.parametrize(
+    "key",
+    [
+        "model.anchor_head",
+        "model.fold_encoder_bn",
+        "loss.anchor",
+        "loss.smooth_reprojection",
+        "data.aug_flip",
+        "data.oversample",
+        "data.low_res_size",
+    ],
+)
+def test_removed_settings_are_unknown_keys(key):
+    """Settings that lost their experiments are gone: a file, an override or a checkpoint
+    config that names one is refused, naming the key and where it came from."""
+    from dad3dheads.train.config import build_config
 
-    model = {"head_channels": 0, "fold_encoder_bn": False, "freeze_encoder_stages": 0}
-    model["rotation_channels"] = 0
-    old = {"model": model, "data": {"low_res_size": 0, "low_res_until": 0.5}}
-    assert _build(old, "checkpoint config") == _build({}, "checkpoint config")
-    assert load_config(None, ["model.fold_encoder_bn=false"]) == load_config(None)
-    for key, value in (
-        ("model.rotation_channels", 128),
-        ("model.fold_encoder_bn", True),
-        ("model.freeze_encoder_stages", 2),
-        ("model.head_channels", 1280),
-        ("data.low_res_size", 96),
-    ):
-        section, _, name = key.partition(".")
-        with pytest.raises(ValueError, match=rf"^checkpoint config: {key} was removed in .*"):
-            _build({section: {name: value}}, "checkpoint config")
-        with pytest.raises(ValueError, match=rf"^override '{key}=.*': {key} was removed"):
-            load_config(None, [f"{key}={value}"])
+    section, _, name = key.partition(".")
+    with pytest.raises(ValueError, match=rf"^override '{key}=0': unknown keys \['{name}'\]"):
+        load_config(None, [f"{key}=0"])
+    with pytest.raises(ValueError, match=rf"^checkpoint config: unknown keys \['{name}'\] in"):
+        build_config({section: {name: 0}}, "checkpoint config")
+
+
+def test_shipped_checkpoints_configs_build_and_their_networks_load():
+    """Every shipped model's saved config builds as it is, and its network loads through
+    the model config; the defaults are the default model's network."""
+    from dad3dheads.inference.default_model import default_checkpoint
+    from dad3dheads.model.checkpoint import load_model, read_checkpoint
+    from dad3dheads.model.config import ModelConfig
+    from dad3dheads.train.config import build_config
+
+    files = sorted(default_checkpoint().parent.glob("*.pt"))
+    assert len(files) >= 3
+    for path in files:
+        build_config(read_checkpoint(path)["dad3d"]["config"], str(path))
+        assert load_model(path).cfg.image_size in (96, 128)
+    shipped = load_model(default_checkpoint()).cfg
+    network = set(ModelConfig.model_fields) - {"pretrained", "init_from"}
+    assert {k: getattr(shipped, k) for k in network} == {
+        k: getattr(ModelConfig(), k) for k in network
+    }
 
 
 def test_configured_learning_rate_is_applied():
@@ -106,7 +123,7 @@ def trained_run(tmp_path_factory):
     # the wall-clock schedule needs Lightning's timer (trainer.max_time_minutes)
     view += ["optim.schedule=cosine_time", "trainer.max_time_minutes=30"]
     view += ["optim.ema_decay=0.9"]  # validation and predict-dataset use the average
-    view += ["data.aug_flip=0.5"]  # the per-sample pipeline's batches, mirrored
+    view += ["data.aug_zoom=0.1"]  # the per-sample pipeline's batches, zoomed as cached ones
     rc = main(
         [
             "train",
@@ -350,127 +367,6 @@ def test_ema_callback_averages_float_weights_and_swaps_them_in_for_validation():
         NetEMA(1.0)
     with pytest.raises(ValueError, match="ema_decay"):
         load_config(None, ["optim.ema_decay=1.5"])
-
-
-def test_anchor_loss_targets_the_projected_rotation_centre_and_leaves_the_translation(tmp_path):
-    """The anchor term's target is the GT anchor in translation units (the inverse of
-    the camera-rotation mapping); it trains the anchor head, never the translation."""
-    from dad3dheads.data.torch_dataset import DAD3DHeadsDataset, batch_heatmaps, in_crop
-    from dad3dheads.synth import SynthConfig, synthesize
-
-    root = tmp_path / "d"
-    synthesize(root, {"val": 3}, SynthConfig(width=160, height=120, antialias=1), progress=False)
-    over = [*SMALL_MODEL, "model.rotation_frame=view", "model.anchor_head=true", "loss.anchor=5"]
-    torch.manual_seed(0)
-    m = DAD3DLightning(load_config(None, over).to_dict())
-    S = m.cfg.model.image_size
-    ds = DAD3DHeadsDataset(root, "val", m.assets, image_size=S)
-    b = torch.utils.data.default_collate([ds[i] for i in range(3)])
-    visible = in_crop(b["landmarks_crop"], S)
-    b["landmarks_visible"] = visible
-    b["heatmaps"] = batch_heatmaps(b["landmarks_crop"], visible, S, 4, 2.0)
-    target = m._anchor_target(b, S)
-    crop = b["crop"].double()
-    back = ((target + 1) / 2 * S - crop[:, 3:5]) / crop[:, 2:3] + crop[:, 0:2]
-    torch.testing.assert_close(back, b["anchor"].double())
-    terms, p, _, out = m._losses(b)
-    want = (p.translation[:, :2] + out.anchor - target.float()).abs().mean()
-    torch.testing.assert_close(terms["anchor"], want)
-    terms["anchor"].backward()
-    last = m.net.params_head[-1]
-    tr = m.spec.slices()["translation"]
-    a = m.net.rotation_slice.stop - m.net.rotation_slice.start if m.net.rotation_slice else 0
-    rows = slice(tr.start - a, tr.stop - a) if m.net.rotation_slice else tr
-    assert last.weight.grad is None or not last.weight.grad[rows].any()
-    assert m.net.anchor_head[-1].weight.grad.abs().sum() > 0
-    # at inference the viewing ray runs through the anchor, not the translation
-    m.eval()
-    res = infer(m.model, b["image"], b["crop"], b["image_size"])
-    assert not torch.allclose(res.anchor, res.translation)
-    R, _ = m.camera_rotation(
-        res.rotation_net,
-        res.anchor,
-        torch.log(res.focal * crop[:, 2] / S)[:, None].float(),
-        b["crop"],
-        b["image_size"],
-    )
-    torch.testing.assert_close(res.rotation, R.to(res.rotation.dtype), atol=1e-5, rtol=0)
-
-
-def test_flip_augmentation_mirrors_cached_training_batches_only(tmp_path):
-    """``data.aug_flip`` mirrors training batches before their heatmaps are made;
-    validation batches are left as they are."""
-    from types import SimpleNamespace
-
-    from dad3dheads.synth import SynthConfig, synthesize
-    from dad3dheads.train.datamodule import DAD3DDataModule
-
-    root = tmp_path / "d"
-    synthesize(root, {"train": 4}, SynthConfig(width=96, height=96, antialias=1), progress=False)
-    over = [*SMALL, f"data.root={root}", f"trainer.out_dir={tmp_path / 'run'}", "data.cache=true"]
-    over += ["data.aug_flip=1", "data.aug_zoom=0", "data.aug_shift=0", "data.aug_color=0"]
-    dm = DAD3DDataModule(load_config(None, over))
-    S = dm.cfg.model.image_size
-    raw = next(iter(torch.utils.data.DataLoader(dm._cached("train"), batch_size=4)))
-    lm = dm.mirror[1]
-    for training in (True, False):
-        dm.trainer = SimpleNamespace(training=training)
-        batch = {k: v.clone() if torch.is_tensor(v) else v for k, v in raw.items()}
-        b = dm.on_after_batch_transfer(batch, 0)
-        want = raw["landmarks_crop"].clone()
-        if training:
-            want = want[:, lm]
-            want[..., 0] = S - want[..., 0]
-        torch.testing.assert_close(b["landmarks_crop"], want)
-        # each visible landmark's heatmap peaks at its (mirrored) position
-        peak = b["heatmaps"][0].flatten(1).argmax(-1)
-        cols, rows = (peak % (S // 4)).float(), (peak // (S // 4)).float()
-        vis = b["landmarks_visible"][0]
-        assert vis.sum() > 30
-        assert ((cols + 0.5) * 4 - want[0, :, 0]).abs()[vis].max() <= 4
-        assert ((rows + 0.5) * 4 - want[0, :, 1]).abs()[vis].max() <= 4
-
-
-def test_oversample_draws_listed_attribute_values_more_often(tmp_path):
-    """``data.oversample`` weights the training draws by an attribute of the split
-    file (with replacement, an epoch's worth); a record without the attribute or a
-    listed value no sample has is an error naming the split file."""
-    import collections
-
-    from dad3dheads.synth import SynthConfig, synthesize
-    from dad3dheads.train.datamodule import DAD3DDataModule
-
-    root = tmp_path / "d"
-    synthesize(root, {"train": 12}, SynthConfig(width=96, height=96, antialias=1), progress=False)
-    base = [*SMALL, f"data.root={root}", f"trainer.out_dir={tmp_path / 'run'}", "data.cache=true"]
-    dm = DAD3DDataModule(load_config(None, base))
-    records = dm._dataset("train", True).records
-    poses = [r.attributes["pose"] for r in records]
-    rare = min(set(poses), key=poses.count)
-    dm = DAD3DDataModule(load_config(None, [*base, f"data.oversample={{{rare}: 40}}"]))
-    loader = dm.train_dataloader()
-    w = loader.sampler.weights
-    assert [float(v) for v in w] == [40.0 if p == rare else 1.0 for p in poses]
-    torch.manual_seed(0)
-    drawn = collections.Counter(poses[i] for _ in range(20) for i in loader.sampler)
-    k = poses.count(rare)
-    share = 40 * k / (40 * k + len(poses) - k)
-    assert abs(drawn[rare] / sum(drawn.values()) - share) < 0.08
-    assert len(list(loader.sampler)) == len(poses)
-    batch = next(iter(loader))
-    assert batch["image"].shape[0] == 4
-    with pytest.raises(
-        ValueError, match=r"train\.json: data\.oversample lists pose values \['atypcal'\]"
-    ):
-        DAD3DDataModule(
-            load_config(None, [*base, "data.oversample={atypcal: 2}"])
-        ).train_dataloader()
-    with pytest.raises(ValueError, match=r"train\.json: .* has no attribute 'hat'"):
-        DAD3DDataModule(
-            load_config(None, [*base, "data.oversample_attribute=hat", "data.oversample={a: 2}"])
-        ).train_dataloader()
-    with pytest.raises(ValueError, match=r"data\.oversample must map attribute values to positive"):
-        load_config(None, [*base, "data.oversample={atypical: -1}"])
 
 
 def test_init_from_starts_the_network_from_a_checkpoint(tmp_path, monkeypatch):

@@ -13,11 +13,12 @@ Per sample (``docs/conventions.md`` for the frames):
 
 Targets: model-space GT vertices, GT vertices and the 68 landmarks projected
 by the dataset's MV / P and mapped into crop pixels, in-crop flags for the
-landmarks, Gaussian heatmaps at stride 4, the GT vision-frame rotation,
+landmarks, the GT vision-frame rotation,
 the camera ``intrinsics`` ``(fx, fy, cx, cy)`` and the ``anchor`` (the image
 pixel of the head's rotation centre, for the viewing-ray correction of
 :mod:`dad3dheads.geometry.view`), and the crop transform to map predictions
-back.
+back. The heatmap targets are made per batch, from the landmarks as training
+moves them (:func:`batch_heatmaps`, in ``train/datamodule.py``).
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ __all__ = [
     "crop_image",
     "crop_transform_from_tensor",
     "crop_transform_to_tensor",
-    "gaussian_heatmaps",
     "in_crop",
     "normalize_images",
 ]
@@ -121,15 +121,6 @@ def batch_heatmaps(points: Tensor, visible: Tensor, size: int, stride: int, sigm
     return hm * visible.to(hm.dtype)[..., None, None]
 
 
-def gaussian_heatmaps(
-    points: np.ndarray, visible: np.ndarray, size: int, stride: int, sigma: float
-) -> np.ndarray:
-    """``(L, size/stride, size/stride)`` float32 heatmaps of ``(L, 2)`` points (float64 inside)."""
-    pts = torch.from_numpy(np.asarray(points, dtype=np.float64))
-    vis = torch.from_numpy(np.asarray(visible))
-    return batch_heatmaps(pts, vis, size, stride, sigma).numpy().astype(np.float32)
-
-
 def in_crop(points: Tensor, size: int) -> Tensor:
     """``(*, 2+)`` points strictly inside the ``size x size`` crop -> bool ``(*,)``."""
     x, y = points[..., 0], points[..., 1]
@@ -153,7 +144,6 @@ class DAD3DHeadsDataset(Dataset):
             checked against every annotation.
         image_size: ``S``.
         train: random bbox extension (otherwise fixed at 0.1 per side).
-        heatmap_stride, heatmap_sigma: heatmap targets (64 x 64 for S = 256).
         normalize: ImageNet-normalise ``image`` (otherwise RGB in [0, 1]).
         targets: read the annotations (``False``: images and boxes only, for prediction).
 
@@ -174,8 +164,6 @@ class DAD3DHeadsDataset(Dataset):
         *,
         image_size: int = 256,
         train: bool = False,
-        heatmap_stride: int = 4,
-        heatmap_sigma: float = 2.0,
         seed: int | None = 0,
         normalize: bool = True,
         targets: bool = True,
@@ -186,8 +174,6 @@ class DAD3DHeadsDataset(Dataset):
         self.assets = assets
         self.image_size = image_size
         self.train = train
-        self.heatmap_stride = heatmap_stride
-        self.heatmap_sigma = heatmap_sigma
         self.seed = seed
         self.epoch = 0
         self.normalize = normalize
@@ -197,6 +183,8 @@ class DAD3DHeadsDataset(Dataset):
         return len(self.records)
 
     def set_epoch(self, epoch: int) -> None:
+        """The epoch whose random boxes ``train`` samples get (with a ``seed``: sample ``i``
+        of epoch ``e`` is the same for the same seed, and another box the next epoch)."""
         self.epoch = epoch
 
     def _extension(self, index: int) -> tuple[float, float, float, float]:
@@ -242,21 +230,12 @@ class DAD3DHeadsDataset(Dataset):
         anchor, _ = project_to_image(anchor_model, mv, P, float(H))
         v_crop = transform.apply(px)
         l_crop = transform.apply(lmk_px)
-        S = self.image_size
-        visible = in_crop(l_crop, S)
-        heat = gaussian_heatmaps(
-            l_crop.numpy(),
-            visible.numpy().astype(np.float32),
-            S,
-            self.heatmap_stride,
-            self.heatmap_sigma,
-        )
+        visible = in_crop(l_crop, self.image_size)
         out.update(
             vertices=v.float(),
             vertices_crop=v_crop.float(),
             landmarks_crop=l_crop.float(),
             landmarks_visible=visible,
-            heatmaps=torch.from_numpy(heat),
             rotation=model_view_to_vision_rotation(mv).float(),
             model_view=mv.float(),
             projection=P.float(),

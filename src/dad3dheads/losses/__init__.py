@@ -54,13 +54,11 @@ def reprojection_loss(
     pred_2d: Tensor,
     target_2d: Tensor,
     indices: Tensor,
-    smooth: bool = False,
     weights: Tensor | None = None,
 ) -> Tensor:
-    """L1 (or smooth L1) of projected vertices in crop pixels over ``indices``, per-sample
-    ``weights`` ``(B,)`` as in :func:`vertices_3d_loss`."""
-    fn = torch.nn.functional.smooth_l1_loss if smooth else torch.nn.functional.l1_loss
-    err = fn(pred_2d[:, indices], target_2d[:, indices], reduction="none")
+    """L1 of projected vertices in crop pixels over ``indices``, per-sample ``weights``
+    ``(B,)`` as in :func:`vertices_3d_loss`."""
+    err = torch.nn.functional.l1_loss(pred_2d[:, indices], target_2d[:, indices], reduction="none")
     return weighted_mean(err.mean(dim=(1, 2)), weights)
 
 

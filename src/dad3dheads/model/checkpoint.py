@@ -14,7 +14,8 @@ containers and primitives only, so that opening one cannot run code.
 from __future__ import annotations
 
 import io
-from pathlib import Path
+import re
+from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any
 
 import torch
@@ -32,9 +33,12 @@ __all__ = [
     "checkpoint_meta",
     "export_model",
     "head_model_and_assets",
+    "is_machine_path",
     "load_model",
+    "machine_paths",
     "network_state",
     "read_checkpoint",
+    "without_machine_paths",
 ]
 
 #: the ``dad3d`` entry holding the moving average of the network's floating-point weights
@@ -152,15 +156,72 @@ def load_model(path: str | Path, ema: bool | None = None) -> HeadRegressor:
     return model.eval()
 
 
+_WINDOWS_PATH = re.compile(r"^[A-Za-z]:[\\/]|^\\\\")
+
+
+def is_machine_path(text: str) -> bool:
+    """Whether ``text`` is an absolute path (POSIX, home-relative or Windows)."""
+    return text.startswith(("/", "~")) or bool(_WINDOWS_PATH.match(text))
+
+
+def machine_paths(value: Any, at: str = "") -> list[str]:
+    """``key: text`` of every string in ``value`` (a checkpoint's ``dad3d`` entry) that
+    holds an absolute path, alone, in a comma-joined list or after a ``name:`` prefix
+    (``flame:PATH``), or names a temporary or home folder (``/tmp/``, ``/home/``,
+    ``/root/``, ``/work/``, ``/Users/``)."""
+    if isinstance(value, dict):
+        return [m for k, v in value.items() for m in machine_paths(v, f"{at}.{k}".lstrip("."))]
+    if isinstance(value, list | tuple):
+        return [m for i, v in enumerate(value) for m in machine_paths(v, f"{at}[{i}]")]
+    if not isinstance(value, str):
+        return []
+    folders = ("/tmp/", "/home/", "/root/", "/work/", "/Users/")
+    parts = [p.strip() for p in value.split(",")]
+    parts += [p.partition(":")[2] for p in parts if re.match(r"^\w{2,}:", p)]  # flame:PATH
+    if any(is_machine_path(p) for p in parts) or any(f in value for f in folders):
+        return [f"{at}: {value}"]
+    return []
+
+
+#: the config keys a checkpoint needs as they are to load: the head model's files
+_LOAD_PATHS = (("model", "head_model"), ("model", "assets"))
+
+
+def without_machine_paths(config: Any, _at: tuple[str, ...] = ()) -> Any:
+    """``config`` (a checkpoint's experiment config) with each absolute path reduced to
+    its file name (``/home/me/data/mix`` -> ``mix``; each of a comma-joined list), except
+    the head model's files (``model.head_model``, ``model.assets``), which loading needs.
+    So that a shared checkpoint does not carry the folders of the machine it came from."""
+    if isinstance(config, dict):
+        return {k: without_machine_paths(v, (*_at, str(k))) for k, v in config.items()}
+    if isinstance(config, list | tuple):
+        return type(config)(without_machine_paths(v, _at) for v in config)
+    if not isinstance(config, str) or _at[-2:] in _LOAD_PATHS:
+        return config
+    parts = config.split(",")
+    if not any(is_machine_path(p.strip()) for p in parts):
+        return config
+    names = []
+    for part in parts:
+        p = part.strip()
+        if is_machine_path(p):
+            p = (PureWindowsPath if _WINDOWS_PATH.match(p) else PurePosixPath)(p).name
+        names.append(p)
+    return ",".join(names)
+
+
 def export_model(checkpoint: str | Path, out: str | Path, label: str) -> Path:
     """A slim copy of a checkpoint: network weights, config, head-model identity, ``label``.
 
     Drops the optimiser state and the head-model layer's buffers (rebuilt from the head
     model at load time). The weights are the run's moving average when it kept one
-    (``dad3d.weights`` says which).
+    (``dad3d.weights`` says which). The config's absolute paths become their file names
+    (:func:`without_machine_paths`).
     """
     ckpt = read_checkpoint(checkpoint)
     meta = {k: v for k, v in ckpt["dad3d"].items() if k != EMA_KEY}
+    if "config" in meta:
+        meta["config"] = without_machine_paths(meta["config"])
     meta["weights"] = "ema" if EMA_KEY in ckpt["dad3d"] else meta.get("weights", "trained")
     meta.setdefault("schema", 1)
     meta = {**meta, "label": label, "epoch": ckpt.get("epoch")}

@@ -24,11 +24,6 @@ Options that are not in the release (all off by default):
   crop units (``log(f * crop_scale / S)``), which the perspective of a head
   reveals; with it the rotation can be predicted in the viewing ray's frame
   and turned into the camera frame (:mod:`dad3dheads.geometry.view`);
-* ``anchor_head``: one more head, the offset of the head's anchor (the image
-  of the rotation centre, through which the viewing ray runs) from the
-  weak-perspective translation. The translation fits the projected mesh, not
-  the anchor: for v18 it missed the anchor by 2.8 crop pixels on average,
-  which cost 4 % of its pose error (docs/experiments.md);
 * ``heatmap_prior``: the heatmap logits' bias starts at ``logit(prior)``
   (RetinaNet's prior initialisation). From the default 0 every heatmap is 0.5
   everywhere, the soft IoU is about 0.05 and barely moves, and on 2 CPU cores
@@ -64,9 +59,7 @@ __all__ = ["MESH_OFFSET", "DAD3DNet", "DAD3DNetOutput", "decode", "pose", "pose_
 @dataclass
 class DAD3DNetOutput:
     """Network outputs. Shapes: ``params (B, P)``, ``landmarks (B, 68, 2)`` in [0, 1],
-    ``heatmaps (B, 68, S/4, S/4)`` (logits), ``log_focal (B, 1)`` or ``None``,
-    ``anchor (B, 2)`` or ``None``: the head's anchor (the image of the rotation
-    centre) minus the weak-perspective translation, in the translation's units.
+    ``heatmaps (B, 68, S/4, S/4)`` (logits), ``log_focal (B, 1)`` or ``None``.
     With coefficient bounds (:meth:`DAD3DNet.set_coefficient_bounds`) ``params``
     has its shape / expression / jaw entries clamped into them and
     ``params_raw`` is the heads' output before the clamp (for the penalty that
@@ -76,7 +69,6 @@ class DAD3DNetOutput:
     landmarks: Tensor
     heatmaps: Tensor
     log_focal: Tensor | None = None
-    anchor: Tensor | None = None
     params_raw: Tensor | None = None
 
 
@@ -123,7 +115,6 @@ class DAD3DNet(nn.Module):
         head_dropout: float = 0.3,
         pool_grid: int = 1,
         rotation_head: bool = False,
-        anchor_head: bool = False,
     ) -> None:
         super().__init__()
         # the builders run in the order of the state dict's keys (and of the random
@@ -141,7 +132,6 @@ class DAD3DNet(nn.Module):
             head_dropout,
             rotation_head=rotation_head,
             predict_focal=predict_focal,
-            anchor_head=anchor_head,
         )
         if heatmap_prior is not None:
             self._init_heatmap_prior(heatmap_prior)
@@ -201,11 +191,10 @@ class DAD3DNet(nn.Module):
         *,
         rotation_head: bool,
         predict_focal: bool,
-        anchor_head: bool,
     ) -> None:
         """The regression heads on the pooled features: the parameter vector (with the
         rotation from a head of its own if ``rotation_head``), the 2D landmarks, and the
-        optional focal-length and anchor heads."""
+        optional focal-length head."""
         self.rotation_slice: slice | None = None
         self.rotation_head: nn.Sequential | None = None
         if rotation_head:
@@ -217,7 +206,6 @@ class DAD3DNet(nn.Module):
             self.params_head = regression_head(pooled, self.spec.size, dropout)
         self.landmarks_head = regression_head(pooled, 2 * self.num_landmarks, dropout)
         self.focal_head = regression_head(pooled, 1, dropout) if predict_focal else None
-        self.anchor_head = regression_head(pooled, 2, dropout) if anchor_head else None
 
     def _init_heatmap_prior(self, heatmap_prior: float) -> None:
         """Start the heatmap logits' bias at ``logit(heatmap_prior)`` (module docstring)."""
@@ -290,7 +278,6 @@ class DAD3DNet(nn.Module):
             params = torch.cat([params[:, :a], rotation, params[:, a:]], dim=1)
         landmarks = torch.sigmoid(self.landmarks_head(pooled)).view(-1, self.num_landmarks, 2)
         log_focal = None if self.focal_head is None else self.focal_head(pooled)
-        anchor = None if self.anchor_head is None else self.anchor_head(pooled)
         raw = None
         if self.coef_low is not None and self.coef_high is not None:
             raw, k = params, self.coef_low.shape[0]
@@ -301,7 +288,6 @@ class DAD3DNet(nn.Module):
             landmarks=landmarks,
             heatmaps=heatmaps,
             log_focal=log_focal,
-            anchor=anchor,
             params_raw=raw,
         )
 

@@ -173,7 +173,6 @@ class OnnxGraph(nn.Module):
         R = rotation_6d_to_matrix(p.rotation)
         t = p.translation[:, :2]
         factor = 1.0 + p.scale
-        anchor = t if out.anchor is None else t + out.anchor.to(t.dtype)
         # pose_to_crop on planes: ((R (v + offset)) * (1 + s) + [t, 0] + 1) / 2 * S
         offset = torch.tensor(MESH_OFFSET, dtype=planes.dtype).view(1, 3, 1)
         shift = torch.nn.functional.pad(t, (0, 1))[:, :, None]
@@ -190,7 +189,7 @@ class OnnxGraph(nn.Module):
             R,
             t,
             factor,
-            anchor,
+            t,  # the anchor: the viewing ray meets the crop at the translation
         ]
         if out.log_focal is not None:
             outputs.append(out.log_focal)

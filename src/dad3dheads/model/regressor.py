@@ -57,7 +57,7 @@ class Pass:
         landmarks: ``(B, 68, 2)`` the landmark head's points, crop pixels.
         log_focal: ``(B, 1)`` the focal head's output (crop units), or ``None``.
         anchor: ``(B, 2)`` where the viewing ray meets the crop (translation units): the
-            translation, plus the anchor head's offset when the network has one.
+            translation.
     """
 
     out: DAD3DNetOutput
@@ -112,7 +112,6 @@ class HeadRegressor(nn.Module):
             head_dropout=cfg.head_dropout,
             pool_grid=cfg.pool_grid,
             rotation_head=cfg.rotation_head,
-            anchor_head=cfg.anchor_head,
         ).to(memory_format=torch.channels_last)
         if cfg.bound_coefficients:
             bounds = coefficient_bounds(data, self.layer.num_shape, self.layer.num_expression)
@@ -140,7 +139,6 @@ class HeadRegressor(nn.Module):
         out = self.net(images.contiguous(memory_format=torch.channels_last))
         v, _, p = decode(out.params, self.spec, self.layer, S)
         t = p.translation[:, :2]
-        anchor = t if out.anchor is None else t.detach() + out.anchor.to(t.dtype)
         return Pass(
             out=out,
             params=p,
@@ -150,7 +148,7 @@ class HeadRegressor(nn.Module):
             factor=1.0 + p.scale,
             landmarks=out.landmarks * S,
             log_focal=out.log_focal,
-            anchor=anchor,
+            anchor=t,
         )
 
     def landmarks68(self, points: Tensor) -> Tensor:

@@ -12,7 +12,6 @@ at the new size starts from there (``model.init_from``).
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +27,7 @@ from .regressor import HeadRegressor
 __all__ = ["grid_fold", "last_map_size", "resize_network", "write_resized"]
 
 #: the heads whose first linear layer reads the pooled grid
-_HEADS = ("params_head", "rotation_head", "landmarks_head", "focal_head", "anchor_head")
+_HEADS = ("params_head", "rotation_head", "landmarks_head", "focal_head")
 
 
 def last_map_size(model: HeadRegressor, image_size: int) -> int:
@@ -80,7 +79,9 @@ def resize_network(model: HeadRegressor, image_size: int) -> HeadRegressor:
     cfg = model.cfg
     side = last_map_size(model, image_size)
     grid = cfg.pool_grid if cfg.pool_grid == 1 or cfg.pool_grid <= side else side
-    new_cfg = dataclasses.replace(cfg, image_size=image_size, pool_grid=grid, init_from=None)
+    new_cfg = cfg.model_copy(
+        update={"image_size": image_size, "pool_grid": grid, "init_from": None}
+    )
     data, assets = head_model_and_assets(new_cfg)
     out = HeadRegressor(new_cfg, data, assets)
     state = {k: v.clone() for k, v in model.net.state_dict().items()}

@@ -1,31 +1,40 @@
-"""Experiment configuration: frozen dataclasses per domain, YAML with dotted overrides.
+"""Experiment configuration: a frozen pydantic model per domain, YAML with dotted overrides.
 
 ``dad3d train --config configs/mobile.yaml trainer.max_epochs=5 optim.lr=3e-4``:
 the YAML file is read, each ``key.sub=value`` override is applied, unknown keys
 are errors, and the resolved config is saved next to every checkpoint.
 
-Every value, from the file or an override, is read by its field's declared type:
-a boolean is true/false, yes/no or 1/0; a number must parse (and be finite); an
-optional field also takes null / none; a string field keeps an override's text
-as written. Values outside a field's obvious range (``data.batch_size >= 1``,
-``optim.lr > 0``, ...) are refused too, naming the key, the value, what was
-expected and the file or override it came from.
+Every value, from the file or an override, is read by its field's declared type
+(:class:`~dad3dheads.model.config.Settings`): a boolean is true/false, yes/no or
+1/0; a number must parse (and be finite); an optional field also takes null /
+none; a string field keeps an override's text as written. Values outside a
+field's range (``data.batch_size >= 1``, ``optim.lr > 0``, ...) are refused too,
+naming the key, the value, what was expected and the file or override it came
+from; so are settings that do not go together (``data.real_train`` without
+``data.cache``, ...).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Annotated, Any, Literal, NoReturn
 
 import yaml
+from pydantic import Field, ValidationError
 
 from ..errors import InputError
-from ..model.config import REMOVED as MODEL_REMOVED
-from ..model.config import ModelConfig, drop_removed
-from .config_types import coerce, scalar
+from ..model.config import (
+    Bool,
+    Float,
+    Int,
+    MaybeFloat,
+    MaybeStr,
+    ModelConfig,
+    Settings,
+    validation_messages,
+)
 
 __all__ = [
     "DataConfig",
@@ -34,6 +43,7 @@ __all__ = [
     "ModelConfig",
     "OptimConfig",
     "TrainerConfig",
+    "build_config",
     "load_config",
     "real_files",
 ]
@@ -44,27 +54,28 @@ def real_files(text: str | None) -> list[str]:
     return [p.strip() for p in (text or "").split(",") if p.strip()]
 
 
-@dataclass(frozen=True)
-class DataConfig:
+#: a loss weight (0: the term is off)
+Weight = Annotated[Float, Field(ge=0)]
+#: a share or weight in [0, 1]
+Unit = Annotated[Float, Field(ge=0, le=1)]
+
+
+class DataConfig(Settings):
     root: str = "data/synth"
     train_split: str = "train"
     val_split: str = "val"
-    batch_size: int = 32
-    num_workers: int = 2
-    heatmap_sigma: float = 2.0
-    cache: bool = False  # preprocess once into memory; augment whole batches (train/cache.py)
-    aug_zoom: float = 0.1
-    aug_shift: float = 0.05
-    aug_color: float = 0.2
-    # the share of training samples mirrored left/right, with all their targets
-    # (train/augment.py flip_batch); 0: off
-    aug_flip: float = 0.0
-    # attribute-weighted sampling of the training split: a training sample whose
-    # attribute oversample_attribute (in <split>.json) has a listed value is drawn
-    # that many times as often (with replacement; unlisted values 1), e.g.
-    # oversample: {atypical: 2.0}; empty: plain shuffling
-    oversample_attribute: str = "pose"
-    oversample: dict[str, float] = field(default_factory=dict)
+    batch_size: Annotated[Int, Field(ge=1)] = 32
+    num_workers: Annotated[Int, Field(ge=0)] = 2
+    heatmap_sigma: Annotated[Float, Field(gt=0)] = 2.0
+    # preprocess once into memory (train/cache.py); otherwise each sample is read and
+    # cropped every epoch, with the published random box extension
+    cache: Bool = False
+    # random zoom (1 +- aug_zoom about the crop centre), shift (+- aug_shift of the
+    # crop) and brightness / contrast jitter of each training batch, in both pipelines
+    # (train/augment.py augment_batch); 0: off
+    aug_zoom: Annotated[Float, Field(ge=0)] = 0.1
+    aug_shift: Annotated[Float, Field(ge=0)] = 0.05
+    aug_color: Annotated[Float, Field(ge=0)] = 0.2
     # mixed supervision (cache: true): real photos with 2D landmarks only, JSON files
     # of data/landmarks2d.py's form (dad3d dataset import-landmarks writes them, with
     # the face detector's boxes), several joined by commas (a.json,b.json);
@@ -75,103 +86,86 @@ class DataConfig:
     # (loss.yaw) see those samples. real_val (one file or several, by commas) is
     # validated beside data.val_split: the first file's figures are logged as
     # val_real/..., the k-th's (k >= 2) as val_real<k>/...
-    real_train: str | None = None
-    real_val: str | None = None
-    real_share: float = 0.25
+    real_train: MaybeStr = None
+    real_val: MaybeStr = None
+    real_share: Annotated[Float, Field(gt=0, lt=1)] = 0.25
     # the weight of the jaw line (points 0-16) of 2D samples: a 2D dataset draws it
     # on the silhouette, a head model's jaw points are fixed on the skin
-    real_jaw_weight: float = 0.25
-    real_flip: float = 0.5  # the share of 2D samples mirrored (with all targets)
+    real_jaw_weight: Unit = 0.25
+    real_flip: Unit = 0.5  # the share of 2D samples mirrored (with all targets)
     # the weight of the rotation loss on 2D samples, relative to a 3D sample's, against
     # the fitted pose (0: no pose term for them)
-    real_pose_weight: float = 0.0
+    real_pose_weight: Weight = 0.0
 
 
-@dataclass(frozen=True)
-class LossConfig:
-    vertices_3d: float = 50.0
-    landmarks: float = 1.0
-    reprojection: float = 0.05
-    heatmap: float = 1.0
-    rotation: float = 0.0  # not in the paper: ||R_pred - R_gt||_F (losses.rotation_loss)
+class LossConfig(Settings):
+    vertices_3d: Weight = 50.0
+    landmarks: Weight = 1.0
+    reprojection: Weight = 0.05
+    heatmap: Weight = 1.0
+    rotation: Weight = 0.0  # not in the paper: ||R_pred - R_gt||_F (losses.rotation_loss)
     # not in the paper: |yaw_pred - yaw_label| (radians) of 2D samples with a yaw label
     # alone (AFLW; a face past 90 degrees only where the prediction is short of 90)
-    yaw: float = 0.0
-    focal: float = 1.0  # model.rotation_frame=view only: L1 of the log focal length
-    # model.anchor_head only: L1 of the anchor (translation units, [-1, 1] over the
-    # crop) against the projected rotation centre; the translation is not moved by it
-    anchor: float = 5.0
+    yaw: Weight = 0.0
+    focal: Weight = 1.0  # model.rotation_frame=view only: L1 of the log focal length
     # not in the paper: L1 (crop pixels) of the decoded mesh's 68 landmarks, the
     # points the NME scores (reprojection covers all head vertices evenly)
-    mesh_landmarks: float = 0.0
+    mesh_landmarks: Weight = 0.0
     # squared excess of the raw shape / expression / jaw outputs beyond the head
     # model's valid ranges (model.bound_coefficients)
-    bounds: float = 1.0
-    heatmap_loss: str = "soft_iou"  # or "awing"
-    smooth_reprojection: bool = False
+    bounds: Weight = 1.0
+    heatmap_loss: Literal["soft_iou", "awing"] = "soft_iou"
 
 
-@dataclass(frozen=True)
-class OptimConfig:
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    plateau_factor: float = 0.5
-    plateau_patience: int = 2
+class OptimConfig(Settings):
+    lr: Annotated[Float, Field(gt=0)] = 1e-3
+    weight_decay: Annotated[Float, Field(ge=0)] = 0.0
+    plateau_factor: Annotated[Float, Field(gt=0, lt=1)] = 0.5
+    plateau_patience: Annotated[Int, Field(ge=0)] = 2
     # "plateau" (the paper's ReduceLROnPlateau on val_loss) or "cosine": linear
     # warm-up for warmup_epochs, then cosine decay to min_lr_ratio * lr by the
     # last step (for a fixed budget: trainer.max_epochs must be the real length),
     # or "cosine_time": the same decay over trainer.max_time_minutes of wall
     # clock, so a slow or busy machine still anneals fully (max_epochs is then
     # only an upper bound)
-    schedule: str = "plateau"
-    warmup_epochs: float = 0.0
-    min_lr_ratio: float = 0.01
+    schedule: Literal["plateau", "cosine", "cosine_time"] = "plateau"
+    warmup_epochs: Annotated[Float, Field(ge=0)] = 0.0
+    min_lr_ratio: Unit = 0.01
     # > 0: validate, rank and ship an exponential moving average of the weights
     # with this decay (train/ema.py); 0: off
-    ema_decay: float = 0.0
+    ema_decay: Annotated[Float, Field(ge=0, lt=1)] = 0.0
 
 
-@dataclass(frozen=True)
-class TrainerConfig:
-    max_epochs: int = 10
-    max_time_minutes: float | None = None
+class TrainerConfig(Settings):
+    max_epochs: Annotated[Int, Field(ge=1)] = 10
+    max_time_minutes: Annotated[MaybeFloat, Field(gt=0)] = None  # null: no limit
     accelerator: str = "auto"
-    devices: Any = "auto"
-    num_nodes: int = 1
+    devices: Any = "auto"  # as Lightning takes it: "auto", a count or a list of ids
+    num_nodes: Annotated[Int, Field(ge=1)] = 1
     strategy: str = "auto"
     precision: str = "32-true"
     out_dir: str = "runs/mobile"
-    seed: int = 0
-    log_every_n_steps: int = 10
+    # the seed of everything random in a run (the random boxes: with the epoch)
+    seed: Annotated[Int, Field(ge=0, le=2**32 - 1)] = 0
+    log_every_n_steps: Annotated[Int, Field(ge=1)] = 10
     # the validation figure best.ckpt is chosen by (lower is better): val_loss (the
     # synthetic split's), or e.g. val_real/nme51 with data.real_val
     monitor: str = "val_loss"
 
 
-@dataclass(frozen=True)
-class ExperimentConfig:
-    name: str = "mobile"
-    model: ModelConfig = field(default_factory=ModelConfig)
-    data: DataConfig = field(default_factory=DataConfig)
-    loss: LossConfig = field(default_factory=LossConfig)
-    optim: OptimConfig = field(default_factory=OptimConfig)
-    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+class ExperimentConfig(Settings):
+    name: str = "experiment"
+    model: ModelConfig = ModelConfig()
+    data: DataConfig = DataConfig()
+    loss: LossConfig = LossConfig()
+    optim: OptimConfig = OptimConfig()
+    trainer: TrainerConfig = TrainerConfig()
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        return self.model_dump()
 
 
-#: per section, the settings removed in dad3dheads 0.2 (issue 25) with their off
-#: values: the model's (:data:`dad3dheads.model.config.REMOVED`) and progressive
-#: resizing (data.low_res_size / low_res_until: a 96 px first half lost more per step
-#: than its speed returned, docs/experiments.md run 29). A checkpoint's or file's
-#: config that holds one at its off value still builds; any other value is refused.
-REMOVED: dict[str, dict[str, Any]] = {
-    "model": MODEL_REMOVED,
-    "data": {"low_res_size": 0, "low_res_until": 0.5},
-}
-
-_SECTIONS = {
+_SECTIONS: dict[str, type[Settings]] = {
     "model": ModelConfig,
     "data": DataConfig,
     "loss": LossConfig,
@@ -183,7 +177,7 @@ _SECTIONS = {
 @dataclass(frozen=True)
 class _Source:
     """Where a config's values came from, for the errors that name them (``where`` and
-    ``overrides`` as :func:`_build` takes them)."""
+    ``overrides`` as :func:`build_config` takes them)."""
 
     where: str
     overrides: dict[str, str]
@@ -197,118 +191,44 @@ class _Source:
         raise InputError(f"{self.origin(key)}: {key} {problem}")
 
 
-def _build(
-    raw: dict[str, Any], where: str, overrides: dict[str, str] | None = None
-) -> ExperimentConfig:
-    """The validated config of ``raw`` (a YAML file's mapping, with any overrides applied).
+def build_config(raw: Any, where: str, overrides: dict[str, str] | None = None) -> ExperimentConfig:
+    """The validated config of ``raw`` (a YAML file's mapping, with any overrides applied,
+    or the config a checkpoint saved).
 
     ``where`` names the source in errors (the file, ``defaults``, ``checkpoint config``);
     ``overrides`` maps each ``section.key`` an override set to the override's text, so
-    an error about that value names the override instead (its value is read from the
-    text by the field's type)."""
+    an error about that value names the override instead."""
     src = _Source(where, overrides or {})
-    _check_section_names(raw, where)
-    parts = {name: _build_section(name, cls, raw, src) for name, cls in _SECTIONS.items()}
-    if not isinstance(raw.get("name", ""), str | int | float) or isinstance(raw.get("name"), bool):
-        raise InputError(f"{where}: name must be a string, got {raw['name']!r}")
-    cfg = ExperimentConfig(name=str(raw.get("name", "experiment")), **parts)
-    _check_limits(cfg, src)
-    _check_model(cfg, src)
+    if not isinstance(raw, dict):
+        raise InputError(
+            f"{where}: expected a mapping of sections (model, data, ...), got {type(raw).__name__}"
+        )
+    name = raw.get("name", "experiment")
+    if isinstance(name, bool) or not isinstance(name, str | int | float):
+        raise InputError(f"{where}: name must be a string, got {name!r}")
+    values: dict[str, Any] = {
+        k: ({} if v is None and k in _SECTIONS else v) for k, v in raw.items()
+    }
+    try:
+        cfg = ExperimentConfig.model_validate({**values, "name": str(name)})
+    except ValidationError as exc:
+        raise InputError("; ".join(validation_messages(exc, _SECTIONS, src.origin))) from None
     _check_data(cfg, src)
     _check_optim(cfg, src)
     return cfg
 
 
-def _check_section_names(raw: Any, where: str) -> None:
-    """Refuse a ``raw`` config that is not a mapping of known sections."""
-    if not isinstance(raw, dict):
-        raise InputError(
-            f"{where}: expected a mapping of sections (model, data, ...), got {type(raw).__name__}"
-        )
-    unknown = set(raw) - {"name", *_SECTIONS}
-    if unknown:
-        raise InputError(f"{where}: unknown sections {sorted(unknown)}; known: {sorted(_SECTIONS)}")
-
-
-def _build_section(name: str, cls: type, raw: dict[str, Any], src: _Source) -> Any:
-    """Section ``name`` of ``raw`` as its dataclass ``cls``: a missing section is all
-    defaults, removed settings at their off value are dropped (:data:`REMOVED`), unknown
-    keys are refused and every value is read by its field's type."""
-    values = raw.get(name)
-    if values is None:
-        values = {}
-    if not isinstance(values, dict):
-        raise InputError(
-            f"{src.where}: section {name!r} must be a mapping, got {type(values).__name__}"
-        )
-    values = drop_removed(name, values, REMOVED.get(name, {}), src.origin)
-    names = {f.name for f in dataclasses.fields(cls)}
-    bad = set(values) - names
-    if bad:
-        raise InputError(
-            f"{src.origin(f'{name}.{sorted(map(str, bad))[0]}')}: unknown keys "
-            f"{sorted(map(str, bad))} in {name!r}; known: {sorted(names)}"
-        )
-    return cls(**coerce(cls, name, values, src.origin, src.overrides))
-
-
-def _check_limits(cfg: ExperimentConfig, src: _Source) -> None:
-    """Refuse a single value outside its range (:data:`_LIMITS`; ``None`` passes)."""
-    for key, ok, expected in _LIMITS:
-        section, _, field_name = key.partition(".")
-        value = getattr(getattr(cfg, section), field_name)
-        if value is not None and not ok(value):
-            raise InputError(f"{src.origin(key)}: {key} must be {expected}, got {value!r}")
-
-
-def _check_model(cfg: ExperimentConfig, src: _Source) -> None:
-    """The model section's values that a range alone does not check."""
-    m = cfg.model
-    if m.image_size % 32:
-        src.fail("model.image_size", "must be a multiple of 32")
-    if m.rotation_frame not in ("camera", "view"):
-        src.fail("model.rotation_frame", "must be 'camera' or 'view'")
-    if m.anchor_head and m.rotation_frame != "view":
-        src.fail(
-            "model.anchor_head",
-            "needs model.rotation_frame=view (only the viewing ray uses the anchor)",
-        )
-    hp = m.heatmap_prior
-    if hp is not None and not (isinstance(hp, int | float) and 0 < hp < 1):
-        src.fail("model.heatmap_prior", "must be a number in (0, 1) or null")
-    if not 0.0 <= m.head_dropout < 1.0:
-        src.fail("model.head_dropout", "must be in [0, 1)")
-    if m.pool_grid < 1:
-        src.fail("model.pool_grid", "must be an integer >= 1 (1: the mean)")
-
-
 def _check_data(cfg: ExperimentConfig, src: _Source) -> None:
-    """The data section's weights and shares, the real-photo settings together (and the
-    monitor, which may name a real-photo metric)."""
+    """The real-photo settings together (and the monitor, which may name a real-photo
+    metric)."""
     d = cfg.data
-    if not isinstance(d.oversample, dict) or not all(
-        isinstance(v, int | float) and not isinstance(v, bool) and v > 0
-        for v in d.oversample.values()
-    ):
-        src.fail(
-            "data.oversample",
-            f"must map attribute values to positive weights "
-            f"(e.g. {{atypical: 2}}), got {d.oversample!r}",
-        )
     if (d.real_train or d.real_val) and not d.cache:
-        src.fail("data.real_train", "/ real_val need data.cache: true")
-    if not 0.0 < d.real_share < 1.0:
-        src.fail("data.real_share", "must be in (0, 1) (a share of each batch)")
+        src.fail("data.real_train" if d.real_train else "data.real_val", "needs data.cache: true")
     if d.real_train and not 1 <= round(d.real_share * d.batch_size) < d.batch_size:
         src.fail(
             "data.real_share",
             f"{d.real_share} of batch {d.batch_size} leaves no room for both kinds of sample",
         )
-    for name in ("real_jaw_weight", "real_flip"):
-        if not 0.0 <= getattr(d, name) <= 1.0:
-            src.fail(f"data.{name}", "must be in [0, 1]")
-    if d.real_pose_weight < 0:
-        src.fail("data.real_pose_weight", "must be >= 0")
     prefix = cfg.trainer.monitor.partition("/")[0]
     if prefix.startswith("val_real"):
         k = int(prefix[len("val_real") :] or 1) if prefix[len("val_real") :].isdigit() else 0
@@ -317,72 +237,35 @@ def _check_data(cfg: ExperimentConfig, src: _Source) -> None:
                 "trainer.monitor",
                 f"{cfg.trainer.monitor!r} needs data.real_val with at least {max(k, 1)} file(s)",
             )
-    if not 0.0 <= d.aug_flip <= 1.0:
-        src.fail("data.aug_flip", "must be in [0, 1] (a share of the samples)")
 
 
 def _check_optim(cfg: ExperimentConfig, src: _Source) -> None:
-    """The learning rate, the schedule's name and what it needs, the moving average."""
-    o = cfg.optim
-    if o.lr <= 0:
-        src.fail("optim.lr", "must be positive")
-    if o.schedule not in ("plateau", "cosine", "cosine_time"):
-        src.fail("optim.schedule", "must be 'plateau', 'cosine' or 'cosine_time'")
-    if not 0.0 <= o.ema_decay < 1.0:
-        src.fail("optim.ema_decay", "must be in [0, 1) (0: off)")
-    if o.schedule == "cosine_time" and not cfg.trainer.max_time_minutes:
+    """What the schedule needs."""
+    if cfg.optim.schedule == "cosine_time" and not cfg.trainer.max_time_minutes:
         src.fail(
             "optim.schedule", "cosine_time decays over trainer.max_time_minutes, which is not set"
         )
 
 
-def _between(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> Any:
-    def ok(v: float) -> bool:
-        return (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
-
-    return ok
-
-
-#: ranges of single values (``key``, test, what it must be); the checks of several
-#: values together follow in :func:`_check_model`, :func:`_check_data` and
-#: :func:`_check_optim`
-_LIMITS: tuple[tuple[str, Any, str], ...] = (
-    ("model.image_size", lambda v: v >= 32, "a multiple of 32, >= 32"),
-    ("model.feature_size", lambda v: v >= 1, ">= 1"),
-    ("model.bifpn_blocks", lambda v: v >= 0, ">= 0"),
-    ("model.num_shape", lambda v: v is None or v >= 0, ">= 0, or null for all"),
-    ("model.num_expression", lambda v: v is None or v >= 0, ">= 0, or null for all"),
-    ("data.batch_size", lambda v: v >= 1, ">= 1"),
-    ("data.num_workers", lambda v: v >= 0, ">= 0"),
-    ("data.heatmap_sigma", lambda v: v > 0, "> 0"),
-    ("data.aug_zoom", lambda v: v >= 0, ">= 0"),
-    ("data.aug_shift", lambda v: v >= 0, ">= 0"),
-    ("data.aug_color", lambda v: v >= 0, ">= 0"),
-    *(
-        (f"loss.{f.name}", lambda v: v >= 0, ">= 0 (a loss weight; 0: off)")
-        for f in dataclasses.fields(LossConfig)
-        if f.type in ("float", float)
-    ),
-    ("loss.heatmap_loss", lambda v: v in ("soft_iou", "awing"), "'soft_iou' or 'awing'"),
-    ("optim.lr", lambda v: v > 0, "> 0"),
-    ("optim.weight_decay", lambda v: v >= 0, ">= 0"),
-    ("optim.plateau_factor", _between(0, 1, lo_open=True, hi_open=True), "in (0, 1)"),
-    ("optim.plateau_patience", lambda v: v >= 0, ">= 0"),
-    ("optim.warmup_epochs", lambda v: v >= 0, ">= 0"),
-    ("optim.min_lr_ratio", _between(0, 1), "in [0, 1]"),
-    ("trainer.max_epochs", lambda v: v >= 1, ">= 1"),
-    ("trainer.max_time_minutes", lambda v: v > 0, "> 0 or null (no limit)"),
-    ("trainer.num_nodes", lambda v: v >= 1, ">= 1"),
-    ("trainer.log_every_n_steps", lambda v: v >= 1, ">= 1"),
-    ("trainer.seed", _between(0, 2**32 - 1), f"in [0, {2**32 - 1}]"),
-)
+def _scalar(text: str) -> Any:
+    """A YAML scalar, with numbers such as ``3e-4`` (YAML 1.1 reads them as strings) as floats."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 def load_config(path: str | Path | None, overrides: Sequence[str] = ()) -> ExperimentConfig:
     """Read a YAML config (or the defaults), apply ``section.key=value`` overrides, validate.
 
     Every value is checked against its field's type (an ``InputError`` names the key, the
-    value, the type expected, and the config file or the override it came from)."""
+    value, the type expected, and the config file or the override it came from). An
+    override's value is read by its field's type from the text as written
+    (``data.train_split=010`` stays ``010``); a field of any type (``trainer.devices``)
+    reads it as YAML (``[0, 1]``)."""
     raw: Any = {}
     where = str(path) if path else "defaults"
     if path:
@@ -416,6 +299,8 @@ def load_config(path: str | Path | None, overrides: Sequence[str] = ()) -> Exper
             raw[section] = {}
         if not isinstance(raw[section], dict):
             raise InputError(f"override {item!r}: {section!r} is not a section in {where}")
-        raw[section][name] = scalar(value)
+        field = _SECTIONS[section].model_fields.get(name)
+        typed = field is not None and field.annotation is not Any
+        raw[section][name] = value if typed else _scalar(value)
         texts[key] = f"{key}={value}"
-    return _build(raw, where, texts)
+    return build_config(raw, where, texts)

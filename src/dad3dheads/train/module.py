@@ -45,7 +45,7 @@ from ..model import DAD3DNet, DAD3DNetOutput, HeadParams, ParameterSpec, decode
 from ..model.checkpoint import checkpoint_meta, head_model_and_assets
 from ..model.pretrained import load_pretrained_encoder
 from ..model.regressor import HeadRegressor
-from .config import ExperimentConfig
+from .config import ExperimentConfig, build_config
 
 log = logging.getLogger(__name__)
 
@@ -114,9 +114,7 @@ class DAD3DLightning(L.LightningModule):
     def __init__(self, config: dict[str, Any], init_pretrained: bool = True) -> None:
         """``init_pretrained=False`` skips ``model.pretrained`` (a checkpoint's weights follow)."""
         super().__init__()
-        from .config import _build
-
-        self.cfg = _build(config, "checkpoint config")
+        self.cfg = build_config(config, "checkpoint config")
         self.save_hyperparameters({"config": self.cfg.to_dict()})
         m = self.cfg.model
         data, assets = head_model_and_assets(m)
@@ -176,26 +174,12 @@ class DAD3DLightning(L.LightningModule):
             return R
         return to_view_frame(R.double(), batch["anchor"].double(), batch["intrinsics"].double())
 
-    @staticmethod
-    def _net_anchor(p: HeadParams, out: DAD3DNetOutput) -> Tensor:
-        """One pass's anchor, translation units: the (detached) translation, plus the
-        anchor head's offset when the network has one."""
-        t = p.translation[:, :2].detach()
-        return t if out.anchor is None else t + out.anchor
-
-    def _anchor_target(self, batch: dict[str, Any], size: int) -> Tensor:
-        """The projected rotation centre ``(B, 2)`` in the translation's units (``size``
-        px crops): the inverse of :meth:`anchor_to_image`."""
-        crop = CropBatch.from_packed(batch["crop"]).to(dtype=torch.float64)
-        pixel = crop.apply(batch["anchor"].to(torch.float64)[:, None])[:, 0]
-        return pixel * 2.0 / size - 1.0
-
     def _losses(
         self, batch: dict[str, Any]
     ) -> tuple[dict[str, Tensor], HeadParams, Tensor, DAD3DNetOutput]:
         """Every loss term of a batch. Batches may mix 3D samples with 2D-only ones
         (``sample_3d`` 0, :meth:`~dad3dheads.train.cache.CachedSplit.build_2d`): the 3D
-        terms (vertices, reprojection, focal, anchor) weigh samples by ``sample_3d``,
+        terms (vertices, reprojection, focal) weigh samples by ``sample_3d``,
         the rotation by ``rotation_weight``, and the 2D terms (landmark head,
         heatmaps, the mesh's 68 landmarks) weigh points by ``point_weight``."""
         out = self.net(batch["image"].contiguous(memory_format=torch.channels_last))
@@ -214,7 +198,6 @@ class DAD3DLightning(L.LightningModule):
                 v_crop[..., :2],
                 batch["vertices_crop"],
                 self.head_idx,
-                smooth=c.smooth_reprojection,
                 weights=w3,
             ),
             "landmarks": landmark_loss(
@@ -240,10 +223,6 @@ class DAD3DLightning(L.LightningModule):
             crop_scale = CropBatch.from_packed(batch["crop"]).scale
             target = torch.log(0.5 * (fx + fy) * crop_scale / S).to(out.log_focal.dtype)
             terms["focal"] = weighted_mean((out.log_focal[:, 0] - target).abs(), w3)
-        if out.anchor is not None:  # the translation is detached: the fit of the mesh stays
-            pred = self._net_anchor(p, out)
-            target = self._anchor_target(batch, S).to(pred.dtype)
-            terms["anchor"] = weighted_mean((pred - target).abs().mean(-1), w3)
         if out.params_raw is not None and c.bounds > 0:  # raw outputs beyond the valid range
             # params is params_raw with the bounded entries clamped: elsewhere they are equal
             terms["bounds"] = ((out.params_raw - out.params) ** 2).sum(-1).mean()
@@ -252,6 +231,13 @@ class DAD3DLightning(L.LightningModule):
             loss = loss + getattr(c, k) * v
         terms["loss"] = loss
         return terms, p, v_crop, out
+
+    def on_train_epoch_start(self) -> None:
+        """Each epoch its own random boxes (``data.cache`` false), the same again for the
+        same ``trainer.seed`` and epoch."""
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if datamodule is not None and hasattr(datamodule, "set_epoch"):
+            datamodule.set_epoch(self.current_epoch)
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
         terms, *_ = self._losses(batch)
@@ -284,7 +270,7 @@ class DAD3DLightning(L.LightningModule):
         Rv = rotation_6d_to_matrix(p.rotation)
         R, _ = self.camera_rotation(
             Rv,
-            self._net_anchor(p, out),
+            p.translation[:, :2].detach(),  # the anchor: where the viewing ray meets the crop
             out.log_focal,
             crops,
             batch["image_size"],
@@ -394,7 +380,9 @@ class DAD3DLightning(L.LightningModule):
                 lam = cosine_with_warmup(total, warm, o.min_lr_ratio)
             else:
                 timer = train_timer(self.trainer)
-                assert timer is not None  # Lightning adds one for max_time (set: _build checks)
+                assert (
+                    timer is not None
+                )  # Lightning adds one for max_time (set: build_config checks)
                 budget = 60.0 * float(self.cfg.trainer.max_time_minutes or 0)
                 lam = cosine_over_time(
                     lambda: float(timer.time_elapsed("train")), budget, warm, o.min_lr_ratio
