@@ -94,15 +94,15 @@ class ModelConfig(Settings):
     assets: MaybeStr = None
     # the head model's identity / expression components the network predicts; None: all
     # of them (the open model's 120 / 52, FLAME 2020's 300 / 100)
-    num_shape: Annotated[MaybeInt, Field(ge=0)] = None
-    num_expression: Annotated[MaybeInt, Field(ge=0)] = None
+    num_shape: MaybeInt = Field(default=None, ge=0)
+    num_expression: MaybeInt = Field(default=None, ge=0)
     pretrained: str = "none"  # "imagenet" (mobilenetv2_100), or a state dict path
     # "camera": the network's rotation is the camera-frame rotation (the paper);
     # "view": it is relative to the viewing ray, plus a focal-length head, and
     # R_camera = R_ray @ R_view (geometry/view.py)
     rotation_frame: Literal["camera", "view"] = "view"
     # initial heatmap probability (None: default init, 0.5 everywhere)
-    heatmap_prior: Annotated[MaybeFloat, Field(gt=0, lt=1)] = 0.01
+    heatmap_prior: MaybeFloat = Field(default=0.01, gt=0, lt=1)
     # before each regression head's last linear layer (the release's: 0.3)
     head_dropout: Annotated[Float, Field(ge=0, lt=1)] = 0.0
     # 1: the heads see the last stage's mean over the crop (the release); g > 1: a

@@ -138,7 +138,7 @@ class OptimConfig(Settings):
 
 class TrainerConfig(Settings):
     max_epochs: Annotated[Int, Field(ge=1)] = 10
-    max_time_minutes: Annotated[MaybeFloat, Field(gt=0)] = None  # null: no limit
+    max_time_minutes: MaybeFloat = Field(default=None, gt=0)  # null: no limit
     accelerator: str = "auto"
     devices: Any = "auto"  # as Lightning takes it: "auto", a count or a list of ids
     num_nodes: Annotated[Int, Field(ge=1)] = 1
