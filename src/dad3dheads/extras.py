@@ -8,7 +8,7 @@ evaluations. The rest lives in extras (``pyproject.toml``):
 extra      what it adds                                     for
 ========== ================================================ ===============================
 train      Lightning, PyYAML                                ``dad3d train``
-annotate   FastAPI, Starlette, pydantic, uvicorn, psycopg   ``dad3d annotate serve``, a
+annotate   FastAPI, Starlette, uvicorn, psycopg             ``dad3d annotate serve``, a
                                                             PostgreSQL store
 synth      scikit-image (its public-domain photos)          ``dad3d synth``, ``dad3d demo``
 ========== ================================================ ===============================
@@ -31,7 +31,7 @@ __all__ = ["EXTRAS", "MissingExtraError", "missing_modules", "require"]
 #: extra -> the top-level modules it provides, as imported
 EXTRAS: dict[str, tuple[str, ...]] = {
     "train": ("lightning", "yaml"),
-    "annotate": ("fastapi", "starlette", "pydantic", "uvicorn", "psycopg"),
+    "annotate": ("fastapi", "starlette", "uvicorn", "psycopg"),
     "synth": ("skimage",),
 }
 

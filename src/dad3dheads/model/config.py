@@ -19,9 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
-import annotated_types
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
-from pydantic_core import PydanticCustomError
 
 from ..errors import InputError
 
@@ -53,13 +51,13 @@ def _bool(value: Any) -> Any:
         return True
     if word in _FALSE_WORDS:
         return False
-    raise PydanticCustomError("bool_parsing", "not a boolean")
+    raise ValueError("not a boolean")
 
 
 def _not_bool(value: Any) -> Any:
     """A boolean is not a number here (``batch_size: true`` is a mistake, not 1)."""
     if isinstance(value, bool):
-        raise PydanticCustomError("number_type", "a boolean is not a number")
+        raise ValueError("a boolean is not a number")
     return value
 
 
@@ -155,12 +153,12 @@ def _range(field: Any) -> str:
     """The range of a field's value, in words (``>= 1``, ``in (0, 1)``, ``a multiple of 32,
     >= 32``), from its constraints."""
     lo = hi = step = None
-    for m in field.metadata:
-        if isinstance(m, annotated_types.Ge | annotated_types.Gt):
-            lo = ("[", m.ge) if isinstance(m, annotated_types.Ge) else ("(", m.gt)
-        elif isinstance(m, annotated_types.Le | annotated_types.Lt):
-            hi = ("]", m.le) if isinstance(m, annotated_types.Le) else (")", m.lt)
-        elif isinstance(m, annotated_types.MultipleOf):
+    for m in field.metadata:  # annotated_types' Ge, Gt, Le, Lt, MultipleOf
+        if getattr(m, "ge", None) is not None or getattr(m, "gt", None) is not None:
+            lo = ("[", m.ge) if getattr(m, "ge", None) is not None else ("(", m.gt)
+        elif getattr(m, "le", None) is not None or getattr(m, "lt", None) is not None:
+            hi = ("]", m.le) if getattr(m, "le", None) is not None else (")", m.lt)
+        elif getattr(m, "multiple_of", None) is not None:
             step = m.multiple_of
     if lo and hi:
         text = f"in {lo[0]}{lo[1]}, {hi[1]}{hi[0]}"

@@ -113,6 +113,6 @@ def write_resized(checkpoint: str | Path, image_size: int, out: str | Path) -> H
     resized = resize_network(load_model(checkpoint), image_size)
     assert resized.config is not None
     meta = checkpoint_meta(resized, resized.config)
-    meta.update(label=resized.label, weights="trained", resized_from=str(checkpoint))
+    meta.update(label=resized.label, weights="trained", resized_from=Path(checkpoint).name)
     save_slim(out, meta, resized.net.state_dict())
     return resized

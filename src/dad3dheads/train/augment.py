@@ -1,12 +1,12 @@
-"""Whole-batch augmentation of cached splits (:mod:`dad3dheads.train.cache`).
+"""Whole-batch augmentation of training batches, in both pipelines (``data.cache`` true
+or false: :meth:`~dad3dheads.train.datamodule.DAD3DDataModule.on_after_batch_transfer`).
 
-With ``data.cache: true`` a training batch is augmented as a whole, on the
-device it is on: :func:`augment_batch` zooms and shifts the crops and jitters
-their colour, moving every crop-pixel target and the crop transform exactly
-with the image; :func:`flip_batch` mirrors a share of the samples left/right
-with all their targets; :func:`normalize_batch` turns the uint8 images into the
-network's input. Heatmaps and visibility are made afterwards, from the moved
-landmarks.
+A training batch is augmented as a whole, on the device it is on:
+:func:`augment_batch` zooms and shifts the crops and jitters their colour, moving
+every crop-pixel target and the crop transform exactly with the image; :func:`flip_batch` mirrors a share of the samples left/right
+with all their targets (``data.real_flip``: the 2D-only samples);
+:func:`normalize_batch` turns the images (0..255) into the network's input.
+Heatmaps and visibility are made afterwards, from the moved landmarks.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ __all__ = ["augment_batch", "flip_batch", "normalize_batch"]
 
 
 def normalize_batch(image_u8: Tensor) -> Tensor:
-    """uint8 ``(B, 3, S, S)`` -> ImageNet-normalised float (channels-last memory)."""
+    """``(B, 3, S, S)`` in 0..255 (uint8 or float) -> ImageNet-normalised float
+    (channels-last memory)."""
     x = normalize_images(image_u8.float() / 255.0)
     return x.contiguous(memory_format=torch.channels_last)
 

@@ -6,15 +6,17 @@ costs more than a MobileNetV2 step at 128 px on two cores, so with
 :class:`~dad3dheads.data.torch_dataset.DAD3DHeadsDataset` (at the evaluation
 bbox extension), kept as tensors (images as uint8) and saved under
 ``trainer.out_dir/cache`` keyed by the split file's size and mtime and the
-crop size. Training batches are then augmented as a whole
-(:func:`~dad3dheads.train.augment.augment_batch`, re-exported here with
+crop size. Its training batches get no random box extension; the batch
+augmentation that both pipelines share (``DAD3DDataModule.on_after_batch_transfer``:
+:func:`~dad3dheads.train.augment.augment_batch`, re-exported here with
 :func:`~dad3dheads.train.augment.flip_batch` and
-:func:`~dad3dheads.train.augment.normalize_batch`): a random zoom about the crop centre and a random
-shift (the published random bbox extension, 0.05-0.15 of the box per side,
-moves the box edges by up to +-5 % of the crop, which this covers), with every
-crop-pixel target and the crop transform moved exactly with the image, and a
-brightness / contrast jitter. Heatmaps are made from the (moved) landmarks in
-the batch. With ``data.cache: false`` the per-sample pipeline is used as is.
+:func:`~dad3dheads.train.augment.normalize_batch`) zooms about the crop centre and
+shifts (the published random bbox extension, 0.05-0.15 of the box per side, moves
+the box edges by up to +-5 % of the crop, which this covers), with every crop-pixel
+target and the crop transform moved exactly with the image, and jitters brightness /
+contrast; heatmaps are made from the (moved) landmarks in the batch. With
+``data.cache: false`` each sample is read and cropped every epoch, with its random
+box, and goes through the same batch step.
 """
 
 from __future__ import annotations
