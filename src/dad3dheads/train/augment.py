@@ -3,8 +3,9 @@ or false: :meth:`~dad3dheads.train.datamodule.DAD3DDataModule.on_after_batch_tra
 
 A training batch is augmented as a whole, on the device it is on:
 :func:`augment_batch` zooms and shifts the crops and jitters their colour, moving
-every crop-pixel target and the crop transform exactly with the image; :func:`flip_batch` mirrors a share of the samples left/right
-with all their targets (``data.real_flip``: the 2D-only samples);
+every crop-pixel target and the crop transform exactly with the image;
+:func:`flip_batch` mirrors a share of the samples left/right with all their
+targets (``data.real_flip``: the 2D-only samples);
 :func:`normalize_batch` turns the images (0..255) into the network's input.
 Heatmaps and visibility are made afterwards, from the moved landmarks.
 """
