@@ -238,8 +238,10 @@ def test_network_clamps_and_reports_raw_values():
 
 
 def test_real_data_config_is_validated():
-    with pytest.raises(ValueError, match=r"need data\.cache"):
+    with pytest.raises(ValueError, match=r"data\.real_train=x\.json': .* needs data\.cache"):
         load_config(None, ["data.real_train=x.json"])
+    with pytest.raises(ValueError, match=r"data\.real_val=x\.json': .* needs data\.cache"):
+        load_config(None, ["data.real_val=x.json"])
     with pytest.raises(ValueError, match="real_share"):
         load_config(None, ["data.cache=true", "data.real_share=1.5"])
     with pytest.raises(ValueError, match="leaves no room"):
