@@ -404,3 +404,16 @@ def test_init_from_starts_the_network_from_a_checkpoint(tmp_path, monkeypatch):
     other = DAD3DLightning(load_config(None, [*SMALL, "model.num_shape=12"]).to_dict())
     with pytest.raises(ValueError, match=r"source\.ckpt: model\.init_from was trained with"):
         init_weights(other, path)
+
+
+def test_every_bad_value_is_reported_each_with_its_source(tmp_path):
+    """pydantic checks all values at once: each problem is one part of the message, named
+    by its dotted key and by the file or the override it came from."""
+    path = tmp_path / "exp.yaml"
+    path.write_text("data:\n  batch_size: 0\n  cahce: true\n")
+    with pytest.raises(ValueError) as info:
+        load_config(path, ["optim.lr=fast"])
+    message = str(info.value)
+    assert message.startswith(f"{path}: data.batch_size must be >= 1, got 0; ")
+    assert "; override 'optim.lr=fast': optim.lr must be a number, got 'fast'; " in message
+    assert f"; {path}: unknown keys ['cahce'] in 'data'; known: ['aug_color'," in message
