@@ -26,16 +26,33 @@ def _package(module: str) -> str:
     return parts[1]
 
 
+def _type_checking_only(tree: ast.Module) -> set[int]:
+    """The ids of the import nodes under a top-level ``if TYPE_CHECKING:`` of a module."""
+    return {
+        id(n)
+        for top in tree.body
+        if isinstance(top, ast.If) and getattr(top.test, "id", None) == "TYPE_CHECKING"
+        for n in ast.walk(top)
+        if isinstance(n, (ast.Import, ast.ImportFrom))
+    }
+
+
 def _imports() -> dict[tuple[str, str], list[str]]:
     """(importing package, imported package) -> the places, for every import between two
-    different packages of dad3dheads."""
+    different packages of dad3dheads. The one exception: the root's ``if TYPE_CHECKING:``
+    imports, which name its lazy public API (``dad3dheads.Predictor``, ...) for type
+    checkers and never run (docs/architecture.md, layer 0)."""
     found: dict[tuple[str, str], list[str]] = {}
     for path in sorted(SRC.rglob("*.py")):
         rel = path.relative_to(SRC.parent).with_suffix("")
         is_pkg = rel.name == "__init__"
         module = ".".join(rel.parts[:-1] if is_pkg else rel.parts)
         here = _package(module)  # dad3dheads/defaults.py: "defaults"; dad3dheads/__init__: root
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        skip = _type_checking_only(tree) if module == "dad3dheads" else set()
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
             if isinstance(node, ast.ImportFrom):
                 if node.level:
                     parts = module.split(".")
@@ -79,3 +96,23 @@ def test_the_walk_sees_imports_inside_functions():
     # the command line imports the network only inside its verbs: the walk must see those
     assert ("cli", "inference") in _imports() and ("cli", "train") in _imports()
     assert ("inference", "model") in _imports()
+
+
+def test_no_module_imports_the_roots_lazy_api():
+    """``dad3dheads.Predictor`` (and the root's other lazy names) are for users: a module of
+    the package that took them from the root would import layer 7 from layer 0."""
+    import dad3dheads
+
+    lazy = set(dad3dheads._LAZY)
+    bad = []
+    for path in sorted(SRC.rglob("*.py")):
+        rel = path.relative_to(SRC.parent).with_suffix("")
+        depth = len(rel.parts) - 1  # the level of a relative import of the root
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (
+                node.module == "dad3dheads" or (node.level == depth and node.module is None)
+            ):
+                bad += [
+                    f"{path.relative_to(ROOT)}:{node.lineno}" for a in node.names if a.name in lazy
+                ]
+    assert not bad, bad

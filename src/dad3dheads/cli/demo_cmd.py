@@ -196,7 +196,11 @@ def run(args: argparse.Namespace) -> int:
         # the same module as the test split: dad3d predict's defaults otherwise, but the
         # torch network (a just-trained module is not worth an ONNX export into the cache)
         predictor = Predictor(
-            module, detector=RetinaFaceDetector(score_threshold=0.8), backend="torch"
+            module,
+            detector=RetinaFaceDetector(score_threshold=0.8),
+            backend="torch",
+            device="cpu",
+            torch_threads=1,  # the command owns its process: torch on one thread
         )
         found = _predict_photos(predictor, photos, pred)
     total = time.perf_counter() - t0

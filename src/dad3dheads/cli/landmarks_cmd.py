@@ -12,7 +12,6 @@ reports: :mod:`dad3dheads.benchmark.landmarks`.
 from __future__ import annotations
 
 import argparse
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,8 +33,6 @@ if TYPE_CHECKING:
     from ..benchmark.landmarks import LandmarkBenchmarkResult, LandmarkPrediction
     from ..data.landmarks2d import LandmarkSample
     from ..inference import Predictor
-
-_ANGLES = ("yaw", "pitch", "roll")
 
 
 def register(verbs: Any) -> None:
@@ -95,24 +92,6 @@ def register(verbs: Any) -> None:
     lm.set_defaults(func=run_landmarks)
 
 
-def _euler(R: np.ndarray) -> dict[str, float]:
-    import torch
-
-    from ..geometry.euler import matrix_to_euler
-
-    pitch, yaw, roll = (
-        math.degrees(float(a)) for a in matrix_to_euler(torch.as_tensor(R), "aflw2000")
-    )
-    return {"pitch": pitch, "yaw": yaw, "roll": roll}
-
-
-def _mirror_rotation(R: np.ndarray) -> np.ndarray:
-    import numpy as np
-
-    M = np.diag([-1.0, 1.0, 1.0])
-    return M @ R @ M
-
-
 def _fitted_poses(samples: list[Any]) -> list[dict[str, float]]:
     """The face-frame pose of the open head model fitted to each face's GT landmarks (jaw
     line at weight 0.25: a 2D dataset's jaw follows the silhouette, the model's does not)."""
@@ -122,6 +101,7 @@ def _fitted_poses(samples: list[Any]) -> list[dict[str, float]]:
     from ..fitting import fitted_rotations
     from ..headmodel import assets_from_model, load_head_model
     from ..headmodel.frame import face_frame
+    from ..inference.stability import aflw_euler_deg
 
     data = load_head_model("open")
     assets = assets_from_model(data)
@@ -134,19 +114,7 @@ def _fitted_poses(samples: list[Any]) -> list[dict[str, float]]:
     for i, s in enumerate(samples):
         if s.visible is not None:
             w[i] *= torch.as_tensor(s.visible, dtype=torch.float64)
-    return [_euler(R.numpy() @ A.T) for R in fitted_rotations(data, assets, pts, w)]
-
-
-def _jitter_boxes(box: tuple[float, ...], k: int, rng: np.random.Generator) -> list[tuple]:
-    """``k`` face boxes shifted by up to +-7 % and scaled by up to +-7 % of the box."""
-    x, y, w, h = box
-    out = []
-    for _ in range(k):
-        dx, dy, ds = rng.uniform(-0.07, 0.07, 3)
-        nw, nh = w * (1 + ds), h * (1 + ds)
-        cx, cy = x + w / 2 + dx * w, y + h / 2 + dy * h
-        out.append((cx - nw / 2, cy - nh / 2, nw, nh))
-    return out
+    return [aflw_euler_deg(R.numpy() @ A.T) for R in fitted_rotations(data, assets, pts, w)]
 
 
 def run_landmarks(args: argparse.Namespace) -> int:
@@ -154,7 +122,7 @@ def run_landmarks(args: argparse.Namespace) -> int:
     reports and print the summary."""
     from ..benchmark.landmarks import score_landmarks, write_landmark_report
     from ..data.landmarks2d import load_landmark_dataset
-    from ..inference import Predictor
+    from ..inference import Predictor, resolve_checkpoint
 
     check_output_folder(args.out)
     samples = load_landmark_dataset(args.protocol, args.gt, args.images, args.split)
@@ -166,12 +134,14 @@ def run_landmarks(args: argparse.Namespace) -> int:
     if args.limit:
         samples = samples[: args.limit]
     predictor = Predictor.load(
-        args.checkpoint,
+        resolve_checkpoint(args.checkpoint),  # a file: the flags' settings, not a preset's
         flip=not args.no_flip,
         shift=args.shift,
         landmarks=args.landmarks,
         jaw=args.jaw,
         batch_size=max(16, args.batch_size),
+        torch_threads=1,  # the command owns its process: torch on one thread
+        device="cpu",
     )
     predictions, stab_rows = _predict_all(args, predictor, samples)
     refs, source = _reference_poses(args, samples)
@@ -187,7 +157,9 @@ def run_landmarks(args: argparse.Namespace) -> int:
     }
     res = score_landmarks(samples, predictions, refs, reference_source=source, settings=settings)
     if stab_rows:
-        res.extra["pose stability"] = _stability_summary(stab_rows, args.stability)
+        from ..inference.stability import stability_summary
+
+        res.extra["pose stability"] = stability_summary(stab_rows, args.stability)
     paths = write_landmark_report(res, args.out)
     _print_summary(res, source, paths)
     return 0
@@ -198,7 +170,8 @@ def _predict_all(
 ) -> tuple[list[LandmarkPrediction | None], list[dict[str, float]]]:
     """Per sample, the prediction of the detected face that overlaps the annotated one
     (``None``: missed), in batches of ``--batch-size`` images; with ``--stability``,
-    also the pose-consistency rows of the faces found (:func:`_stability`)."""
+    also the pose-consistency rows of the faces found
+    (:func:`~dad3dheads.inference.stability.pose_stability`)."""
     import numpy as np
     from tqdm import tqdm
 
@@ -206,6 +179,7 @@ def _predict_all(
     from ..data.boxes import landmarks_to_face_box
     from ..data.images import load_rgb
     from ..inference.detector import Detection, match_face
+    from ..inference.stability import aflw_euler_deg, pose_stability
 
     use_view = args.pose_frame == "view"
 
@@ -236,11 +210,11 @@ def _predict_all(
                 None
                 if head is None
                 else LandmarkPrediction(
-                    head.landmarks_68, _euler(rotation_of(head)), head.landmarks_68_3d
+                    head.landmarks_68, aflw_euler_deg(rotation_of(head)), head.landmarks_68_3d
                 )
             )
         if args.stability:
-            stab_rows += _stability(predictor, images, heads, args.stability, rng, rotation_of)
+            stab_rows += pose_stability(predictor, images, heads, args.stability, rng, rotation_of)
     return predictions, stab_rows
 
 
@@ -284,49 +258,3 @@ def _print_summary(res: LandmarkBenchmarkResult, source: str, paths: list[Path])
         print("  " + ", ".join(f"{k} {v:.2f}" for k, v in block.items()))
     for p in paths:
         print(f"wrote {p}")
-
-
-def _stability(
-    predictor: Any,
-    images: list[np.ndarray],
-    heads: list[Any],
-    k: int,
-    rng: np.random.Generator,
-    rotation_of: Any,
-) -> list[dict[str, float]]:
-    """Per found face: the pose of its mirror image (mirrored back) against its own, and
-    the spread of its pose over itself and ``k`` jittered face boxes."""
-    import numpy as np
-
-    jobs = [(i, h) for i, h in enumerate(heads) if h is not None]
-    if not jobs:
-        return []
-    mirrored, boxes = [], []
-    for i, h in jobs:
-        W = images[i].shape[1]
-        x, y, w, hh = h.bbox
-        mirrored.append(np.ascontiguousarray(images[i][:, ::-1]))
-        boxes.append([(W - x - w, y, w, hh)])
-    mres = predictor.predict_many(mirrored, boxes)
-    jres = predictor.predict_many(
-        [images[i] for i, _ in jobs], [_jitter_boxes(h.bbox, k, rng) for _, h in jobs]
-    )
-    rows = []
-    for (_, h), m, j in zip(jobs, mres, jres, strict=True):
-        own = _euler(rotation_of(h))
-        back = _euler(_mirror_rotation(rotation_of(m.heads[0])))
-        row = {f"mirror_{a}": abs(own[a] - back[a]) for a in _ANGLES}
-        poses = [own] + [_euler(rotation_of(x)) for x in j.heads]
-        for a in _ANGLES:
-            row[f"jitter_{a}_sd"] = float(np.std([p[a] for p in poses]))
-        rows.append(row)
-    return rows
-
-
-def _stability_summary(rows: list[dict[str, float]], k: int) -> dict[str, float]:
-    import numpy as np
-
-    out = {"faces": float(len(rows)), "jittered boxes per face": float(k)}
-    for key in rows[0]:
-        out[f"mean {key}"] = float(np.mean([r[key] for r in rows]))
-    return out

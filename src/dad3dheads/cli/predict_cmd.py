@@ -6,15 +6,11 @@ import argparse
 import json
 import logging
 import math
-import os
 import sys
-from collections import Counter
 from pathlib import Path
 from typing import Any
 
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, SPLITS, ZOOM_RANGE
-from ..errors import InputError
-from ..io import shown_path
 from ._args import (
     add_jaw_choice,
     add_score_threshold,
@@ -35,7 +31,6 @@ from .predict_video import add_video_arguments, is_video, run_videos
 
 log = logging.getLogger(__name__)
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 _CKPT_HELP = (
     "a dad3d train checkpoint, or a shipped model by name: synthetic (trained on synthetic "
     "data only, free of 300-W's research-only terms), fast (96 px, what --fast runs); "
@@ -188,83 +183,6 @@ def _parse_box(text: str) -> tuple[float, float, float, float]:
     return (x, y, w, h)
 
 
-def collect_images(inputs: list[Path]) -> list[Path]:
-    """Files as given, folders expanded to their images (sorted); missing paths are errors.
-    A file named twice (directly or through its folder) is predicted once."""
-    files: list[Path] = []
-    for p in inputs:
-        if p.is_dir():
-            found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
-            if not found:
-                raise InputError(f"{p}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
-            files.extend(found)
-        elif p.exists():
-            files.append(p)
-        else:
-            raise InputError(f"{p}: no such file or folder")
-    seen: set[Path] = set()
-    unique = []
-    for f in files:
-        key = f.resolve()
-        if key not in seen:
-            seen.add(key)
-            unique.append(f)
-    return unique
-
-
-def read_image(path: Path) -> Any:
-    """The photo as displayed (EXIF orientation applied, 16-bit converted by range)."""
-    from ..data.images import load_rgb
-
-    return load_rgb(path)
-
-
-#: how far a given --bbox may reach beyond its image, in image sizes
-BOX_RANGE = 2.0
-
-
-def check_boxes_in_image(
-    boxes: list[tuple[float, float, float, float]], width: int, height: int, path: Path
-) -> None:
-    """Each ``--bbox`` must overlap the image and stay within :data:`BOX_RANGE` image
-    sizes of it (a box a million pixels wide is a typo, and would be drawn as one)."""
-    S = float(max(width, height))
-    for x, y, w, h in boxes:
-        overlaps = x < width and y < height and x + w > 0 and y + h > 0
-        near = min(x, y) >= -BOX_RANGE * S and max(x + w, y + h) <= (BOX_RANGE + 1) * S
-        if not (overlaps and near):
-            raise InputError(
-                f"{path}: --bbox {x:g},{y:g},{w:g},{h:g} does not lie on the {width}x{height} "
-                f"image (it must overlap it and reach at most {BOX_RANGE:g} image sizes beyond)"
-            )
-
-
-def output_names(files: list[Path]) -> list[str]:
-    """Each input's output name, unique within the run (ignoring case): its stem when no
-    other input has that stem, else its file name with the extension, else (same file name
-    in several folders) its path under the inputs' common folder with ``/`` as ``__``; a
-    name still taken by an earlier input gets ``-2``, ``-3``, ..."""
-    stems = Counter(f.stem.lower() for f in files)
-    names = [f.stem if stems[f.stem.lower()] == 1 else f.name for f in files]
-    counts = Counter(n.lower() for n in names)
-    if len(counts) < len(names):
-        resolved = [f.resolve() for f in files]
-        root = Path(os.path.commonpath([r.parent for r in resolved]))
-        for i, name in enumerate(names):
-            if counts[name.lower()] > 1:
-                names[i] = "__".join(resolved[i].relative_to(root).parts)
-    # unique by construction: a path-made name may be another input's own name (x/b.jpg
-    # and an input x__b.jpg), and file systems may ignore case: number the later ones
-    taken: set[str] = set()
-    for i, name in enumerate(names):
-        cand, k = name, 2
-        while cand.lower() in taken:
-            cand, k = f"{name}-{k}", k + 1
-        taken.add(cand.lower())
-        names[i] = cand
-    return names
-
-
 def run_predict(args: argparse.Namespace) -> int:
     if args.benchmark_for:
         from .predict_for import run_predict_for
@@ -273,8 +191,8 @@ def run_predict(args: argparse.Namespace) -> int:
         return run_predict_for(args)
     from tqdm import tqdm
 
-    from ..inference import Predictor, RetinaFaceDetector
-    from ..inference.outputs import write_prediction
+    from ..inference import Predictor, RetinaFaceDetector, resolve_checkpoint
+    from ..inference.batch import collect_images, output_names, predict_files
 
     files = collect_images(args.inputs)
     check_output_folder(args.out)
@@ -284,10 +202,15 @@ def run_predict(args: argparse.Namespace) -> int:
     boxes = args.bbox
     detector = None if boxes else RetinaFaceDetector(score_threshold=args.score_threshold)
     predictor = Predictor.load(
-        checkpoint_for(args),
+        # a file, not a preset's name: the settings are the flags' (--fast among them)
+        resolve_checkpoint(checkpoint_for(args)),
         detector=detector,
         focal_length=args.focal,
         jaw=args.jaw,
+        # the command owns its process: torch on one thread (Predictor's docstring), the
+        # network on the CPU (the same results on every machine)
+        torch_threads=1,
+        device="cpu",
         **backend_settings(args),
     )
     written: list[dict[str, Any]] = []
@@ -303,33 +226,26 @@ def run_predict(args: argparse.Namespace) -> int:
         # above the progress bar, on stderr, never cut into it
         tqdm.write(text, file=sys.stderr)
 
-    for start in range(0, len(stills), args.batch_size):
-        chunk = stills[start : start + args.batch_size]
-        images, ok = [], []
-        for i in chunk:
-            try:
-                image = read_image(files[i])
-                if boxes:
-                    check_boxes_in_image(boxes, image.shape[1], image.shape[0], files[i])
-                images.append(image)
-                ok.append(i)
-            except ValueError as exc:
-                say(f"dad3d predict: error: {exc}")
-                failed.append({"input": str(files[i]), "error": str(exc)})
-        results = predictor.predict_many(
-            images,
-            [boxes] * len(images) if boxes else None,
-            [shown_path(files[i]) for i in ok],
-            box_kind=args.box_type,
-        )
-        for i, image, res in zip(ok, images, results, strict=True):
-            paths = write_prediction(res, image, args.out, names[i], predictor.faces)
+    for r in predict_files(
+        predictor,
+        [files[i] for i in stills],
+        args.out,
+        [names[i] for i in stills],
+        boxes=boxes,
+        box_kind=args.box_type,
+        batch_size=args.batch_size,
+    ):
+        if r.prediction is None:
+            say(f"dad3d predict: error: {r.error}")
+            failed.append({"input": str(r.path), "error": str(r.error)})
+        else:
+            heads = len(r.prediction.heads)
             written.append(
-                {"input": str(files[i]), "heads": len(res.heads), "files": [str(p) for p in paths]}
+                {"input": str(r.path), "heads": heads, "files": [str(p) for p in r.files]}
             )
-            if not res.heads:
-                say(f"{files[i]}: no face found (empty 'heads' written)")
-        bar.update(len(chunk))
+            if not heads:
+                say(f"{r.path}: no face found (empty 'heads' written)")
+        bar.update(1)
     bar.close()
     if videos:  # cli/predict_video.py: tracked, smoothed, one JSON line per frame
         done, bad = run_videos(args, predictor, videos, say)

@@ -8,7 +8,7 @@ from .default_model import (
     model_checkpoint,
     resolve_checkpoint,
 )
-from .detector import Detection, RetinaFaceDetector, face_to_head_box
+from .detector import Detection, FaceDetector, RetinaFaceDetector, face_to_head_box
 from .predictor import HeadPrediction, ImagePrediction, Predictor
 
 __all__ = [
@@ -16,6 +16,7 @@ __all__ = [
     "MODELS",
     "SYNTHETIC_MODEL_LABEL",
     "Detection",
+    "FaceDetector",
     "HeadPrediction",
     "ImagePrediction",
     "Predictor",

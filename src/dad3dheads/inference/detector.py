@@ -36,10 +36,10 @@ found (1/32 to 1/16 of the photo's side; 32 px in a 600 x 800 photo, 64 px in a
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -63,7 +63,9 @@ __all__ = [
     "HEAD_BOX_SCALE",
     "HEAD_BOX_SHIFT",
     "Detection",
+    "FaceDetector",
     "RetinaFaceDetector",
+    "as_detection",
     "detect_reduced",
     "face_to_head_box",
     "match_face",
@@ -91,6 +93,45 @@ class Detection:
     bbox: tuple[float, float, float, float]
     score: float
     keypoints: np.ndarray | None = None
+
+
+@runtime_checkable
+class FaceDetector(Protocol):
+    """What :class:`~dad3dheads.inference.predictor.Predictor` takes as its ``detector``:
+    any object called with an image that returns its faces.
+
+    The image is ``(H, W, 3)`` uint8 RGB (a large photo's reduced copy,
+    :func:`detect_reduced`: answer in the pixels of the image given). Each face is a
+    :class:`Detection`, or a box ``(x, y, w, h)`` (score 1.0) or ``(x, y, w, h, score)``:
+    the FACE box in pixels (top-left corner, width, height), as a face detector gives it;
+    the predictor maps it to the head box the network was trained on
+    (:func:`face_to_head_box`). :class:`RetinaFaceDetector` is the default one.
+    """
+
+    def __call__(self, image: np.ndarray) -> Sequence[Detection | Sequence[float]]: ...
+
+
+def as_detection(face: Detection | Sequence[float], where: str = "the detector") -> Detection:
+    """A detector's answer for one face as a :class:`Detection` (one already is, unchanged);
+    an ``InputError`` naming ``where`` unless it is a ``(x, y, w, h[, score])`` box of
+    finite numbers with a positive width and height (and a score in [0, 1])."""
+    if isinstance(face, Detection):
+        return face
+    try:
+        values = [float(v) for v in face]
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{where} returned {face!r} for a face: expected a Detection or an (x, y, w, h) "
+            "box in pixels, optionally with a score"
+        ) from None
+    ok = len(values) in (4, 5) and all(math.isfinite(v) for v in values)
+    if not ok or values[2] <= 0 or values[3] <= 0 or (len(values) == 5 and not 0 <= values[4] <= 1):
+        raise InputError(
+            f"{where} returned {face!r} for a face: expected (x, y, w, h) in pixels with a "
+            "positive width and height, optionally followed by a score in [0, 1]"
+        )
+    x, y, w, h = values[:4]
+    return Detection(bbox=(x, y, w, h), score=values[4] if len(values) == 5 else 1.0)
 
 
 def reduction_factor(width: int, height: int, max_pixels: int = DETECT_MAX_PIXELS) -> int:
@@ -153,15 +194,17 @@ def _scaled(d: Detection, k: int) -> Detection:
 
 
 def detect_reduced(
-    detector: Callable[[np.ndarray], Sequence[Detection]],
+    detector: FaceDetector,
     image: np.ndarray,
     max_pixels: int = DETECT_MAX_PIXELS,
 ) -> list[Detection]:
     """``detector``'s faces of ``image``, found on :func:`reduce_for_detection`'s copy
     when the image has more than ``max_pixels`` pixels and scaled back to the
-    image's pixels (boxes and keypoints). Otherwise ``detector(image)``, unchanged."""
+    image's pixels (boxes and keypoints). Otherwise ``detector(image)``'s faces, as
+    :class:`Detection` objects (:func:`as_detection`)."""
     small, k = reduce_for_detection(image, max_pixels)
-    found = list(detector(small))
+    where = f"the detector {type(detector).__name__}"
+    found = [as_detection(d, where) for d in detector(small)]
     return found if k == 1 else [_scaled(d, k) for d in found]
 
 
