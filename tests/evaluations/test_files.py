@@ -84,6 +84,8 @@ def test_pp_lnd_npy_txt(tmp_path):
     np.testing.assert_allclose(read_lnd(tmp_path / "s.lnd"), pts)
     np.save(tmp_path / "p.npy", pts)
     np.testing.assert_allclose(read_landmark_array(tmp_path / "p.npy"), pts)
+    np.save(tmp_path / "p1.npy", pts[None])  # (1, 7, 3): the official 7-point files' shape
+    np.testing.assert_allclose(read_landmark_array(tmp_path / "p1.npy"), pts)
     (tmp_path / "p.txt").write_text("\n".join(",".join(map(str, r)) for r in pts))
     np.testing.assert_allclose(read_landmark_array(tmp_path / "p.txt"), pts)
     assert NOW_LANDMARKS_68 == (36, 39, 42, 45, 33, 48, 54)
@@ -104,3 +106,6 @@ def test_landmark_refusals(tmp_path):
     np.save(tmp_path / "p.npy", np.zeros((68, 3)))
     with pytest.raises(InputError, match=r"p\.npy: expected the 7 landmarks"):
         read_landmark_array(tmp_path / "p.npy")
+    np.save(tmp_path / "p2.npy", np.zeros((2, 7, 3)))  # two batches: not one prediction
+    with pytest.raises(InputError, match=r"p2\.npy: expected the 7 landmarks .* \(2, 7, 3\)"):
+        read_landmark_array(tmp_path / "p2.npy")

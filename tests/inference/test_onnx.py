@@ -304,9 +304,9 @@ def test_the_default_predictor_is_onnx_mirror_one_thread_detect_512(model, expor
     assert DEFAULT_SETTINGS == {
         "flip": True,
         "shift": DEFAULT_SHIFT,
-        "backend": "onnx",
+        "backend": None,  # ONNX on a CPU, torch on CUDA
+        "device": "auto",
         "onnx_threads": 1,
-        "torch_threads": 1,
         "detect_max_pixels": 512 * 512,
     }
     # DEFAULT_SETTINGS states Predictor's own defaults (shift: None means DEFAULT_SHIFT)
@@ -316,10 +316,12 @@ def test_the_default_predictor_is_onnx_mirror_one_thread_detect_512(model, expor
         assert params[key].default == want, key
     p = Predictor(model, onnx=exported)
     assert (p.backend, p.flip, p.shift) == ("onnx", True, DEFAULT_SHIFT)
+    assert p.device == torch.device("cpu")
     assert p.detect_max_pixels == 512**2
     assert p._network is not None
     assert p._network.session.get_session_options().intra_op_num_threads == 1
-    assert p.detector.threads == 1 and p.torch_threads == 1
+    assert p.detector.threads == 1 and p.torch_threads is None
+    assert Predictor(model, device="cpu", onnx=exported).backend == "onnx"
     torch_path = Predictor(model, backend="torch")
     assert torch_path.backend == "torch" and torch_path._network is None
 

@@ -192,8 +192,8 @@ def test_predict_cli_runs_the_default_settings_and_backend_torch_the_torch_netwo
     tiny_checkpoint, good_image, tmp_path, monkeypatch
 ):
     """Issue 37: ``dad3d predict`` builds the default Predictor (ONNX, detection at 512 px,
-    one thread); ``--backend torch`` the torch network, on one torch thread inside predict
-    and torch's own setting after it."""
+    one thread); ``--backend torch`` the torch network. Issue 39: the command sets torch's
+    thread count once, when it makes the predictor; a prediction never changes it."""
     from dad3dheads.inference import predictor as predictor_module
     from dad3dheads.inference.predictor import DEFAULT_SETTINGS
 
@@ -206,12 +206,18 @@ def test_predict_cli_runs_the_default_settings_and_backend_torch_the_torch_netwo
 
     monkeypatch.setattr(predictor_module.Predictor, "__init__", recording_init)
     base = ["predict", str(good_image), "--checkpoint", str(tiny_checkpoint), "--no-progress"]
-    assert main([*base, "--out", str(tmp_path / "default")]) == 0
-    assert main([*base, "--out", str(tmp_path / "torch"), "--backend", "torch"]) == 0
+    before = torch.get_num_threads()
+    try:
+        assert main([*base, "--out", str(tmp_path / "default")]) == 0
+        assert torch.get_num_threads() == 1  # the command's process: set at load
+        assert main([*base, "--out", str(tmp_path / "torch"), "--backend", "torch"]) == 0
+    finally:
+        torch.set_num_threads(before)
     default, torch_path = made
-    for key, value in DEFAULT_SETTINGS.items():
+    want = {**DEFAULT_SETTINGS, "backend": "onnx", "device": torch.device("cpu")}
+    for key, value in want.items():
         assert getattr(default, key) == value, key
-    assert default._network is not None
+    assert default._network is not None and default.torch_threads == 1
     assert torch_path.backend == "torch" and torch_path._network is None
     assert torch_path.detect_max_pixels == DEFAULT_SETTINGS["detect_max_pixels"]
 
@@ -223,13 +229,12 @@ def test_predict_cli_runs_the_default_settings_and_backend_torch_the_torch_netwo
 
     torch.set_num_threads(2)
     try:
-        Predictor.load(tiny_checkpoint, backend="torch", detector=detector).predict(
-            np.zeros((64, 64, 3), np.uint8)
-        )
-        assert torch.get_num_threads() == 2  # restored after predict
-        Predictor.load(
-            tiny_checkpoint, backend="torch", torch_threads=None, detector=detector
-        ).predict(np.zeros((64, 64, 3), np.uint8))
+        p = Predictor.load(tiny_checkpoint, backend="torch", detector=detector)
+        p.predict(np.zeros((64, 64, 3), np.uint8))
+        assert torch.get_num_threads() == 2  # never touched: torch_threads is None
+        Predictor.load(tiny_checkpoint, backend="torch", torch_threads=1, detector=detector)
+        assert torch.get_num_threads() == 1  # set once, when asked, at load
+        p.predict(np.zeros((64, 64, 3), np.uint8))
     finally:
         torch.set_num_threads(2)
-    assert seen == [1, 2]
+    assert seen == [2, 1]

@@ -107,7 +107,7 @@ def test_output_names_are_unique_and_each_holds_its_own_input(tmp_path, capsys):
 
 
 def test_same_name_in_two_folders(tmp_path):
-    from dad3dheads.cli.predict_cmd import output_names
+    from dad3dheads.inference.batch import output_names
 
     files = [tmp_path / "x" / "a.jpg", tmp_path / "y" / "a.jpg", tmp_path / "y" / "b.jpg"]
     assert output_names(files) == ["x__a.jpg", "y__a.jpg", "b"]

@@ -165,7 +165,7 @@ def test_output_names_stay_unique_under_adversarial_inputs(tmp_path):
     one result was lost. Names are unique by construction, also ignoring case."""
     import random
 
-    from dad3dheads.cli.predict_cmd import output_names
+    from dad3dheads.inference.batch import output_names
 
     t = tmp_path
     files = [t / "x" / "b.jpg", t / "y" / "b.jpg", t / "x__b.jpg", t / "x__b.png"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from dad3dheads.cli.predict_cmd import read_image
+from dad3dheads.inference.batch import read_image
 from dad3dheads.data.images import load_rgb
 
 

@@ -140,8 +140,9 @@ def read_lnd(path: str | Path) -> np.ndarray:
 
 
 def read_landmark_array(path: str | Path) -> np.ndarray:
-    """A prediction's 7 landmarks: a ``.npy`` array ``(7, 3)``, or a ``.txt`` file of 7 lines
-    of 3 numbers (spaces or commas), as the NoW evaluator reads them."""
+    """A prediction's 7 landmarks: a ``.npy`` array ``(7, 3)`` or ``(1, 7, 3)`` (the shape
+    of the 7-point files NoW submissions save, one batch of one), or a ``.txt`` file of 7
+    lines of 3 numbers (spaces or commas), as the NoW evaluator reads them."""
     p = Path(path)
     if p.suffix.lower() == ".npy":
         try:
@@ -150,7 +151,9 @@ def read_landmark_array(path: str | Path) -> np.ndarray:
             raise InputError(f"{p}: not a readable .npy array ({exc or 'empty'})") from None
         if arr.dtype.kind not in "biuf":  # strings, dates, ...: not coordinates
             raise InputError(f"{p}: expected a (7, 3) array of numbers, got dtype {arr.dtype}")
-        return _check7(np.asarray(arr, np.float64), p, "a (7, 3) array")
+        if arr.shape == (1, 7, 3):
+            arr = arr[0]
+        return _check7(np.asarray(arr, np.float64), p, "a (7, 3) or (1, 7, 3) array")
     rows = []
     for n, line in enumerate(_lines(p), 1):
         parts = line.replace(",", " ").split()

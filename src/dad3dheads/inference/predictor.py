@@ -697,11 +697,13 @@ def as_rgb_image(image: ImageInput) -> np.ndarray:
             f"expected a uint8 image (0-255) or a float one in [0, 1], got dtype {image.dtype} "
             "(convert it, e.g. a 16-bit image with (image // 257).astype(np.uint8))"
         )
-    if not np.isfinite(image).all() or image.min() < 0.0 or image.max() > 1.0:
-        lo, hi = float(np.nanmin(image)), float(np.nanmax(image))
+    finite = np.isfinite(image)
+    values = image[finite]
+    if not finite.all() or values.min() < 0.0 or values.max() > 1.0:
+        span = f"{values.min():g} to {values.max():g}" if values.size else "no finite value"
         raise InputError(
-            f"a float image must hold values in [0, 1] (got {lo:g} to {hi:g}"
-            f"{', and NaN or infinity' if not np.isfinite(image).all() else ''}); for 0-255 "
-            "values pass a uint8 array (image.astype(np.uint8))"
+            f"a float image must hold values in [0, 1] (got {span}"
+            f"{', and NaN or infinity' if not finite.all() else ''}); for 0-255 values pass "
+            "a uint8 array (image.astype(np.uint8))"
         )
     return np.ascontiguousarray(np.round(image * 255.0).astype(np.uint8))
