@@ -26,7 +26,8 @@ overlay drawn and encoded). The configurations:
   (``dad3d predict clip.mp4 --no-flip --shift 0 --backend torch``);
 * ``torch, no overlay``: the same with ``--no-overlay`` (the JSON Lines only);
 * ``torch, detect every frame``: ``--detect-every 1`` (no following by landmarks);
-* ``torch, 2 threads``: ``VideoOptions(torch_threads=2)`` (on the first 30 frames);
+* ``torch, 2 threads``: torch set to 2 threads for that run (on the first 30 frames);
+  every other run has torch on one thread, as ``dad3d predict`` sets it;
 * ``fast`` / ``fast, no overlay``: ``Predictor(**FAST_SETTINGS)`` (the ONNX backend and
   the reduced detection of ``dad3d predict --fast``) when this version has it;
 * ``fast, onnxruntime 1 thread``: the same with ``onnx_threads=1``.
@@ -75,15 +76,22 @@ def make_clip(path: Path, frames: int, fps: float = 30.0) -> None:
 def run(predictor, clip: Path, out: Path, repeats: int, **options) -> dict[str, float]:
     """The best of ``repeats`` runs (after a warm-up of 10 frames' worth): frames/s and
     ms per frame per stage."""
+    import torch
+
     from dad3dheads.video import TrackerParams, VideoOptions, predict_video
 
     tracker = TrackerParams(detect_every=options.pop("detect_every"))
+    threads = options.pop("torch_threads", 1)
     opts = VideoOptions(tracker=tracker, progress=False, **options)
     best = None
-    for _ in range(repeats):
-        res = predict_video(predictor, clip, out, "bench", opts)
-        if best is None or res.seconds < best.seconds:
-            best = res
+    torch.set_num_threads(threads)  # this script's process: one thread but where asked
+    try:
+        for _ in range(repeats):
+            res = predict_video(predictor, clip, out, "bench", opts)
+            if best is None or res.seconds < best.seconds:
+                best = res
+    finally:
+        torch.set_num_threads(1)
     assert best is not None
     row = {"fps": best.frames_per_second, "frames": best.frames}
     row.update({k: 1000 * v / best.frames for k, v in best.timings.items()})

@@ -124,7 +124,9 @@ PRESETS: dict[str, tuple[str, dict[str, Any]]] = {
 
 @dataclass
 class HeadPrediction:
-    """One head, everything in original-image pixels unless said otherwise.
+    """One head, everything in original-image pixels unless said otherwise: continuous
+    coordinates, origin at the image's top-left corner, x right, y down (a pixel's centre
+    is at ``+0.5``; ``docs/conventions.md`` section 5). Arrays are float64 numpy.
 
     Attributes:
         bbox: the face box ``[x, y, w, h]`` (the detector's, or the given one).
@@ -141,8 +143,9 @@ class HeadPrediction:
             benchmark defines them), hidden or not.
         vertices: ``(V, 3)`` posed mesh, x / y in image pixels, z the depth
             in pixel units (larger is farther), the benchmark's frame.
-        mesh_vertices: ``(V, 3)`` the posed mesh in head-model units in the
-            graphics frame (x right, y up, z toward the viewer): what the OBJ holds.
+        mesh_vertices: ``(V, 3)`` the mesh turned by the head rotation (not
+            translated), in head-model units (metres) in the graphics frame (x right,
+            y up, z toward the viewer): what the OBJ holds.
         rotation_matrix: ``(3, 3)`` vision-frame head rotation relative to
             the camera (the benchmark submission's ``rotation_matrix``); for a
             view-frame model corrected for the viewing ray
@@ -154,8 +157,10 @@ class HeadPrediction:
         focal_length: the focal length in image pixels used for that
             correction (the given one, or the network's estimate; ``None``
             for a camera-frame model).
-        euler_deg: ``{"yaw", "pitch", "roll"}`` in the ``dad3d`` convention, of the
-            face-frame pose ``rotation_matrix @ face_frame.T`` (0, 0, 0: the face's
+        euler_deg: ``{"yaw", "pitch", "roll"}`` in degrees, the ``dad3d`` convention
+            (``docs/conventions.md`` section 7: positive yaw turns the face to image
+            right, positive pitch looks down, positive roll tilts the head to image
+            left), of the face-frame pose ``rotation_matrix @ face_frame.T`` (0, 0, 0: the face's
             inner-landmark plane parallel to the image, eyes level).
         face_frame: ``(3, 3)`` the head model's face frame
             (:mod:`dad3dheads.headmodel.frame`); :meth:`pose_rotation` applies it.

@@ -74,11 +74,6 @@ class VideoOptions:
         progress: a progress bar with frames per second on stderr (only on a terminal).
         seed_boxes: head boxes ``[x, y, w, h]`` of the heads on the first frame
             (``--bbox``): they are tracked from there instead of detected.
-        torch_threads: torch's intra-op threads while the video runs (restored after;
-            ``None``: left as they are). One by default: a frame is one crop per head,
-            which two threads hardly speed up, and on a 2-core machine shared with other
-            work two threads that wait on each other made a network pass 5-10 times
-            slower (docs/results.md).
     """
 
     tracker: TrackerParams = field(default_factory=TrackerParams)
@@ -88,7 +83,6 @@ class VideoOptions:
     meshes: bool = False
     progress: bool = True
     seed_boxes: tuple[Box, ...] = ()
-    torch_threads: int | None = 1
 
 
 @dataclass
@@ -192,17 +186,9 @@ def predict_video(
         InputError: naming the file, when it is not a video or a frame does not decode;
             nothing is then left under the output names.
     """
-    import torch
-
     path, out_dir = Path(path), Path(out_dir)
     options = options or VideoOptions()
-    threads_before = torch.get_num_threads()
-    if options.torch_threads is not None:
-        torch.set_num_threads(options.torch_threads)
-    try:
-        return _run(predictor, path, out_dir, name or path.stem, options, on_frame)
-    finally:
-        torch.set_num_threads(threads_before)
+    return _run(predictor, path, out_dir, name or path.stem, options, on_frame)
 
 
 class _Reported(NamedTuple):
@@ -428,7 +414,7 @@ def _run(
     options: VideoOptions,
     on_frame: Callable[[int], None] | None,
 ) -> VideoResult:
-    """:func:`predict_video`'s work, with torch's threads set."""
+    """:func:`predict_video`'s work."""
     import orjson
     from tqdm import tqdm
 
