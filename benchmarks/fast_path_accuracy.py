@@ -63,7 +63,6 @@ def main() -> None:
     args = ap.parse_args()
 
     from dad3dheads.benchmark.landmarks import landmark_nme
-    from dad3dheads.cli.landmarks_cmd import _euler
     from dad3dheads.data.images import load_rgb
     from dad3dheads.data.landmarks2d import load_landmark_dataset
     from dad3dheads.inference import Predictor, RetinaFaceDetector
@@ -75,6 +74,7 @@ def main() -> None:
         match_face,
     )
     from dad3dheads.inference.predictor import FAST_DETECT_SIZE, FAST_SETTINGS
+    from dad3dheads.inference.stability import aflw_euler_deg as _euler
     from dad3dheads.model.checkpoint import load_model
 
     samples = load_landmark_dataset("generic", args.gt)[: args.limit]

@@ -196,6 +196,16 @@ def _say(text: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}, load {_load()}] {text}", file=sys.stderr, flush=True)
 
 
+def _on_threads(n: int, fn: Callable[[], Any]) -> Callable[[], Any]:
+    """``fn`` run with torch on ``n`` intra-op threads (set just before it)."""
+
+    def run() -> Any:
+        torch.set_num_threads(n)
+        return fn()
+
+    return run
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint")
@@ -312,9 +322,14 @@ def main() -> None:
     for name, kw in modes.items():
         net_model, net_onnx = owner[name]
         kw = {**kw, **({"onnx": net_onnx.path} if kw.get("backend", "onnx") == "onnx" else {})}
+        # torch's threads are the process's (Predictor leaves them alone): each round sets
+        # its mode's, one as dad3d predict sets it unless the mode says otherwise
+        t = kw.pop("torch_threads", 1)
         p = Predictor(net_model, detector=base.detector, batch_size=N, **kw)
-        rounds.add(f"{name} one", lambda p=p: [p.predict(image) for _ in range(4)], 4)
-        rounds.add(f"{name} many", lambda p=p: p.predict_many(images), N)
+        rounds.add(
+            f"{name} one", _on_threads(t, lambda p=p: [p.predict(image) for _ in range(4)]), 4
+        )
+        rounds.add(f"{name} many", _on_threads(t, lambda p=p: p.predict_many(images)), N)
     peer = _Peer(args.peer_python) if args.peer_python else None
     peers = {
         "MediaPipe face mesh, static image (detection + 468 points)": "image",

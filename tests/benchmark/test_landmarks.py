@@ -184,8 +184,8 @@ def test_aflw2000_pose_round_trip_and_sign():
     a face turned toward image right (dad3d yaw +30) has AFLW2000-3D yaw -30."""
     import torch
 
-    from dad3dheads.cli.landmarks_cmd import _euler
     from dad3dheads.geometry import euler_to_matrix
+    from dad3dheads.inference.stability import aflw_euler_deg as _euler
 
     for p, y, r in [(10.0, -35.0, 5.0), (-20.0, 80.0, -12.0), (0.0, 0.0, 0.0)]:
         R = euler_to_matrix(torch.deg2rad(torch.tensor([p, y, r], dtype=torch.float64)), "aflw2000")
