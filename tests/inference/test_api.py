@@ -217,3 +217,33 @@ def test_one_predictor_serves_several_threads_with_the_results_of_one(predictor,
     for heads in got:
         _same(heads, want)
     assert torch.get_num_threads() == before
+
+
+def test_the_cuda_paths_move_back_to_the_cpu_is_exact(predictor, photo):
+    """On CUDA the network's result is moved to the CPU before the outputs are made
+    (``_on_cpu``): every tensor, the parameters' included, the same values (checked here
+    on the CPU, where it runs on a result as it is; no GPU in the test machines)."""
+    from dad3dheads.inference.predictor import _on_cpu
+    from dad3dheads.inference.tta import infer
+
+    x = torch.rand(2, 3, predictor.size, predictor.size)
+    crop = torch.tensor([[0.0, 0.0, 1.0, 0.0, 0.0]] * 2, dtype=torch.float64)
+    res = infer(predictor.model, x, crop, torch.tensor([[64.0, 64.0]] * 2))
+    moved = _on_cpu(res)
+    assert type(moved) is type(res) and type(moved.params) is type(res.params)
+    for name, value in vars(res).items():
+        if isinstance(value, torch.Tensor):
+            assert torch.equal(getattr(moved, name), value), name
+    assert torch.equal(moved.params.shape, res.params.shape)
+
+
+def test_the_parsers_for_choices_are_the_librarys_benchmarks():
+    from dad3dheads.cli.main import build_parser
+    from dad3dheads.inference.evaluation import BENCHMARKS
+
+    (action,) = [
+        a
+        for a in build_parser()._subparsers._group_actions[0].choices["predict"]._actions
+        if a.dest == "benchmark_for"
+    ]
+    assert tuple(action.choices) == BENCHMARKS

@@ -110,7 +110,7 @@ def backend_settings(args: argparse.Namespace) -> dict[str, Any]:
 
     settings: dict[str, Any] = {"flip": args.flip, "zooms": args.zoom, "shift": args.shift}
     if args.fast:
-        settings.update(FAST_SETTINGS, zooms=(1.0,))
+        settings.update(FAST_SETTINGS)  # one pass, one zoom, detection at 256 px
     settings.update(backend_choice(args))
     if args.detect_size is not None:
         settings["detect_max_pixels"] = args.detect_size * args.detect_size

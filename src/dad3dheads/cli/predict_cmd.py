@@ -133,8 +133,9 @@ def register(sub: Any) -> None:
         "--for",
         dest="benchmark_for",
         choices=("now", "stirling", "biwi"),
-        help="INPUT is that dataset's folder (BIWI: or its pre-cropped .npz): predict every "
-        "image and write what dad3d benchmark now|stirling|pose reads (cli/predict_for.py)",
+        help="INPUT is that dataset's folder (NoW: NoW_Dataset/ or its final_release_version/; "
+        "BIWI: or its pre-cropped .npz): predict every image and write what dad3d benchmark "
+        "now|stirling|pose reads (docs/evaluations.md)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_video_arguments(p)
