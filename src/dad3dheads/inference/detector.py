@@ -10,11 +10,9 @@ The detector is RetinaFace (MobileNet-0.25) from the PyPI package
 RetinaFace runs on the image at its own resolution, with some 40 bytes of
 working memory per pixel (2.6 GB for a 64 MP photo), and its anchors (16 to
 512 pixels) find no larger face. On photos of a face that fills a quarter of
-the frame or more, full resolution gives worse answers, not better: on the
-astronaut photo upscaled to 3000 x 3000, 4000 x 3000 and 4000 x 4000 it cut
-the face box short (527 x 642 px for a 550 x 720 face) and added false faces
-at scores 0.82 to 0.85, in about 1 s per photo; the same photos brought to
-2048 px found the one face with a whole box in 0.24 to 0.35 s. So an image of
+the frame or more, full resolution gives worse answers, not better: it cuts
+the face box short and adds false faces, where a reduced copy finds the one
+face with a whole box (``docs/experiments.md``). So an image of
 more than :data:`DETECT_MAX_PIXELS` pixels (2048 x 2048, 4.2 MP) is detected
 on a copy box-filtered by the smallest integer factor that brings it under the
 limit (:func:`detect_reduced`; a 4000 x 3000 phone photo on 2000 x 1500, a
@@ -215,9 +213,8 @@ def _session(threads: int = DETECT_THREADS) -> Any:
 
     By default onnxruntime's worker threads keep spinning after a run, and in
     ``predict`` the network runs right after detection: on 2 cores the spinning
-    threads took the CPU from torch's, and a one-pass ``predict`` of one face
-    cost 137 ms against 63 ms without the spinning (detection 26-32 ms, the
-    network and head layer 33 ms given the box; ``benchmarks/predict_speed.py``).
+    threads took the CPU from the network's (``docs/results.md``, "Speed";
+    ``benchmarks/predict_speed.py``).
     """
     import onnxruntime as ort
     from retinaface.weights import WEIGHTS
