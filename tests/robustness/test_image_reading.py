@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from dad3dheads.inference.batch import read_image
 from dad3dheads.data.images import load_rgb
+from dad3dheads.inference.batch import read_image
 
 
 def _marked(h=40, w=60):
