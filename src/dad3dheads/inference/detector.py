@@ -10,11 +10,9 @@ The detector is RetinaFace (MobileNet-0.25) from the PyPI package
 RetinaFace runs on the image at its own resolution, with some 40 bytes of
 working memory per pixel (2.6 GB for a 64 MP photo), and its anchors (16 to
 512 pixels) find no larger face. On photos of a face that fills a quarter of
-the frame or more, full resolution gives worse answers, not better: on the
-astronaut photo upscaled to 3000 x 3000, 4000 x 3000 and 4000 x 4000 it cut
-the face box short (527 x 642 px for a 550 x 720 face) and added false faces
-at scores 0.82 to 0.85, in about 1 s per photo; the same photos brought to
-2048 px found the one face with a whole box in 0.24 to 0.35 s. So an image of
+the frame or more, full resolution gives worse answers, not better: it cuts
+the face box short and adds false faces, where a reduced copy finds the one
+face with a whole box (``docs/experiments.md``). So an image of
 more than :data:`DETECT_MAX_PIXELS` pixels (2048 x 2048, 4.2 MP) is detected
 on a copy box-filtered by the smallest integer factor that brings it under the
 limit (:func:`detect_reduced`; a 4000 x 3000 phone photo on 2000 x 1500, a
@@ -36,10 +34,10 @@ found (1/32 to 1/16 of the photo's side; 32 px in a 600 x 800 photo, 64 px in a
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -63,7 +61,9 @@ __all__ = [
     "HEAD_BOX_SCALE",
     "HEAD_BOX_SHIFT",
     "Detection",
+    "FaceDetector",
     "RetinaFaceDetector",
+    "as_detection",
     "detect_reduced",
     "face_to_head_box",
     "match_face",
@@ -91,6 +91,45 @@ class Detection:
     bbox: tuple[float, float, float, float]
     score: float
     keypoints: np.ndarray | None = None
+
+
+@runtime_checkable
+class FaceDetector(Protocol):
+    """What :class:`~dad3dheads.inference.predictor.Predictor` takes as its ``detector``:
+    any object called with an image that returns its faces.
+
+    The image is ``(H, W, 3)`` uint8 RGB (a large photo's reduced copy,
+    :func:`detect_reduced`: answer in the pixels of the image given). Each face is a
+    :class:`Detection`, or a box ``(x, y, w, h)`` (score 1.0) or ``(x, y, w, h, score)``:
+    the FACE box in pixels (top-left corner, width, height), as a face detector gives it;
+    the predictor maps it to the head box the network was trained on
+    (:func:`face_to_head_box`). :class:`RetinaFaceDetector` is the default one.
+    """
+
+    def __call__(self, image: np.ndarray) -> Sequence[Detection | Sequence[float]]: ...
+
+
+def as_detection(face: Detection | Sequence[float], where: str = "the detector") -> Detection:
+    """A detector's answer for one face as a :class:`Detection` (one already is, unchanged);
+    an ``InputError`` naming ``where`` unless it is a ``(x, y, w, h[, score])`` box of
+    finite numbers with a positive width and height (and a score in [0, 1])."""
+    if isinstance(face, Detection):
+        return face
+    try:
+        values = [float(v) for v in face]
+    except (TypeError, ValueError):
+        raise InputError(
+            f"{where} returned {face!r} for a face: expected a Detection or an (x, y, w, h) "
+            "box in pixels, optionally with a score"
+        ) from None
+    ok = len(values) in (4, 5) and all(math.isfinite(v) for v in values)
+    if not ok or values[2] <= 0 or values[3] <= 0 or (len(values) == 5 and not 0 <= values[4] <= 1):
+        raise InputError(
+            f"{where} returned {face!r} for a face: expected (x, y, w, h) in pixels with a "
+            "positive width and height, optionally followed by a score in [0, 1]"
+        )
+    x, y, w, h = values[:4]
+    return Detection(bbox=(x, y, w, h), score=values[4] if len(values) == 5 else 1.0)
 
 
 def reduction_factor(width: int, height: int, max_pixels: int = DETECT_MAX_PIXELS) -> int:
@@ -153,15 +192,17 @@ def _scaled(d: Detection, k: int) -> Detection:
 
 
 def detect_reduced(
-    detector: Callable[[np.ndarray], Sequence[Detection]],
+    detector: FaceDetector,
     image: np.ndarray,
     max_pixels: int = DETECT_MAX_PIXELS,
 ) -> list[Detection]:
     """``detector``'s faces of ``image``, found on :func:`reduce_for_detection`'s copy
     when the image has more than ``max_pixels`` pixels and scaled back to the
-    image's pixels (boxes and keypoints). Otherwise ``detector(image)``, unchanged."""
+    image's pixels (boxes and keypoints). Otherwise ``detector(image)``'s faces, as
+    :class:`Detection` objects (:func:`as_detection`)."""
     small, k = reduce_for_detection(image, max_pixels)
-    found = list(detector(small))
+    where = f"the detector {type(detector).__name__}"
+    found = [as_detection(d, where) for d in detector(small)]
     return found if k == 1 else [_scaled(d, k) for d in found]
 
 
@@ -172,9 +213,8 @@ def _session(threads: int = DETECT_THREADS) -> Any:
 
     By default onnxruntime's worker threads keep spinning after a run, and in
     ``predict`` the network runs right after detection: on 2 cores the spinning
-    threads took the CPU from torch's, and a one-pass ``predict`` of one face
-    cost 137 ms against 63 ms without the spinning (detection 26-32 ms, the
-    network and head layer 33 ms given the box; ``benchmarks/predict_speed.py``).
+    threads took the CPU from the network's (``docs/results.md``, "Speed";
+    ``benchmarks/predict_speed.py``).
     """
     import onnxruntime as ort
     from retinaface.weights import WEIGHTS
