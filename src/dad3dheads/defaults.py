@@ -30,6 +30,9 @@ MAX_FIXED_BATCH = 256
 #: the jaw line of predict's 68 landmarks: on the visible silhouette, or the head model's
 #: fixed (3D-consistent) points (``dad3dheads.headmodel.contour``)
 JAW_LINES = ("contour", "3d")
+#: the suffixes of the images a folder is searched for (predict, annotate init, landmark
+#: sets); a file named directly is read by its content whatever its suffix
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 #: the test-time zoom factors inference accepts
 ZOOM_RANGE = (0.5, 2.0)
 #: the test-time shifts (crop pixels) inference accepts

@@ -6,10 +6,11 @@ renamed over it, the folder fsynced (:func:`atomic_write_bytes` and
 :func:`atomic_write_json` write through it). :func:`staged_dir` makes a folder appear
 whole, :func:`staged_files` moves a set of new files into a folder together.
 
-Layer 1 (standard library and ``errors`` at import, numpy when writing JSON): every layer
-that writes results (the dataset writer, the benchmark, the synthetic-data engine, the
-command line) writes through these, and the evaluations' text formats read through
-:func:`read_text`.
+Layer 1 (standard library, ``defaults`` and ``errors`` at import, numpy when writing
+JSON): every layer that writes results (the dataset writer, the benchmark, the
+synthetic-data engine, the command line) writes through these, and the evaluations' text
+formats read through :func:`read_text`. :func:`collect_images` is the one folder walk of
+the commands that take photos (``predict``, ``annotate init``).
 """
 
 from __future__ import annotations
@@ -22,9 +23,11 @@ import secrets
 import shutil
 import zipfile
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Self
+
+from .defaults import IMAGE_SUFFIXES
 
 __all__ = [
     "NPY_ERRORS",
@@ -34,6 +37,7 @@ __all__ = [
     "atomic_path",
     "atomic_write_bytes",
     "atomic_write_json",
+    "collect_images",
     "fsync_dir",
     "read_text",
     "shown_path",
@@ -288,3 +292,35 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 
     text = json.dumps(obj, default=default, allow_nan=False, separators=(",", ":"))
     atomic_write_bytes(path, text.encode())
+
+
+def collect_images(inputs: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """Files as given and folders' images (:data:`~dad3dheads.defaults.IMAGE_SUFFIXES`,
+    sorted, hidden files left out), each file once however often it is named (directly or
+    through its folder); no input, a missing path or a folder without images is an
+    :class:`~dad3dheads.errors.InputError` naming it."""
+    from .errors import InputError
+
+    items = [inputs] if isinstance(inputs, str | os.PathLike) else list(inputs)
+    if not items:
+        raise InputError("no images given")
+    files: list[Path] = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(
+                f
+                for f in p.iterdir()
+                if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES and not f.name.startswith(".")
+            )
+            if not found:
+                raise InputError(f"{p}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
+            files.extend(found)
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise InputError(f"{p}: no such file or folder")
+    unique: dict[Path, Path] = {}
+    for f in files:
+        unique.setdefault(f.resolve(), f)
+    return list(unique.values())

@@ -40,13 +40,12 @@ from typing import Any
 
 from .. import __version__
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json, shown_path, staged_dir
+from ..io import atomic_write_bytes, atomic_write_json, collect_images, shown_path, staged_dir
 from .database import DATABASE_ENV, is_database_url, redact
 from .store import ImageRow, Store, now
 
 __all__ = [
     "IMAGES_DIR",
-    "IMAGE_SUFFIXES",
     "MAX_IMAGE_BYTES",
     "MAX_IMAGE_PIXELS",
     "MIN_IMAGE_SIDE",
@@ -56,7 +55,6 @@ __all__ = [
     "Project",
     "check_database_url",
     "check_image",
-    "collect_images",
     "init_project",
     "stage_image",
 ]
@@ -68,8 +66,6 @@ STORE_FILE = "annotations.sqlite"
 IMAGES_DIR = "images"
 #: what ``project.json`` says it is, and the layout's version
 FORMAT, FORMAT_VERSION = "dad3d-annotate", 1
-#: the file types a project takes (by content; these suffixes are looked for in folders)
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 _SUFFIX_OF_FORMAT = {"JPEG": ".jpg", "PNG": ".png", "BMP": ".bmp", "WEBP": ".webp", "TIFF": ".tif"}
 #: the largest photo file a project takes (bytes)
 MAX_IMAGE_BYTES = 64 * 1024 * 1024
@@ -220,34 +216,6 @@ def check_image(path: Path, name: str | None = None) -> tuple[int, int, str]:
             f"{label}: {width} x {height} pixels; a photo needs at least {MIN_IMAGE_SIDE} a side"
         )
     return int(width), int(height), _SUFFIX_OF_FORMAT[fmt]
-
-
-def collect_images(images: str | Path | Sequence[str | Path]) -> list[Path]:
-    """Files as given and folders' images (sorted), each once; a missing path or an empty
-    folder is an error."""
-    items = [images] if isinstance(images, str | Path) else list(images)
-    if not items:
-        raise InputError("no images given")
-    files: list[Path] = []
-    for item in items:
-        p = Path(item)
-        if p.is_dir():
-            found = sorted(f for f in p.iterdir() if f.is_file() and _is_image_name(f))
-            if not found:
-                raise InputError(f"{p}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
-            files.extend(found)
-        elif p.is_file():
-            files.append(p)
-        else:
-            raise InputError(f"{p}: no such file or folder")
-    unique: dict[Path, Path] = {}
-    for f in files:
-        unique.setdefault(f.resolve(), f)
-    return list(unique.values())
-
-
-def _is_image_name(f: Path) -> bool:
-    return f.suffix.lower() in IMAGE_SUFFIXES and not f.name.startswith(".")
 
 
 def stage_image(data: bytes, original_name: str, images_dir: Path) -> ImageRow:

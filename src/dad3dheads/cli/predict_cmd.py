@@ -193,7 +193,8 @@ def run_predict(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..inference import Predictor, RetinaFaceDetector, resolve_checkpoint
-    from ..inference.batch import collect_images, output_names, predict_files
+    from ..inference.batch import output_names, predict_files
+    from ..io import collect_images
 
     files = collect_images(args.inputs)
     check_output_folder(args.out)

@@ -44,11 +44,10 @@ from typing import Any
 
 import numpy as np
 
-from ..defaults import LANDMARK_PROTOCOLS
+from ..defaults import IMAGE_SUFFIXES, LANDMARK_PROTOCOLS
 from ..errors import InputError
 
 __all__ = [
-    "IMAGE_SUFFIXES",
     "PROTOCOLS",
     "LandmarkDataError",
     "LandmarkSample",
@@ -64,7 +63,6 @@ __all__ = [
 ]
 
 PROTOCOLS = LANDMARK_PROTOCOLS
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
 
 class LandmarkDataError(InputError):

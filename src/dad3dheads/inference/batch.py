@@ -1,8 +1,9 @@
-"""Photos on disk: the files and folders given, their output names, and their predictions
-written (what ``dad3d predict`` does with its image inputs).
+"""Photos on disk (the files and folders given: :func:`dad3dheads.io.collect_images`): their
+output names, and their predictions written (what ``dad3d predict`` does with its image inputs).
 
 >>> from dad3dheads import Predictor
->>> from dad3dheads.inference.batch import collect_images, output_names, predict_files
+>>> from dad3dheads.io import collect_images
+>>> from dad3dheads.inference.batch import output_names, predict_files
 >>> files = collect_images([Path("photos/")])
 >>> for r in predict_files(Predictor.load(), files, Path("preds"), output_names(files)):
 ...     print(r.path, r.error or f"{len(r.prediction.heads)} heads")
@@ -33,44 +34,15 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BOX_RANGE",
-    "IMAGE_SUFFIXES",
     "FileResult",
     "check_boxes_in_image",
-    "collect_images",
     "output_names",
     "predict_files",
     "read_image",
 ]
 
-#: the suffixes a folder's images have (a file given by name is read whatever its suffix)
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 #: how far a given box may reach beyond its image, in image sizes
 BOX_RANGE = 2.0
-
-
-def collect_images(inputs: Sequence[Path]) -> list[Path]:
-    """Files as given, folders expanded to their images (:data:`IMAGE_SUFFIXES`, sorted);
-    a missing path or a folder without images is an ``InputError``. A file named twice
-    (directly or through its folder) comes once."""
-    files: list[Path] = []
-    for p in inputs:
-        if p.is_dir():
-            found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
-            if not found:
-                raise InputError(f"{p}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
-            files.extend(found)
-        elif p.exists():
-            files.append(p)
-        else:
-            raise InputError(f"{p}: no such file or folder")
-    seen: set[Path] = set()
-    unique = []
-    for f in files:
-        key = f.resolve()
-        if key not in seen:
-            seen.add(key)
-            unique.append(f)
-    return unique
 
 
 def read_image(path: Path) -> np.ndarray:
