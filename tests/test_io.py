@@ -148,3 +148,24 @@ def test_staged_files_move_in_together_or_not_at_all(tmp_path):
         (tmp / "a_0.obj").write_text("new")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "a_0.obj"]
     assert (tmp_path / "a.json").read_text() == "new"
+
+
+def test_collect_images_walks_folders_once_and_names_what_is_missing(tmp_path):
+    from dad3dheads.errors import InputError
+    from dad3dheads.io import collect_images
+
+    d = tmp_path / "photos"
+    d.mkdir()
+    for name in ("b.JPG", "a.png", "._a.png", "notes.txt"):
+        (d / name).write_bytes(b"x")
+    (d / "sub.jpg").mkdir()  # a folder with an image's name is not an image
+    got = collect_images([d, d / "a.png", str(d / "b.JPG")])
+    assert [f.name for f in got] == ["a.png", "b.JPG"]  # sorted, hidden left out, each once
+    assert collect_images(d / "notes.txt") == [d / "notes.txt"]  # a file named is taken
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="empty: folder holds no images"):
+        collect_images([tmp_path / "empty"])
+    with pytest.raises(InputError, match="nope: no such file or folder"):
+        collect_images([d, tmp_path / "nope"])
+    with pytest.raises(InputError, match="no images given"):
+        collect_images([])
