@@ -11,7 +11,6 @@ from scipy.spatial.transform import Rotation
 
 from dad3dheads.errors import InputError
 from dad3dheads.evaluations.biwi import (
-    FLIP,
     angles_to_biwi_matrix,
     biwi_matrix_to_angles,
     biwi_matrix_to_rotation,
@@ -21,6 +20,7 @@ from dad3dheads.evaluations.biwi import (
     rotation_to_biwi_matrix,
 )
 from dad3dheads.evaluations.biwi_score import read_biwi_predictions, score_biwi
+from dad3dheads.geometry import FLIP
 from tests.evaluations.fabricate import (
     biwi_predictions,
     rotation,

@@ -11,7 +11,8 @@ from dad3dheads.data.torch_dataset import crop_transform_from_tensor, crop_trans
 from dad3dheads.errors import InputError
 from dad3dheads.geometry.crop import CropBatch, CropTransform
 from dad3dheads.geometry.projection import MESH_OFFSET, weak_perspective_to_crop
-from dad3dheads.model.regressor import HeadRegressor, pose, pose_to_crop
+from dad3dheads.headmodel.posing import pose_vertices as pose
+from dad3dheads.model.regressor import HeadRegressor, pose_to_crop
 
 
 def _transforms(B: int = 4, seed: int = 0) -> list[CropTransform]:

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from ..geometry.projection import model_view_to_vision_rotation
 
 if TYPE_CHECKING:
     from torch import Tensor
@@ -49,7 +50,6 @@ __all__ = [
 ]
 
 ZN_CURVE_N = (1, 2, 5, 10, 20, 50)
-_FLIP = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 def project_points(points: np.ndarray, mv: np.ndarray, P: np.ndarray, height: float) -> np.ndarray:
@@ -82,7 +82,8 @@ def nme_batch(gt_2d: Tensor, pred_2d: Tensor, bbox: Tensor, scale: Tensor | None
 
 
 def gt_rotation(mv: np.ndarray) -> np.ndarray:
-    return (_FLIP @ mv)[:3, :3]
+    """The ground truth's vision-frame rotation ``F @ MV[:3, :3]`` (conventions §3)."""
+    return model_view_to_vision_rotation(mv)
 
 
 def pose_error(R_pred: np.ndarray, R_gt: np.ndarray) -> float:

@@ -50,10 +50,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..geometry.projection import FLIP
 from ..io import NPY_ERRORS, read_text
 
 __all__ = [
-    "FLIP",
     "BiwiCalibration",
     "BiwiDataset",
     "BiwiSample",
@@ -66,7 +66,6 @@ __all__ = [
     "rotation_to_biwi_matrix",
 ]
 
-FLIP = np.diag([1.0, -1.0, -1.0])
 _FRAME = re.compile(r"^frame_(\d+)_pose\.txt$")
 
 

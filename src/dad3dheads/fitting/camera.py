@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..geometry.projection import MESH_OFFSET, pinhole_model_view, pinhole_projection
+from ..geometry.projection import pinhole_model_view, pinhole_projection
+from ..headmodel.posing import pose_vertices
 
 __all__ = ["HeadFit", "default_focal"]
 
@@ -65,8 +66,8 @@ class HeadFit:
 
     def model_view(self) -> np.ndarray:
         """The dataset's ``MV``: model space to the graphics camera (4x4)."""
-        offset = np.asarray(MESH_OFFSET, np.float64)
-        return pinhole_model_view(self.rotation, self.rotation @ offset + self.translation)
+        origin = pose_vertices(np.zeros((1, 3)), self.rotation, self.translation)[0]
+        return pinhole_model_view(self.rotation, origin)  # where the model origin goes
 
     def projection(self) -> np.ndarray:
         """The dataset's ``P`` for this image (4x4)."""
@@ -74,8 +75,7 @@ class HeadFit:
 
     def project(self, model_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(N, 3)`` model-space points -> ``(N, 2)`` image pixels and ``(N,)`` depth (m)."""
-        offset = np.asarray(MESH_OFFSET, np.float64)
-        X = (np.asarray(model_points, np.float64) + offset) @ self.rotation.T + self.translation
+        X = pose_vertices(np.asarray(model_points, np.float64), self.rotation, self.translation)
         cx, cy = self.principal
         z = X[:, 2]
         return np.stack([self.focal * X[:, 0] / z + cx, self.focal * X[:, 1] / z + cy], 1), z

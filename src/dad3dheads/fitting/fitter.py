@@ -21,7 +21,8 @@ The coefficients freed grow with the number of targets ``n``: none below
 then ``4 (n - 5)`` shape and ``2 (n - 5)`` expression coefficients up to the
 fitter's limits, and the jaw. A coefficient not freed keeps the prior's value
 (a pre-annotation's face stays the face it found until pins free it: a pin on
-the prior's own pixel leaves the head where it was). Solved by Levenberg-Marquardt with the analytic
+the prior's own pixel leaves the head where it was). Solved by Levenberg-Marquardt
+(:func:`~dad3dheads.fitting.solver.levenberg_marquardt`) with the analytic
 Jacobian of :func:`~dad3dheads.fitting.points.points_with_jacobian`, warm
 started from the previous fit when given (a new pin costs a few steps);
 coefficients are kept inside the model's bounds by projection after every step.
@@ -41,22 +42,27 @@ from scipy.spatial.transform import Rotation
 from threadpoolctl import ThreadpoolController
 
 from ..errors import InputError
-from ..geometry.projection import GRAPHICS_TO_VISION, MESH_OFFSET
+from ..geometry.projection import FLIP
 from ..headmodel.assets import HeadAssets
 from ..headmodel.bounds import coefficient_bounds
 from ..headmodel.layer import HeadModelLayer
 from ..headmodel.model import HeadModelData
+from ..headmodel.posing import pose_vertices
 from .camera import HeadFit, default_focal
 from .mesh_points import MeshPoints, VertexBasis
 from .pins import Pin, pin_corners
 from .points import PointBasis
 from .residuals import Problem, pixels, residuals
+from .solver import Damping, levenberg_marquardt
 
 __all__ = ["MIN_DEFORM_POINTS", "FitResult", "HeadFitter"]
 
 #: targets needed before shape, expression and jaw are fitted (fewer: rigid only)
 MIN_DEFORM_POINTS = 6
-_F = np.diag([1.0, -1.0, -1.0])
+#: one image's solve: stops when a step no longer pays, or when lam passes 1e8
+_DAMPING = Damping(
+    start=1e-3, shrink=0.3, grow=4.0, low=1e-9, high=1e8, diagonal=1e-9, rtol=1e-7, step_tol=1e-9
+)
 _BLAS = ThreadpoolController()
 
 
@@ -170,8 +176,8 @@ class HeadFitter:
                 raise InputError(f"box must have a positive size, got {list(box)}")
             cx, cy, size = x + w / 2, y + h / 2, float(np.sqrt(w * h))
         z = f * self.face_size / size
-        R = _F.copy()
-        anchor = (self.face_centre + np.asarray(MESH_OFFSET)) @ R.T  # face centre, posed
+        R = FLIP.copy()
+        anchor = pose_vertices(self.face_centre, R)  # face centre, posed
         ray = np.array([(cx - width / 2) / f, (cy - height / 2) / f, 1.0])
         t = ray * (z + anchor[2]) - anchor
         return HeadFit(
@@ -204,11 +210,11 @@ class HeadFitter:
     def camera_vertices(self, fit: HeadFit, mesh: np.ndarray | None = None) -> np.ndarray:
         """``(V, 3)`` the mesh in the vision camera frame (metres)."""
         v = self.mesh(fit) if mesh is None else mesh
-        return (v + np.asarray(MESH_OFFSET)) @ fit.rotation.T + fit.translation
+        return pose_vertices(v, fit.rotation, fit.translation)
 
     def graphics_vertices(self, fit: HeadFit, mesh: np.ndarray | None = None) -> np.ndarray:
         """``(V, 3)`` the mesh in the graphics camera frame (``MV`` space): the OBJ's."""
-        return self.camera_vertices(fit, mesh) @ GRAPHICS_TO_VISION.numpy().T
+        return self.camera_vertices(fit, mesh) @ FLIP.T
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -362,32 +368,14 @@ class HeadFitter:
             fit.jaw = pr.prior.jaw
         if not pr.fit_focal:
             fit.focal = pr.prior.focal
-        r, J = residuals(pr, fit, self.priors)
-        cost = float(r @ r)
-        lam = 1e-3
-        steps = 0
-        for steps in range(1, iterations + 1):  # noqa: B007 (steps is reported)
-            assert J is not None
-            JtJ = J.T @ J
-            g = J.T @ r
-            A = JtJ + lam * np.diag(np.diagonal(JtJ) + 1e-9)
-            free = self._free(pr, fit, g)
-            step = np.zeros_like(g)
-            step[free] = np.linalg.solve(A[np.ix_(free, free)], -g[free])
-            cand = self._step(pr, fit, step)
-            r_new, J_new = residuals(pr, cand, self.priors)
-            cost_new = float(r_new @ r_new)
-            if cost_new < cost:
-                done = cost - cost_new < 1e-7 * cost or np.abs(step).max() < 1e-9
-                fit, r, J, cost = cand, r_new, J_new, cost_new
-                lam = max(lam * 0.3, 1e-9)
-                if done:
-                    break
-            else:
-                lam = lam * 4.0
-                if lam > 1e8:
-                    break
-        return fit, steps
+        return levenberg_marquardt(
+            lambda f: residuals(pr, f, self.priors),
+            lambda f, step: self._step(pr, f, step),
+            fit,
+            iterations,
+            _DAMPING,
+            free=lambda f, g: self._free(pr, f, g),
+        )
 
     def _result(self, pr: Problem, fit: HeadFit, steps: int, stage: str) -> FitResult:
         pix, _ = pixels(pr, fit, jacobian=False)

@@ -15,7 +15,8 @@ Unknowns per sample: ``R`` (axis-angle of ``F^T R``), ``log s``, ``t``, the firs
 jaw's opening angle. Residuals: the weighted landmark errors in percent of
 the landmark box size ``sqrt(w h)`` (so the weights of the priors do not
 depend on the image's scale), plus Gaussian priors ``sqrt(w) * coefficient``
-on shape and expression. Solved by Levenberg-Marquardt on all samples of a
+on shape and expression. Solved by Levenberg-Marquardt
+(:func:`~dad3dheads.fitting.solver.levenberg_marquardt`) on all samples of a
 batch at once, Jacobians by forward-mode autograd; coefficients are kept in
 the model's valid ranges (:func:`~dad3dheads.headmodel.coefficient_bounds`)
 by projection after every step. Initialisation: the affine camera that best
@@ -36,13 +37,15 @@ import torch
 from torch import Tensor, nn
 
 from ..errors import InputError
-from ..geometry.projection import MESH_OFFSET
+from ..geometry.projection import GRAPHICS_TO_VISION
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from ..headmodel.assets import HeadAssets
 from ..headmodel.bounds import coefficient_bounds
 from ..headmodel.layer import HeadModelLayer
 from ..headmodel.model import HeadModelData
+from ..headmodel.posing import jaw_skinning, pose_vertices
 from .points import PointBasis, points_with_jacobian, skew
+from .solver import Damping, levenberg_marquardt
 
 __all__ = [
     "INNER_51",
@@ -58,7 +61,6 @@ __all__ = [
 #: iBUG indices of the jaw line (0-16) and the 51 inner points (brows, nose, eyes, mouth)
 JAW_17 = tuple(range(17))
 INNER_51 = tuple(range(17, 68))
-_F = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
 
 
 def landmark_box_size(points: Tensor, weights: Tensor | None = None) -> Tensor:
@@ -149,8 +151,7 @@ class LandmarkModel(nn.Module):
             + torch.einsum("bk,klc->blc", feat, self.Qj)
         )
         j = self.jaw_joint_template + c @ self.jaw_joint_dirs  # (B, 3)
-        moved = ((eye - Rj) @ j[..., None])[..., 0]  # (B, 3)
-        return P + Q @ Rj.transpose(1, 2) + self.omega[None, :, None] * moved[:, None]
+        return jaw_skinning(P, Q, self.omega[None, :, None], j, Rj)
 
 
 @dataclass
@@ -192,7 +193,7 @@ def _affine_init(model_pts: Tensor, target: Tensor, w: Tensor) -> tuple[Tensor, 
     r2 = a2 - (a2 * r1).sum(-1, keepdim=True) * r1
     r2 = r2 / r2.norm(dim=-1, keepdim=True)
     R = torch.stack([r1, r2, torch.linalg.cross(r1, r2)], dim=1)
-    rvec = matrix_to_axis_angle(_F.to(R) @ R)  # R = F R_g
+    rvec = matrix_to_axis_angle(GRAPHICS_TO_VISION.to(R) @ R)  # R = F R_g
     return rvec, torch.log((n1 + n2) / 2), A[:, :, 3].reshape(N, 2)
 
 
@@ -258,9 +259,8 @@ def _project_with_jacobian(
     dt = c.dtype
     eye = torch.eye(3, dtype=dt)
     l, dl_dc, dl_dj = points_with_jacobian(model, c, jaw)  # type: ignore[arg-type]
-    offset = torch.tensor(MESH_OFFSET, dtype=dt)
-    u = l + offset  # about the rotation centre
-    X = u @ R.transpose(1, 2)  # (N, 68, 3)
+    u = pose_vertices(l)  # about the rotation centre
+    X = pose_vertices(l, R)  # (N, 68, 3)
     s = torch.exp(log_s)[:, None, None]
     pix = s * X[..., :2] + t[:, None]
     # rotation: d X / d delta_i = R (e_i x u) = -R [u]x e_i
@@ -273,48 +273,38 @@ def _project_with_jacobian(
     return pix, torch.cat([Jr, Js, Jt, Jc, Jj[..., None]], dim=-1)
 
 
-def _levenberg_marquardt(
-    evaluate: Callable[..., tuple],
-    state: tuple[Tensor, Tensor, Tensor, Tensor, Tensor],
-    bounds: tuple[Tensor, Tensor, float, float],
-    iterations: int,
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """Batched Levenberg-Marquardt on ``(R, log s, t, c, jaw)``, each sample with its own
-    damping; a step is kept only where it lowers that sample's cost, and coefficients
-    and jaw are clamped into ``bounds`` (``lo``, ``hi``, ``jaw_lo``, ``jaw_hi``)."""
-    R, log_s, t, c, jaw = state
+#: a batch's solve: every sample its own lam, clamped; all the iterations
+_DAMPING = Damping(
+    start=1e-3,
+    shrink=0.3,
+    grow=4.0,
+    low=1e-7,
+    high=1e7,
+    diagonal=1e-6,
+    ridge=1e-12,
+    give_up=False,
+    rtol=None,
+    step_tol=None,
+)
+
+
+def _retract(bounds: tuple[Tensor, Tensor, float, float]) -> Callable[..., tuple]:
+    """A step on ``(R, log s, t, c, jaw)``: the rotation on the manifold
+    (``R exp([delta])``), coefficients and jaw clamped into ``bounds`` (``lo``, ``hi``,
+    ``jaw_lo``, ``jaw_hi``)."""
     lo, hi, jaw_lo, jaw_hi = bounds
-    N = R.shape[0]
-    dt = R.dtype
-    r, J, _ = evaluate(R, log_s, t, c, jaw)
-    cost = (r**2).sum(-1)
-    lam = torch.full((N,), 1e-3, dtype=dt)
-    eye = torch.eye(J.shape[-1], dtype=dt)
-    for _ in range(iterations):
-        JtJ = J.transpose(1, 2) @ J
-        g = (J.transpose(1, 2) @ r[..., None])[..., 0]
-        diag = torch.diagonal(JtJ, dim1=1, dim2=2)
-        A = JtJ + lam[:, None, None] * torch.diag_embed(diag + 1e-6)
-        step = torch.linalg.solve(A + 1e-12 * eye, -g[..., None])[..., 0]
-        R_new = R @ axis_angle_to_matrix(step[:, :3])
-        s_new = log_s + step[:, 3]
-        t_new = t + step[:, 4:6]
-        c_new = torch.maximum(torch.minimum(c + step[:, 6:-1], hi), lo)
-        jaw_new = (jaw + step[:, -1]).clamp(jaw_lo, jaw_hi)
-        r_new, J_new, _ = evaluate(R_new, s_new, t_new, c_new, jaw_new)
-        cost_new = (r_new**2).sum(-1)
-        ok = cost_new < cost
 
-        def pick(new: Tensor, old: Tensor, ok: Tensor = ok) -> Tensor:
-            return torch.where(ok.view(-1, *([1] * (new.dim() - 1))), new, old)
-
-        R, log_s, t, c, jaw = (
-            pick(a, b)
-            for a, b in ((R_new, R), (s_new, log_s), (t_new, t), (c_new, c), (jaw_new, jaw))
+    def retract(state: tuple[Tensor, ...], step: Tensor) -> tuple[Tensor, ...]:
+        R, log_s, t, c, jaw = state
+        return (
+            R @ axis_angle_to_matrix(step[:, :3]),
+            log_s + step[:, 3],
+            t + step[:, 4:6],
+            torch.maximum(torch.minimum(c + step[:, 6:-1], hi), lo),
+            (jaw + step[:, -1]).clamp(jaw_lo, jaw_hi),
         )
-        r, J, cost = pick(r_new, r), pick(J_new, J), pick(cost_new, cost)
-        lam = torch.where(ok, lam * 0.3, lam * 4.0).clamp(1e-7, 1e7)
-    return R, log_s, t, c, jaw
+
+    return retract
 
 
 def _fit_chunk(
@@ -363,13 +353,16 @@ def _fit_chunk(
             torch.zeros(1, model.num_expression, dtype=dt),
             torch.zeros(1, 3, dtype=dt),
         )[0]
-    offset = torch.tensor(MESH_OFFSET, dtype=dt)
-    rvec, log_s, t = _affine_init((mean + offset).expand(N, 68, 3), target, w)
-    R = _F.to(dt) @ axis_angle_to_matrix(rvec)
+    rvec, log_s, t = _affine_init(pose_vertices(mean).expand(N, 68, 3), target, w)
+    R = GRAPHICS_TO_VISION.to(dt) @ axis_angle_to_matrix(rvec)
     c = torch.zeros(N, len(sel), dtype=dt)
     jaw = torch.zeros(N, dtype=dt)
-    R, log_s, t, c, jaw = _levenberg_marquardt(
-        evaluate, (R, log_s, t, c, jaw), (lo, hi, jaw_lo, jaw_hi), iterations
+    (R, log_s, t, c, jaw), _ = levenberg_marquardt(
+        lambda state: evaluate(*state)[:2],
+        _retract((lo, hi, jaw_lo, jaw_hi)),
+        (R, log_s, t, c, jaw),
+        iterations,
+        _DAMPING,
     )
     _, _, fitted = evaluate(R, log_s, t, c, jaw)
     err = (fitted - target).norm(dim=-1)

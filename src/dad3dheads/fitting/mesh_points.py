@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..headmodel.posing import jaw_skinning
 from .points import PointBasis
 
 __all__ = ["MeshPoints", "VertexBasis", "right_jacobian_inverse", "skew3"]
@@ -144,7 +145,7 @@ class MeshPoints:
         P = self.P0 + np.tensordot(c, self.Pd, 1) + (feat @ self.Pj).reshape(shape)
         Q = self.Q0 + np.tensordot(c, self.Qd, 1) + (feat @ self.Qj).reshape(shape)
         j = self.jt + c @ self.jd
-        l = P + Q @ Rj.T + self.omega * ((eye - Rj) @ j)
+        l = jaw_skinning(P, Q, self.omega, j, Rj)
         dl_dc = self.Pd + self.Qd @ Rj.T + self.omega[None] * (self.jd @ (eye - Rj).T)[:, None]
         dl_dj = (
             (dfeat @ self.Pj).reshape(shape)

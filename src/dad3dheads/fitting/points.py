@@ -31,6 +31,7 @@ from torch import Tensor
 from ..errors import InputError
 from ..geometry.rotations import axis_angle_to_matrix
 from ..headmodel.layer import HeadModelLayer
+from ..headmodel.posing import jaw_skinning
 
 __all__ = ["JAW_JOINT", "PointBasis", "PointSet", "points_with_jacobian", "skew"]
 
@@ -146,7 +147,7 @@ def points_with_jacobian(ps: PointSet, c: Tensor, jaw: Tensor) -> tuple[Tensor, 
     jd = ps.jaw_joint_dirs[:K]
     j = ps.jaw_joint_template + c @ jd  # (N, 3)
     omega = ps.omega[None, :, None]
-    l = P + Q @ Rj.transpose(1, 2) + omega * ((eye - Rj) @ j[..., None])[:, None, :, 0]
+    l = jaw_skinning(P, Q, omega, j, Rj)
     dl_dc = (
         Pd[None]
         + torch.einsum("klc,ndc->nkld", Qd, Rj)

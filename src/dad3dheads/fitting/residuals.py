@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..geometry.projection import MESH_OFFSET
+from ..headmodel.posing import pose_vertices
 from .camera import HeadFit
 from .mesh_points import MeshPoints, right_jacobian_inverse, skew3
 
@@ -41,8 +41,7 @@ def pixels(pr: Problem, fit: HeadFit, jacobian: bool) -> tuple[np.ndarray, np.nd
     c = np.concatenate([fit.shape[:S], fit.expression[:E]])
     l, dl_dc, dl_dj = pr.points.evaluate(c, fit.jaw)
     R = fit.rotation
-    u = l + np.asarray(MESH_OFFSET)
-    X = u @ R.T + fit.translation
+    X = pose_vertices(l, R, fit.translation)
     z = X[:, 2:3]
     centre = np.asarray(fit.principal)
     pix = fit.focal * X[:, :2] / z + centre
@@ -52,7 +51,7 @@ def pixels(pr: Problem, fit: HeadFit, jacobian: bool) -> tuple[np.ndarray, np.nd
     dp_dX = np.zeros((P, 2, 3))
     dp_dX[:, 0, 0] = dp_dX[:, 1, 1] = fit.focal / z[:, 0]
     dp_dX[:, :, 2] = -fit.focal * X[:, :2] / z**2
-    dX_dd = -R @ skew3(u)  # (P, 3, 3): R <- R exp([delta])
+    dX_dd = -R @ skew3(pose_vertices(l))  # (P, 3, 3), about the centre: R <- R exp([delta])
     blocks = [dp_dX @ dX_dd, dp_dX]
     if pr.fit_focal:
         blocks.append((pix - centre)[..., None])

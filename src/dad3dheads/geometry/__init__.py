@@ -13,6 +13,7 @@ from .euler import (
 )
 from .procrustes import SimilarityTransform, similarity_procrustes
 from .projection import (
+    FLIP,
     GRAPHICS_TO_VISION,
     model_to_graphics_camera,
     model_view_to_vision_rotation,
@@ -35,6 +36,7 @@ from .rotations import (
 
 __all__ = [
     "EULER_CONVENTIONS",
+    "FLIP",
     "GRAPHICS_TO_VISION",
     "CropBox",
     "CropTransform",

@@ -15,6 +15,8 @@ Column vectors throughout: ``c = P @ MV @ [v, 1]``.
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 import torch
 from torch import Tensor
@@ -25,6 +27,7 @@ from .rotations import _check_last
 __all__ = [
     "CLIP_FAR",
     "CLIP_NEAR",
+    "FLIP",
     "GRAPHICS_TO_VISION",
     "MESH_OFFSET",
     "model_to_graphics_camera",
@@ -35,9 +38,13 @@ __all__ = [
     "weak_perspective_to_crop",
 ]
 
-#: diag(1, -1, -1): the graphics camera (y up, looking down -z) to the vision
-#: camera (y down, looking down +z).
-GRAPHICS_TO_VISION = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
+#: ``F = diag(1, -1, -1)`` (float64, read-only): the graphics camera (y up, looking
+#: down -z) to the vision camera (y down, looking down +z), and back (``F`` is its own
+#: inverse and its own transpose). The one definition of the flip.
+FLIP = np.diag([1.0, -1.0, -1.0])
+FLIP.setflags(write=False)
+#: :data:`FLIP` as a torch tensor (float64; ``.to(x)`` for another dtype or device).
+GRAPHICS_TO_VISION = torch.tensor(FLIP)
 
 
 #: DAD-3DNet's weak-perspective camera rotates ``v + MESH_OFFSET`` (the release's
@@ -102,8 +109,13 @@ def project_to_image(
     return torch.stack((x, height - y_up), dim=-1), w
 
 
-def model_view_to_vision_rotation(model_view: Tensor) -> Tensor:
-    """The GT head rotation of the benchmark: ``(diag(1, -1, -1, 1) @ MV)[:3, :3]``.
+@overload
+def model_view_to_vision_rotation(model_view: Tensor) -> Tensor: ...
+@overload
+def model_view_to_vision_rotation(model_view: np.ndarray) -> np.ndarray: ...
+def model_view_to_vision_rotation(model_view: Tensor | np.ndarray) -> Tensor | np.ndarray:
+    """The GT head rotation of the benchmark: ``(diag(1, -1, -1, 1) @ MV)[:3, :3]``,
+    that is ``F @ MV[:3, :3]``, in torch or numpy (as given).
 
     Args:
         model_view: ``(*, 4, 4)``.
@@ -112,13 +124,18 @@ def model_view_to_vision_rotation(model_view: Tensor) -> Tensor:
         ``(*, 3, 3)``, mapping model space into the vision camera frame. It is
         a rotation only if ``MV``'s upper 3x3 block is (no scale).
     """
+    if not isinstance(model_view, Tensor):
+        mv = np.asarray(model_view)
+        if mv.shape[-2:] != (4, 4):
+            raise InputError(f"model_view must be (*, 4, 4), got {mv.shape}")
+        return FLIP @ mv[..., :3, :3]
     _check_last(model_view, (4, 4), "model_view")
     flip = GRAPHICS_TO_VISION.to(dtype=model_view.dtype, device=model_view.device)
     return flip @ model_view[..., :3, :3]
 
 
 def weak_perspective_to_crop(
-    points: Tensor, scale: Tensor, translation: Tensor, crop_size: float
+    points: Tensor, scale: Tensor, translation: Tensor, crop_size: float, *, planar: bool = False
 ) -> Tensor:
     """DAD-3DNet's weak-perspective camera, into crop pixels.
 
@@ -132,16 +149,25 @@ def weak_perspective_to_crop(
         scale: ``(*, 1)`` (the network's ``s``; the factor is ``1 + s``).
         translation: ``(*, 2)`` or ``(*, 3)`` (only x, y are used).
         crop_size: side of the square crop in pixels.
+        planar: ``points`` (and the result) are coordinate planes ``(*, 3, N)``.
 
     Returns:
-        ``(*, N, 3)``: x, y in crop pixels and scaled depth.
+        ``(*, N, 3)`` (``planar``: ``(*, 3, N)``): x, y in crop pixels and scaled depth.
     """
-    _check_last(points, (points.shape[-2], 3), "points")
+    if planar:
+        _check_last(points, (3, points.shape[-1]), "points")
+    else:
+        _check_last(points, (points.shape[-2], 3), "points")
     _check_last(scale, (1,), "scale")
     if translation.shape[-1] not in (2, 3):
         raise InputError(f"translation must be (*, 2) or (*, 3), got {tuple(translation.shape)}")
-    t = torch.nn.functional.pad(translation[..., :2], (0, 1))[..., None, :]
-    scaled = points * (1.0 + scale[..., None, :]) + t
+    t = torch.nn.functional.pad(translation[..., :2], (0, 1))
+    # broadcast over the points: one row for every point, or one column for every plane
+    if planar:
+        t, factor = t[..., :, None], scale[..., :, None]
+    else:
+        t, factor = t[..., None, :], scale[..., None, :]
+    scaled = points * (1.0 + factor) + t
     return (scaled + 1.0) / 2.0 * crop_size
 
 
@@ -169,9 +195,8 @@ def pinhole_projection(fx: float, fy: float, cx: float, cy: float, height: float
 def pinhole_model_view(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """The dataset's ``MV`` (4x4, float64) of a head placed by a vision-frame rotation
     ``R`` and translation ``t`` (a model point ``v`` goes to ``R v + t``): ``MV`` is
-    ``F [R | t]`` with ``F = diag(1, -1, -1)`` (graphics camera, §2-§3)."""
-    f = np.diag([1.0, -1.0, -1.0])
+    ``F [R | t]`` with ``F`` the :data:`FLIP` (graphics camera, §2-§3)."""
     mv = np.eye(4)
-    mv[:3, :3] = f @ np.asarray(rotation, np.float64)
-    mv[:3, 3] = f @ np.asarray(translation, np.float64)
+    mv[:3, :3] = FLIP @ np.asarray(rotation, np.float64)
+    mv[:3, 3] = FLIP @ np.asarray(translation, np.float64)
     return mv

@@ -28,6 +28,7 @@ from torch import Tensor, nn
 from ..errors import InputError
 from ..geometry.rotations import axis_angle_to_matrix
 from .model import HeadModelData
+from .posing import blend_skinning
 
 __all__ = ["LAYER_INPUTS", "HeadModelLayer", "HeadModelOutput"]
 
@@ -255,18 +256,22 @@ class HeadModelLayer(nn.Module):
 
     def forward_full_pose(self, coefficients: Tensor, pose: Tensor) -> HeadModelOutput:
         """The core: ``coefficients`` ``(B, S + E)`` and ``pose`` ``(B, J, 3)`` axis-angle."""
-        B, J, V = pose.shape[0], self.num_joints, self.num_vertices
+        B, V = pose.shape[0], self.num_vertices
         v_posed, A, t = self.posed_and_transforms(coefficients, pose)
-        # blended per vertex as T = A @ W^T in chunks of the batch (cache-sized pieces)
+        # skinned in chunks of the batch (cache-sized pieces of the blended transforms)
         verts = v_posed.new_empty(B, V, 3)
-        W_t = self.lbs_weights_t
         for start in range(0, B, self.SKIN_CHUNK):
             stop = min(start + self.SKIN_CHUNK, B)
-            T = (A[start:stop].reshape(-1, J) @ W_t).view(-1, 3, 4, V)
-            v = v_posed[start:stop, None]  # (c, 1, 3, V)
-            planes = (T[:, :, :3] * v).sum(2) + T[:, :, 3]  # (c, 3, V)
+            planes = blend_skinning(v_posed[start:stop], A[start:stop], self.lbs_weights_t)
             verts[start:stop] = planes.transpose(1, 2)
         return HeadModelOutput(vertices=verts, joints=t)
+
+    def skin_planes(self, coefficients: Tensor, pose: Tensor) -> Tensor:
+        """:meth:`forward_full_pose`'s vertices with the batch skinned in one piece, as
+        planes ``(B, 3, V)`` (all x, then all y, then all z): what a traced graph keeps for
+        a batch size it does not know (the chunks are a Python loop over the batch)."""
+        v_posed, A, _ = self.posed_and_transforms(coefficients, pose)
+        return blend_skinning(v_posed, A, self.lbs_weights_t)
 
 
 def _tree_levels(parents: list[int]) -> list[tuple[list[int], list[int]]]:

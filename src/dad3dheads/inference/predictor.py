@@ -48,7 +48,8 @@ from ..geometry.crop import CropBatch, CropTransform, extend_bbox, head_crop_tra
 from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
 from ..headmodel.contour import JawContour
-from ..model.regressor import HeadRegressor, pose
+from ..headmodel.posing import pose_vertices
+from ..model.regressor import HeadRegressor
 from .detector import (
     DEFAULT_DETECT_SIZE,
     Detection,
@@ -458,7 +459,7 @@ class Predictor:
         heads = []
         for b, job in enumerate(jobs):
             pts = job.transform.invert(crop_pts[b].double())
-            posed = pose(v_model[b].double(), R[b])
+            posed = pose_vertices(v_model[b].double(), R[b])
             mesh = posed @ flip.T  # vision -> graphics frame (x right, y up, z to the viewer)
             sets = {
                 k: (None if idx is None else pts[torch.as_tensor(idx)][:, :2].numpy())

@@ -48,6 +48,7 @@ from ..errors import InputError
 from ..geometry.projection import MESH_OFFSET, weak_perspective_to_crop
 from ..geometry.rotations import rotation_6d_to_matrix
 from ..headmodel.layer import HeadModelLayer
+from ..headmodel.posing import pose_vertices
 from .blocks import (
     BiFPNBlock,
     _ConvBNAct,
@@ -58,7 +59,7 @@ from .blocks import (
 )
 from .spec import HeadParams, ParameterSpec
 
-__all__ = ["MESH_OFFSET", "DAD3DNet", "DAD3DNetOutput", "decode", "pose", "pose_to_crop"]
+__all__ = ["MESH_OFFSET", "DAD3DNet", "DAD3DNetOutput", "decode", "pose_to_crop"]
 
 
 @dataclass
@@ -306,22 +307,14 @@ class DAD3DNet(nn.Module):
         )
 
 
-def pose(vertices: Tensor, rotation: Tensor | None) -> Tensor:
-    """Model-space vertices ``(*, V, 3)`` rotated by ``rotation`` ``(*, 3, 3)`` about the
-    rotation centre (:data:`MESH_OFFSET`): ``(v + offset) R^T``, in the vertices' dtype;
-    ``rotation`` ``None``: only moved by the offset (the head facing the camera)."""
-    offset = torch.tensor(MESH_OFFSET, dtype=vertices.dtype, device=vertices.device)
-    moved = vertices + offset
-    return moved if rotation is None else moved @ rotation.transpose(-1, -2)
-
-
 def pose_to_crop(
     vertices: Tensor, rotation: Tensor | None, scale: Tensor, translation: Tensor, size: int
 ) -> Tensor:
-    """Model-space vertices ``(B, V, 3)`` :func:`pose` d by ``rotation`` ``(B, 3, 3)`` and
+    """Model-space vertices ``(B, V, 3)`` posed by ``rotation`` ``(B, 3, 3)``
+    (:func:`~dad3dheads.headmodel.posing.pose_vertices`, about :data:`MESH_OFFSET`) and
     projected by the weak-perspective camera (``scale`` ``(B, 1)``, ``translation``
     ``(B, 2)`` or ``(B, 3)``) into ``size``-pixel crops: ``(B, V, 3)`` x, y and depth."""
-    return weak_perspective_to_crop(pose(vertices, rotation), scale, translation, size)
+    return weak_perspective_to_crop(pose_vertices(vertices, rotation), scale, translation, size)
 
 
 def decode(

@@ -57,9 +57,9 @@ from .. import __version__
 from ..data.boxes import HEAD_BOX_SCALE, HEAD_BOX_SHIFT
 from ..data.torch_dataset import EVAL_EXTENSION, IMAGENET_MEAN, IMAGENET_STD
 from ..errors import InputError
-from ..geometry.projection import MESH_OFFSET
+from ..geometry.projection import weak_perspective_to_crop
 from ..geometry.rotations import rotation_6d_to_matrix
-from ..headmodel.layer import HeadModelLayer
+from ..headmodel.posing import pose_vertices
 from .regressor import HeadRegressor
 
 __all__ = [
@@ -125,21 +125,6 @@ def weights_sha256(model: HeadRegressor) -> str:
     return h.hexdigest()
 
 
-def _skin(layer: HeadModelLayer, coefficients: Tensor, pose: Tensor) -> Tensor:
-    """:meth:`HeadModelLayer.forward_full_pose`'s vertices, with the batch in one piece,
-    as planes ``(B, 3, V)`` (all x, then all y, then all z).
-
-    The layer blends its skinning transforms in chunks of the batch (a Python loop over
-    the batch size), which a traced graph cannot keep for a batch size it does not know;
-    this blends in one piece, after the layer's own posing and kinematic chain
-    (:meth:`HeadModelLayer.posed_and_transforms`; the export test compares the two).
-    """
-    B, J, V = pose.shape[0], layer.num_joints, layer.num_vertices
-    v_posed, A, _ = layer.posed_and_transforms(coefficients, pose)
-    T = (A.reshape(-1, J) @ layer.lbs_weights_t).view(B, 3, 4, V)
-    return (T[:, :, :3] * v_posed[:, None]).sum(2) + T[:, :, 3]  # (B, 3, V)
-
-
 class OnnxGraph(nn.Module):
     """What the ONNX file computes (module docstring), as a torch module to export.
 
@@ -169,15 +154,14 @@ class OnnxGraph(nn.Module):
         zero = torch.zeros_like(p.jaw)
         # the layer's pose order: global, neck, jaw, left eye, right eye
         pose = torch.stack([zero, zero, p.jaw, zero, zero], dim=1)
-        planes = _skin(m.layer, torch.cat([p.shape, p.expression], dim=1), pose)
+        planes = m.layer.skin_planes(torch.cat([p.shape, p.expression], dim=1), pose)
         R = rotation_6d_to_matrix(p.rotation)
         t = p.translation[:, :2]
         factor = 1.0 + p.scale
         anchor = t if out.anchor is None else t + out.anchor.to(t.dtype)
         # pose_to_crop on planes: ((R (v + offset)) * (1 + s) + [t, 0] + 1) / 2 * S
-        offset = torch.tensor(MESH_OFFSET, dtype=planes.dtype).view(1, 3, 1)
-        shift = torch.nn.functional.pad(t, (0, 1))[:, :, None]
-        crop = ((R @ (planes + offset)) * factor[:, :, None] + shift + 1.0) / 2.0 * S
+        posed = pose_vertices(planes, R, planar=True)
+        crop = weak_perspective_to_crop(posed, p.scale, t, S, planar=True)
         # the mesh's 68: barycentric blends of three vertices each, on the x and y planes
         mesh = (crop[:, :2, m.lmk_idx] * m.lmk_w).sum(-1).transpose(1, 2)
         head = out.landmarks * S

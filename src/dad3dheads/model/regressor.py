@@ -9,9 +9,9 @@ One forward pass of a batch of crops is :meth:`HeadRegressor.run`, decoded into 
 :class:`Pass` in the crop's own frame; test-time augmentation
 (:mod:`dad3dheads.inference.tta`) transforms the crops, runs passes and averages
 them, and training (:mod:`dad3dheads.train.module`) computes its losses on them.
-A pass's mesh is posed and projected by :func:`pose_to_crop` (:func:`pose` without
-the camera), the one copy of that arithmetic (defined beside
-:func:`~dad3dheads.model.dad3dnet.decode`, which uses it too).
+A pass's mesh is posed and projected by :func:`pose_to_crop`
+(:func:`~dad3dheads.headmodel.posing.pose_vertices` then the weak-perspective camera),
+defined beside :func:`~dad3dheads.model.dad3dnet.decode`, which uses it too.
 
 A batch of crops is placed in its images by a :class:`~dad3dheads.geometry.crop.CropBatch`;
 the methods that take one also take a dataset batch's packed ``(B, 5)`` ``crop``
@@ -35,10 +35,10 @@ from ..geometry.view import to_camera_frame
 from ..headmodel import HeadAssets, HeadModelData, HeadModelLayer, coefficient_bounds
 from ..headmodel.symmetry import mirror_maps
 from .config import ModelConfig
-from .dad3dnet import DAD3DNet, DAD3DNetOutput, decode, pose, pose_to_crop
+from .dad3dnet import DAD3DNet, DAD3DNetOutput, decode, pose_to_crop
 from .spec import HeadParams, ParameterSpec
 
-__all__ = ["HeadRegressor", "Pass", "pose", "pose_to_crop"]
+__all__ = ["HeadRegressor", "Pass", "pose_to_crop"]
 
 log = logging.getLogger(__name__)
 

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from ..data.format import Annotation
-from ..geometry.projection import CLIP_FAR, CLIP_NEAR, pinhole_projection
+from ..geometry.projection import CLIP_FAR, CLIP_NEAR, FLIP, pinhole_projection
 from ..render import Light, PerspectiveCamera, render_mesh
 from .image_layers import background_image, degrade, draw_occluders
 from .scene import OCCLUSION_THRESHOLD, Scene
@@ -34,7 +34,6 @@ from .scene import OCCLUSION_THRESHOLD, Scene
 __all__ = ["ComposeResult", "HeadModelBundle", "compose", "projection_matrix"]
 
 NEAR, FAR = CLIP_NEAR, CLIP_FAR
-F = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass
@@ -159,7 +158,7 @@ class _View:
 
     def to_camera(self, points: np.ndarray) -> np.ndarray:
         """Model-space ``points (N, 3)`` in the camera's vision frame (the renderer's)."""
-        return (points @ self.rotation.T + self.translation) @ F.T
+        return (points @ self.rotation.T + self.translation) @ FLIP.T
 
 
 def _place_camera(scene: Scene, bundle: HeadModelBundle, W: int, H: int) -> _View:

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry.euler import euler_to_matrix
+from ..geometry.projection import FLIP
 
 __all__ = [
     "EXPRESSION_THRESHOLD",
@@ -367,7 +368,7 @@ def _rotation_graphics(yaw: float, pitch: float, roll: float) -> np.ndarray:
     import torch
 
     R = euler_to_matrix(torch.tensor(np.radians([yaw, pitch, roll])), "dad3d").numpy()
-    return np.diag([1.0, -1.0, -1.0]) @ R
+    return FLIP @ R
 
 
 def _sample_skin_tone(rng: np.random.Generator, tones: Any) -> np.ndarray:
