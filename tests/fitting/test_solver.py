@@ -166,3 +166,24 @@ def test_a_batch_stops_when_every_problem_has_converged():
     expected = torch.linalg.lstsq(A, b[..., None]).solution[..., 0]
     torch.testing.assert_close(x, expected)
     assert steps < 100
+
+
+def test_the_landmark_models_points_are_its_old_formula(model):
+    """LandmarkModel.forward before issue 39, on a jaw turned about any axis."""
+    data, assets = model
+    m = LandmarkModel(data, assets, num_shape=20)
+    g = torch.Generator().manual_seed(9)
+    dt = torch.float64
+    shape = torch.randn(5, 20, generator=g, dtype=dt)
+    expr = torch.randn(5, m.num_expression, generator=g, dtype=dt) * 0.3
+    jaw = torch.randn(5, 3, generator=g, dtype=dt) * 0.2
+    c = torch.cat([shape, expr], dim=-1)
+    Rj = axis_angle_to_matrix(jaw)
+    eye = torch.eye(3, dtype=dt)
+    feat = (Rj - eye).reshape(-1, 9)
+    P = m.P0 + torch.einsum("bk,klc->blc", c, m.Pd) + torch.einsum("bk,klc->blc", feat, m.Pj)
+    Q = m.Q0 + torch.einsum("bk,klc->blc", c, m.Qd) + torch.einsum("bk,klc->blc", feat, m.Qj)
+    j = m.jaw_joint_template + c @ m.jaw_joint_dirs
+    moved = ((eye - Rj) @ j[..., None])[..., 0]
+    old = P + Q @ Rj.transpose(1, 2) + m.omega[None, :, None] * moved[:, None]
+    assert torch.equal(m(shape, expr, jaw), old)

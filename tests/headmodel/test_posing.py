@@ -20,6 +20,7 @@ from dad3dheads.geometry.projection import (
 )
 from dad3dheads.headmodel import HeadModelLayer, load_head_model
 from dad3dheads.headmodel.posing import blend_skinning, jaw_skinning, pose_vertices
+from dad3dheads.model.dad3dnet import pose_to_crop
 
 OLD_FLIP = np.diag([1.0, -1.0, -1.0])
 
@@ -98,6 +99,7 @@ def test_planar_pose_and_crop_are_the_onnx_graphs_old_formula():
     posed = pose_vertices(planes, R, planar=True)
     new = weak_perspective_to_crop(posed, s, t, S, planar=True)
     assert torch.equal(new, old)
+    assert torch.equal(pose_to_crop(planes, R, s, t, S, planar=True), old)
     # the same numbers as the row layout (to float precision: another product order)
     rows = weak_perspective_to_crop(pose_vertices(planes.transpose(1, 2), R), s, t, S)
     torch.testing.assert_close(new.transpose(1, 2), rows)

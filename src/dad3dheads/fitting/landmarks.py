@@ -30,7 +30,7 @@ the jaw rotated.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -43,8 +43,8 @@ from ..headmodel.assets import HeadAssets
 from ..headmodel.bounds import coefficient_bounds
 from ..headmodel.layer import HeadModelLayer
 from ..headmodel.model import HeadModelData
-from ..headmodel.posing import jaw_skinning, pose_vertices
-from .points import PointBasis, points_with_jacobian, skew
+from ..headmodel.posing import pose_vertices
+from .points import PointBasis, PointSet, points_at, points_with_jacobian, skew
 from .solver import Damping, levenberg_marquardt
 
 __all__ = [
@@ -89,17 +89,6 @@ class LandmarkModel(nn.Module):
         num_shape, num_expression: the coefficients used (default: all).
     """
 
-    # buffers (registered in __init__), declared for the type checker
-    P0: Tensor
-    Q0: Tensor
-    Pd: Tensor
-    Qd: Tensor
-    Pj: Tensor
-    Qj: Tensor
-    omega: Tensor
-    jaw_joint_template: Tensor
-    jaw_joint_dirs: Tensor
-
     def __init__(
         self,
         data: HeadModelData,
@@ -118,40 +107,21 @@ class LandmarkModel(nn.Module):
         ps = PointBasis(layer).at(idx, w)
         self.num_shape, self.num_expression = layer.num_shape, layer.num_expression
         S, E = self.num_shape, self.num_expression
-        for name in (
-            "P0",
-            "Q0",
-            "Pd",
-            "Qd",
-            "Pj",
-            "Qj",
-            "omega",
-            "jaw_joint_template",
-            "jaw_joint_dirs",
-        ):
-            self.register_buffer(name, getattr(ps, name).clone())
+        for f in fields(PointSet):  # buffers: they follow the module's .to()
+            self.register_buffer(f.name, getattr(ps, f.name).clone())
         self.bounds = coefficient_bounds(data, S, E)
         self.name = data.name
+
+    @property
+    def points(self) -> PointSet:
+        """The landmarks' :class:`~dad3dheads.fitting.points.PointSet` (the buffers)."""
+        return PointSet(**{f.name: getattr(self, f.name) for f in fields(PointSet)})
 
     def forward(self, shape: Tensor, expression: Tensor, jaw: Tensor) -> Tensor:
         """``shape (B, S)``, ``expression (B, E)``, ``jaw (B, 3)`` axis-angle ->
         ``(B, 68, 3)`` model-space landmarks."""
         c = torch.cat([shape, expression], dim=-1)
-        Rj = axis_angle_to_matrix(jaw)  # (B, 3, 3)
-        eye = torch.eye(3, dtype=c.dtype, device=c.device)
-        feat = (Rj - eye).reshape(-1, 9)
-        P = (
-            self.P0
-            + torch.einsum("bk,klc->blc", c, self.Pd)
-            + torch.einsum("bk,klc->blc", feat, self.Pj)
-        )
-        Q = (
-            self.Q0
-            + torch.einsum("bk,klc->blc", c, self.Qd)
-            + torch.einsum("bk,klc->blc", feat, self.Qj)
-        )
-        j = self.jaw_joint_template + c @ self.jaw_joint_dirs  # (B, 3)
-        return jaw_skinning(P, Q, self.omega[None, :, None], j, Rj)
+        return points_at(self.points, c, axis_angle_to_matrix(jaw))
 
 
 @dataclass
@@ -258,7 +228,7 @@ def _project_with_jacobian(
     N = c.shape[0]
     dt = c.dtype
     eye = torch.eye(3, dtype=dt)
-    l, dl_dc, dl_dj = points_with_jacobian(model, c, jaw)  # type: ignore[arg-type]
+    l, dl_dc, dl_dj = points_with_jacobian(model.points, c, jaw)
     u = pose_vertices(l)  # about the rotation centre
     X = pose_vertices(l, R)  # (N, 68, 3)
     s = torch.exp(log_s)[:, None, None]

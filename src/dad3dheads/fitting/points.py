@@ -33,7 +33,7 @@ from ..geometry.rotations import axis_angle_to_matrix
 from ..headmodel.layer import HeadModelLayer
 from ..headmodel.posing import jaw_skinning
 
-__all__ = ["JAW_JOINT", "PointBasis", "PointSet", "points_with_jacobian", "skew"]
+__all__ = ["JAW_JOINT", "PointBasis", "PointSet", "points_at", "points_with_jacobian", "skew"]
 
 JAW_JOINT = 2  # FLAME joint order: global, neck, jaw, left eye, right eye
 
@@ -123,11 +123,29 @@ def skew(v: Tensor) -> Tensor:
     return torch.stack([z, -w, y, w, z, -x, -y, x, z], dim=-1).reshape(*v.shape, 3)
 
 
+def _parts(ps: PointSet, c: Tensor, jaw_rotation: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """``P``, ``Q`` ``(N, P, 3)`` and the jaw joint ``(N, 3)`` of the module docstring for
+    the first ``K`` coefficients ``c`` ``(N, K)`` and the jaw rotations ``(N, 3, 3)``."""
+    N, K = c.shape
+    eye = torch.eye(3, dtype=c.dtype, device=c.device)
+    feat = (jaw_rotation - eye).reshape(N, 9)  # the jaw's pose-corrective features
+    P = ps.P0 + torch.einsum("nk,klc->nlc", c, ps.Pd[:K]) + torch.einsum("nk,klc->nlc", feat, ps.Pj)
+    Q = ps.Q0 + torch.einsum("nk,klc->nlc", c, ps.Qd[:K]) + torch.einsum("nk,klc->nlc", feat, ps.Qj)
+    return P, Q, ps.jaw_joint_template + c @ ps.jaw_joint_dirs[:K]
+
+
+def points_at(ps: PointSet, c: Tensor, jaw_rotation: Tensor) -> Tensor:
+    """``(N, P, 3)`` model-space points for the first ``K`` coefficients ``c`` ``(N, K)``
+    and any jaw rotation ``(N, 3, 3)``."""
+    P, Q, j = _parts(ps, c, jaw_rotation)
+    return jaw_skinning(P, Q, ps.omega[None, :, None], j, jaw_rotation)
+
+
 def points_with_jacobian(ps: PointSet, c: Tensor, jaw: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Model-space points and their derivatives for ``N`` samples.
 
     Args:
-        ps: the points (any object with :class:`PointSet`'s fields).
+        ps: the points.
         c: ``(N, K)`` the first ``K`` coefficients of the set's (the rest zero).
         jaw: ``(N,)`` the jaw's opening angle (rotation about x), radians.
 
@@ -141,11 +159,8 @@ def points_with_jacobian(ps: PointSet, c: Tensor, jaw: Tensor) -> tuple[Tensor, 
     Rj = axis_angle_to_matrix(jaw[:, None] * ex)  # (N, 3, 3) about x
     dRj = Rj @ skew(ex)  # d Rj / d angle
     Pd, Qd = ps.Pd[:K], ps.Qd[:K]
-    feat = (Rj - eye).reshape(N, 9)
-    P = ps.P0 + torch.einsum("nk,klc->nlc", c, Pd) + torch.einsum("nk,klc->nlc", feat, ps.Pj)
-    Q = ps.Q0 + torch.einsum("nk,klc->nlc", c, Qd) + torch.einsum("nk,klc->nlc", feat, ps.Qj)
+    P, Q, j = _parts(ps, c, Rj)
     jd = ps.jaw_joint_dirs[:K]
-    j = ps.jaw_joint_template + c @ jd  # (N, 3)
     omega = ps.omega[None, :, None]
     l = jaw_skinning(P, Q, omega, j, Rj)
     dl_dc = (

@@ -308,13 +308,22 @@ class DAD3DNet(nn.Module):
 
 
 def pose_to_crop(
-    vertices: Tensor, rotation: Tensor | None, scale: Tensor, translation: Tensor, size: int
+    vertices: Tensor,
+    rotation: Tensor | None,
+    scale: Tensor,
+    translation: Tensor,
+    size: int,
+    *,
+    planar: bool = False,
 ) -> Tensor:
     """Model-space vertices ``(B, V, 3)`` posed by ``rotation`` ``(B, 3, 3)``
     (:func:`~dad3dheads.headmodel.posing.pose_vertices`, about :data:`MESH_OFFSET`) and
     projected by the weak-perspective camera (``scale`` ``(B, 1)``, ``translation``
-    ``(B, 2)`` or ``(B, 3)``) into ``size``-pixel crops: ``(B, V, 3)`` x, y and depth."""
-    return weak_perspective_to_crop(pose_vertices(vertices, rotation), scale, translation, size)
+    ``(B, 2)`` or ``(B, 3)``) into ``size``-pixel crops: ``(B, V, 3)`` x, y and depth.
+    ``planar``: vertices and result are coordinate planes ``(B, 3, V)`` (the ONNX graph's
+    layout)."""
+    posed = pose_vertices(vertices, rotation, planar=planar)
+    return weak_perspective_to_crop(posed, scale, translation, size, planar=planar)
 
 
 def decode(

@@ -57,9 +57,8 @@ from .. import __version__
 from ..data.boxes import HEAD_BOX_SCALE, HEAD_BOX_SHIFT
 from ..data.torch_dataset import EVAL_EXTENSION, IMAGENET_MEAN, IMAGENET_STD
 from ..errors import InputError
-from ..geometry.projection import weak_perspective_to_crop
 from ..geometry.rotations import rotation_6d_to_matrix
-from ..headmodel.posing import pose_vertices
+from .dad3dnet import pose_to_crop
 from .regressor import HeadRegressor
 
 __all__ = [
@@ -159,9 +158,8 @@ class OnnxGraph(nn.Module):
         t = p.translation[:, :2]
         factor = 1.0 + p.scale
         anchor = t if out.anchor is None else t + out.anchor.to(t.dtype)
-        # pose_to_crop on planes: ((R (v + offset)) * (1 + s) + [t, 0] + 1) / 2 * S
-        posed = pose_vertices(planes, R, planar=True)
-        crop = weak_perspective_to_crop(posed, p.scale, t, S, planar=True)
+        # ((R (v + offset)) * (1 + s) + [t, 0] + 1) / 2 * S, on planes
+        crop = pose_to_crop(planes, R, p.scale, t, S, planar=True)
         # the mesh's 68: barycentric blends of three vertices each, on the x and y planes
         mesh = (crop[:, :2, m.lmk_idx] * m.lmk_w).sum(-1).transpose(1, 2)
         head = out.landmarks * S
