@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from dad3dheads.benchmark.metrics import project_points
 from dad3dheads.errors import InputError
 from dad3dheads.evaluations.biwi import biwi_matrix_to_rotation, rotation_to_biwi_matrix
 from dad3dheads.fitting import HeadFit
@@ -16,6 +17,8 @@ from dad3dheads.geometry import FLIP, GRAPHICS_TO_VISION, model_view_to_vision_r
 from dad3dheads.geometry.projection import (
     MESH_OFFSET,
     pinhole_model_view,
+    pinhole_projection,
+    project_to_image,
     weak_perspective_to_crop,
 )
 from dad3dheads.headmodel import HeadModelLayer, load_head_model
@@ -187,3 +190,24 @@ def test_head_fit_camera_gives_its_old_numbers():
     old_px = np.stack([700.0 * X[:, 0] / X[:, 2] + 320, 700.0 * X[:, 1] / X[:, 2] + 240], 1)
     px, z = fit.project(pts)
     assert np.array_equal(px, old_px) and np.array_equal(z, X[:, 2])
+
+
+def test_numpy_projection_is_the_benchmarks_old_formula_and_the_torch_one():
+    rng = np.random.default_rng(10)
+    R = rotations(1, 10)[0]
+    mv = pinhole_model_view(R, np.array([0.02, -0.01, 0.7]))
+    P = pinhole_projection(800.0, 810.0, 330.0, 250.0, 480.0)
+    pts = rng.normal(size=(40, 3)) * 0.1
+    # benchmark/metrics.py's project_points before
+    h = np.concatenate([pts, np.ones((len(pts), 1))], 1)
+    c = h @ (P @ mv).T
+    xy = c[:, :2] / c[:, 3:4]
+    old = np.stack([xy[:, 0], 480.0 - xy[:, 1]], 1)
+    px, w = project_to_image(pts, mv, P, 480.0)
+    assert np.array_equal(px, old) and np.array_equal(w, c[:, 3])
+    assert np.array_equal(project_points(pts, mv, P, 480.0), old)
+    tpx, tw = project_to_image(*(torch.from_numpy(a) for a in (pts, mv, P)), 480.0)
+    np.testing.assert_allclose(tw.numpy(), w, rtol=1e-12)
+    np.testing.assert_allclose(tpx.numpy(), px, rtol=1e-12)
+    with pytest.raises(InputError, match="model_view"):
+        project_to_image(pts, mv[:3], P, 480.0)

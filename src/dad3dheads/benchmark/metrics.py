@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
-from ..geometry.projection import model_view_to_vision_rotation
+from ..geometry.projection import model_view_to_vision_rotation, project_to_image
 
 if TYPE_CHECKING:
     from torch import Tensor
@@ -53,11 +53,9 @@ ZN_CURVE_N = (1, 2, 5, 10, 20, 50)
 
 
 def project_points(points: np.ndarray, mv: np.ndarray, P: np.ndarray, height: float) -> np.ndarray:
-    """Model-space ``(N, 3)`` to y-down image pixels ``(N, 2)`` (the dataset formula)."""
-    h = np.concatenate([points, np.ones((len(points), 1))], 1)
-    c = h @ (P @ mv).T
-    xy = c[:, :2] / c[:, 3:4]
-    return np.stack([xy[:, 0], height - xy[:, 1]], 1)
+    """Model-space ``(N, 3)`` to y-down image pixels ``(N, 2)`` (the dataset formula,
+    :func:`~dad3dheads.geometry.projection.project_to_image`)."""
+    return project_to_image(points, mv, P, height)[0]
 
 
 def nme(gt_2d: np.ndarray, pred_2d: np.ndarray, bbox: np.ndarray) -> float:

@@ -74,18 +74,27 @@ def model_to_graphics_camera(vertices: Tensor, model_view: Tensor) -> Tensor:
     return (h @ model_view.transpose(-1, -2))[..., :3]
 
 
+@overload
 def project_to_image(
-    vertices: Tensor,
-    model_view: Tensor,
-    projection: Tensor,
+    vertices: Tensor, model_view: Tensor, projection: Tensor, image_height: Tensor | float
+) -> tuple[Tensor, Tensor]: ...
+@overload
+def project_to_image(
+    vertices: np.ndarray, model_view: np.ndarray, projection: np.ndarray, image_height: float
+) -> tuple[np.ndarray, np.ndarray]: ...
+def project_to_image(
+    vertices: Tensor | np.ndarray,
+    model_view: Tensor | np.ndarray,
+    projection: Tensor | np.ndarray,
     image_height: Tensor | float,
-) -> tuple[Tensor, Tensor]:
+) -> tuple[Tensor, Tensor] | tuple[np.ndarray, np.ndarray]:
     """Project model-space vertices to y-down image pixels, as the dataset defines.
 
     ``c = P @ MV @ [v, 1]``; ``x = c0 / c3``; ``y = H - c1 / c3``.
 
     Args:
-        vertices: ``(*, N, 3)`` model space.
+        vertices: ``(*, N, 3)`` model space: a tensor, or a numpy array (then
+            ``model_view`` and ``projection`` are numpy too, ``image_height`` a float).
         model_view: ``(*, 4, 4)``.
         projection: ``(*, 4, 4)``.
         image_height: ``H``, the full original image height in pixels: a float
@@ -96,6 +105,18 @@ def project_to_image(
         ``(*, N)`` the homogeneous ``c3`` (for a perspective ``P``, the depth
         in front of the camera).
     """
+    if not isinstance(vertices, Tensor):
+        v, mv, P = (np.asarray(a) for a in (vertices, model_view, projection))
+        if v.shape[-1] != 3 or mv.shape[-2:] != (4, 4) or P.shape[-2:] != (4, 4):
+            raise InputError(
+                f"vertices, model_view and projection must be (*, N, 3), (*, 4, 4) and "
+                f"(*, 4, 4), got {v.shape}, {mv.shape} and {P.shape}"
+            )
+        h = np.concatenate([v, np.ones((*v.shape[:-1], 1))], -1)
+        c = h @ np.swapaxes(P @ mv, -1, -2)
+        xy = c[..., :2] / c[..., 3:4]
+        return np.stack([xy[..., 0], float(image_height) - xy[..., 1]], -1), c[..., 3]
+    assert isinstance(model_view, Tensor) and isinstance(projection, Tensor)
     _check_last(projection, (4, 4), "projection")
     _check_last(model_view, (4, 4), "model_view")
     h = _homogeneous(vertices)
