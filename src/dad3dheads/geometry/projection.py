@@ -112,11 +112,12 @@ def project_to_image(
                 f"vertices, model_view and projection must be (*, N, 3), (*, 4, 4) and "
                 f"(*, 4, 4), got {v.shape}, {mv.shape} and {P.shape}"
             )
-        h = np.concatenate([v, np.ones((*v.shape[:-1], 1))], -1)
-        c = h @ np.swapaxes(P @ mv, -1, -2)
+        hv = np.concatenate([v, np.ones((*v.shape[:-1], 1))], -1)
+        c = hv @ np.swapaxes(P @ mv, -1, -2)
         xy = c[..., :2] / c[..., 3:4]
         return np.stack([xy[..., 0], float(image_height) - xy[..., 1]], -1), c[..., 3]
-    assert isinstance(model_view, Tensor) and isinstance(projection, Tensor)
+    if not (isinstance(model_view, Tensor) and isinstance(projection, Tensor)):
+        raise InputError("model_view and projection must be tensors when vertices are")
     _check_last(projection, (4, 4), "projection")
     _check_last(model_view, (4, 4), "model_view")
     h = _homogeneous(vertices)
