@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from ..geometry.projection import model_view_to_vision_rotation, project_to_image
 
 if TYPE_CHECKING:
     from torch import Tensor
@@ -49,15 +50,12 @@ __all__ = [
 ]
 
 ZN_CURVE_N = (1, 2, 5, 10, 20, 50)
-_FLIP = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 def project_points(points: np.ndarray, mv: np.ndarray, P: np.ndarray, height: float) -> np.ndarray:
-    """Model-space ``(N, 3)`` to y-down image pixels ``(N, 2)`` (the dataset formula)."""
-    h = np.concatenate([points, np.ones((len(points), 1))], 1)
-    c = h @ (P @ mv).T
-    xy = c[:, :2] / c[:, 3:4]
-    return np.stack([xy[:, 0], height - xy[:, 1]], 1)
+    """Model-space ``(N, 3)`` to y-down image pixels ``(N, 2)`` (the dataset formula,
+    :func:`~dad3dheads.geometry.projection.project_to_image`)."""
+    return project_to_image(points, mv, P, height)[0]
 
 
 def nme(gt_2d: np.ndarray, pred_2d: np.ndarray, bbox: np.ndarray) -> float:
@@ -82,7 +80,8 @@ def nme_batch(gt_2d: Tensor, pred_2d: Tensor, bbox: Tensor, scale: Tensor | None
 
 
 def gt_rotation(mv: np.ndarray) -> np.ndarray:
-    return (_FLIP @ mv)[:3, :3]
+    """The ground truth's vision-frame rotation ``F @ MV[:3, :3]`` (conventions §3)."""
+    return model_view_to_vision_rotation(mv)
 
 
 def pose_error(R_pred: np.ndarray, R_gt: np.ndarray) -> float:

@@ -54,7 +54,8 @@ from ..geometry.euler import matrix_to_euler
 from ..geometry.projection import GRAPHICS_TO_VISION
 from ..headjson import EULER_CONVENTION, HeadRecord
 from ..headmodel.contour import JawContour
-from ..model.regressor import HeadRegressor, pose
+from ..headmodel.posing import pose_vertices
+from ..model.regressor import HeadRegressor
 from ..preprocess import head_crop, normalize_images
 from .detector import (
     DEFAULT_DETECT_SIZE,
@@ -560,7 +561,7 @@ class Predictor:
         heads = []
         for b, job in enumerate(jobs):
             pts = job.transform.invert(crop_pts[b].double())
-            posed = pose(v_model[b].double(), R[b])
+            posed = pose_vertices(v_model[b].double(), R[b])
             mesh = posed @ flip.T  # vision -> graphics frame (x right, y up, z to the viewer)
             sets = {
                 k: (None if idx is None else pts[torch.as_tensor(idx)][:, :2].numpy())
