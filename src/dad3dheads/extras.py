@@ -11,6 +11,8 @@ train      Lightning, PyYAML                                ``dad3d train``
 annotate   FastAPI, Starlette, uvicorn, psycopg             ``dad3d annotate serve``, a
                                                             PostgreSQL store
 synth      scikit-image (its public-domain photos)          ``dad3d synth``, ``dad3d demo``
+scale      Ray (Ray Data: pyarrow, pandas)                  ``--ray`` of ``dad3d predict``
+                                                            and ``predict-dataset``
 ========== ================================================ ===============================
 
 :func:`require` checks for the extra's modules without importing them (standard
@@ -33,6 +35,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "train": ("lightning", "yaml"),
     "annotate": ("fastapi", "starlette", "uvicorn", "psycopg"),
     "synth": ("skimage",),
+    "scale": ("ray", "pyarrow", "pandas"),
 }
 
 

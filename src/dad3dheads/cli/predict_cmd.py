@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ..defaults import DEFAULT_SHIFT, LANDMARK_SOURCES, SHIFT_RANGE, SPLITS, ZOOM_RANGE
+from ..errors import InputError
 from ._args import (
     add_jaw_choice,
     add_score_threshold,
@@ -91,6 +92,26 @@ def _add_camera_and_flip(parser: Any) -> None:
     )
 
 
+def _add_ray(parser: Any) -> None:
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="run on a Ray cluster (the [scale] extra): 'local' (the default when the flag "
+        "is given alone) starts one on this machine; else the cluster's address (auto, "
+        "HOST:6379, ray://HOST:10001). Each worker loads the model once and writes its "
+        "results; a run started again skips what is already written (docs/scale.md)",
+    )
+    parser.add_argument(
+        "--ray-workers",
+        type=int_at_least(1),
+        default=2,
+        metavar="N",
+        help="with --ray: the number of workers, one CPU each (default 2)",
+    )
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "predict",
@@ -138,6 +159,7 @@ def register(sub: Any) -> None:
         "now|stirling|pose reads (docs/evaluations.md)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_ray(p)
     add_video_arguments(p)
     p.set_defaults(func=run_predict)
 
@@ -167,6 +189,7 @@ def register(sub: Any) -> None:
         "--batch-size", type=int_at_least(1), default=32, help="crops per batch (default 32)"
     )
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_ray(q)
     q.set_defaults(func=run_predict_dataset)
 
 
@@ -185,6 +208,8 @@ def _parse_box(text: str) -> tuple[float, float, float, float]:
 
 
 def run_predict(args: argparse.Namespace) -> int:
+    if args.benchmark_for and args.ray:
+        raise InputError("--ray and --for: predict a benchmark's folder without --ray")
     if args.benchmark_for:
         from .predict_for import run_predict_for
 
@@ -192,9 +217,10 @@ def run_predict(args: argparse.Namespace) -> int:
         return run_predict_for(args)
     from tqdm import tqdm
 
-    from ..inference import Predictor, RetinaFaceDetector, resolve_checkpoint
+    from ..inference import resolve_checkpoint
     from ..inference.batch import output_names, predict_files
     from ..io import collect_images
+    from ..scale import PredictorSpec
 
     files = collect_images(args.inputs)
     check_output_folder(args.out)
@@ -202,19 +228,25 @@ def run_predict(args: argparse.Namespace) -> int:
     videos = [(f, n) for f, n in zip(files, names, strict=True) if is_video(f)]
     stills = [i for i, f in enumerate(files) if not is_video(f)]
     boxes = args.bbox
-    detector = None if boxes else RetinaFaceDetector(score_threshold=args.score_threshold)
-    predictor = Predictor.load(
+    spec = PredictorSpec(
         # a file, not a preset's name: the settings are the flags' (--fast among them)
-        resolve_checkpoint(checkpoint_for(args)),
-        detector=detector,
-        focal_length=args.focal,
-        jaw=args.jaw,
-        # the command owns its process: torch on one thread (Predictor's docstring), the
-        # network on the CPU (the same results on every machine)
-        torch_threads=1,
-        device="cpu",
-        **backend_settings(args),
+        str(resolve_checkpoint(checkpoint_for(args))),
+        {
+            "focal_length": args.focal,
+            "jaw": args.jaw,
+            # the command owns its process: torch on one thread (Predictor's docstring),
+            # the network on the CPU (the same results on every machine)
+            "torch_threads": 1,
+            "device": "cpu",
+            **backend_settings(args),
+        },
+        None if boxes else args.score_threshold,
     )
+    if args.ray:
+        if videos:
+            raise InputError(f"{videos[0][0]}: a video; --ray predicts photos (omit --ray)")
+        return _predict_on_ray(args, spec)
+    predictor = spec.build()
     written: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
     bar = tqdm(
@@ -266,12 +298,70 @@ def run_predict(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _predict_on_ray(args: argparse.Namespace, spec: Any) -> int:
+    from ..scale import predict_ray
+
+    report = predict_ray(
+        args.inputs,
+        args.out,
+        spec,
+        address=args.ray,
+        workers=args.ray_workers,
+        batch_size=args.batch_size,
+        boxes=args.bbox,
+        box_kind=args.box_type,
+        progress=not args.no_progress,
+    )
+    for f in report.failed:
+        print(f"dad3d predict: error: {f['error']}", file=sys.stderr)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "out": str(args.out),
+                    "written": report.written,
+                    "skipped": report.skipped,
+                    "failed": report.failed,
+                },
+                indent=2,
+            )
+        )
+    else:
+        print(
+            f"wrote {len(report.written)} predictions to {args.out}"
+            + (f"; {len(report.skipped)} already there" if report.skipped else "")
+            + (f"; {len(report.failed)} failed" if report.failed else "")
+        )
+    return 1 if report.failed else 0
+
+
 def run_predict_dataset(args: argparse.Namespace) -> int:
     from ..inference.dataset import predict_dataset, write_submission
     from ..inference.default_model import resolve_checkpoint
     from ..model.checkpoint import load_model
 
     check_output_file(args.out, (".json", ".npz"))
+    if args.ray:
+        from ..scale import predict_dataset_ray
+
+        sub = predict_dataset_ray(
+            args.checkpoint,
+            args.dataset,
+            args.split,
+            args.out,
+            address=args.ray,
+            workers=args.ray_workers,
+            batch_size=args.batch_size,
+            progress=not args.no_progress,
+            focal=args.focal,
+            flip=args.flip,
+            landmarks=args.landmarks,
+            zooms=args.zoom,
+            shift=args.shift,
+            **backend_choice(args),
+        )
+        print(f"wrote {args.out} ({len(sub)} predictions)")
+        return 0
     model = load_model(resolve_checkpoint(args.checkpoint))
     choice = backend_choice(args)
     network = None

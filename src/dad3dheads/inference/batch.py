@@ -124,6 +124,7 @@ def predict_files(
     boxes: Sequence[tuple[float, float, float, float]] | None = None,
     box_kind: str = "face",
     batch_size: int = 8,
+    shown: Sequence[str] | None = None,
 ) -> Iterator[FileResult]:
     """Predict each image of ``files`` and write its outputs to ``out`` as ``names``
     (default :func:`output_names`), ``batch_size`` images per network batch; yields one
@@ -131,7 +132,9 @@ def predict_files(
 
     ``boxes``: the same face (``box_kind="face"``) or head (``"head"``) boxes for every
     image, ``[x, y, w, h]`` pixels, instead of the detector (each checked against the
-    image, :func:`check_boxes_in_image`)."""
+    image, :func:`check_boxes_in_image`). ``shown``: each image's name in its JSON
+    (default: its path as given, :func:`~dad3dheads.io.shown_path`; a Ray worker reads an
+    absolute path and names the image as the driver was given it)."""
     from .outputs import write_prediction
 
     if batch_size < 1:
@@ -139,6 +142,9 @@ def predict_files(
     names = output_names(files) if names is None else names
     if len(names) != len(files):
         raise InputError(f"{len(names)} output names for {len(files)} files")
+    shown = [shown_path(f) for f in files] if shown is None else shown
+    if len(shown) != len(files):
+        raise InputError(f"{len(shown)} shown names for {len(files)} files")
     for start in range(0, len(files), batch_size):
         chunk = range(start, min(start + batch_size, len(files)))
         results = {i: FileResult(files[i], names[i]) for i in chunk}
@@ -156,7 +162,7 @@ def predict_files(
         preds = predictor.predict_many(
             images,
             [boxes] * len(images) if boxes else None,
-            [shown_path(files[i]) for i in ok],
+            [shown[i] for i in ok],
             box_kind=box_kind,
         )
         for i, image, res in zip(ok, images, preds, strict=True):

@@ -34,6 +34,7 @@ def predict_dataset(
     shift: float = DEFAULT_SHIFT,
     progress: bool = False,
     network: Callable[[Sequence[Tensor]], list[Pass]] | None = None,
+    indices: Sequence[int] | None = None,
 ) -> dict[str, Any]:
     """``{item_id: {68_landmarks_2d, N_landmarks_3d, 7_landmarks_3d, rotation_matrix}}``.
 
@@ -50,6 +51,8 @@ def predict_dataset(
     stderr (only when it is a terminal). ``network``: what runs the crops of the
     test-time views (default: ``model`` in torch; an
     :class:`~dad3dheads.inference.onnx_backend.OnnxNetwork` of it for onnxruntime).
+    ``indices``: only these samples of the split (positions in its file, in order), in
+    batches of ``batch_size`` as given (a part of a Ray run, :mod:`dad3dheads.scale`).
 
     An unreadable image (missing, truncated, corrupt, too large) is fatal: a
     benchmark submission must hold every sample of the split, so the first such
@@ -66,10 +69,11 @@ def predict_dataset(
     ds = DAD3DHeadsDataset(
         dataset_dir, split, model.assets, image_size=model.image_size, train=False, targets=False
     )
-    loader = torch.utils.data.DataLoader(ds, batch_size=batch_size)
+    part = ds if indices is None else torch.utils.data.Subset(ds, list(indices))
+    loader = torch.utils.data.DataLoader(part, batch_size=batch_size)
     out: dict[str, Any] = {}
     kp7 = list(ALIGNMENT_KEYPOINTS_68)
-    bar = tqdm(total=len(ds), desc="predict", unit="img", disable=None if progress else True)
+    bar = tqdm(total=len(part), desc="predict", unit="img", disable=None if progress else True)
     for batch in loader:
         bar.update(len(batch["item_id"]))
         crops = CropBatch.from_packed(batch["crop"])
