@@ -47,7 +47,7 @@ from ..errors import InputError
 from .project import MAX_IMAGE_BYTES, Project
 from .service import AnnotationService
 from .store import ConflictError, NotFoundError
-from .uploads import TooLargeError, parse_upload, read_limited
+from .uploads import TooLargeError, read_upload
 
 log = logging.getLogger(__name__)
 
@@ -411,8 +411,8 @@ def _edit_routes(r: APIRouter, s: AnnotationService) -> None:
         limit = MAX_IMAGE_BYTES + 65536  # the photo and a multipart form's framing
         if int(request.headers.get("content-length") or 0) > limit:
             raise TooLargeError(f"the upload is larger than {MAX_IMAGE_BYTES:,} bytes")
-        body = await read_limited(request.stream(), limit)
-        data, filename = parse_upload(body, request.headers.get("content-type", ""), name)
+        content_type = request.headers.get("content-type", "")
+        data, filename = await read_upload(request.stream(), content_type, name, limit)
         out = await run_in_threadpool(s.add_image, data, filename, suggest)
         return _json(out, 201 if out["added"] else 200)
 
