@@ -166,3 +166,64 @@ def test_prediction_file_refusals(tmp_path):
         InputError, match=r"q\.json: expected an object with a 'predictions' object"
     ):
         read_biwi_predictions(tmp_path / "q.json")
+
+
+def test_a_frames_file_scores_only_its_frames(tmp_path):
+    gt = {
+        f"{seq:02d}/frame_{i:05d}": a
+        for i, (seq, a) in enumerate(zip([1, 1, 2, 2, 12], _angles(5, 4), strict=True))
+    }
+    write_biwi_native(tmp_path, gt)
+    ds = read_biwi(tmp_path)
+    offsets = {s.id: np.array([1.0, 0.0, 0.0]) * (k + 1) for k, s in enumerate(ds.samples)}
+    # score_biwi takes BIWI matrices (what read_biwi_predictions gives)
+    preds = {s.id: angles_to_biwi_matrix(gt[s.id] + offsets[s.id]) for s in ds.samples}
+    frames = tmp_path / "subset.txt"
+    frames.write_text(
+        "# the published subset\n"
+        "02/frame_00003\n"
+        "\n"
+        "kinect_head_pose_db\\hpdb\\1\\frame_0_rgb.png\n"  # numbers compare as numbers
+        "/data/hpdb/12/frame_00004_pose.txt\n"
+    )
+    res = score_biwi(ds, preds, frames=frames)
+    assert [r["id"] for r in res.per_sample] == [
+        "01/frame_00000",
+        "02/frame_00003",
+        "12/frame_00004",
+    ]
+    row = res.tables["overall (mean absolute error, degrees; matrix errors)"]["all"]
+    assert row["pitch"] == pytest.approx((1 + 4 + 5) / 3, abs=1e-4)  # only those frames
+    assert res.counts["frames"] == 3 and res.counts["unknown ids"] == 0
+    assert res.settings["frames"] == f"{frames} (3 frames)"
+    assert score_biwi(ds, preds).settings["frames"] == "all"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("01/frame_00000\n02/frame_00009\n", r"subset\.txt:2: '02/frame_00009' is not a frame"),
+        ("01/frame_00000\n\n1/frame_0\n", r"subset\.txt:3: frame 01/frame_00000 is listed twice"),
+        ("01/frame_00000\nframe_00001\n", r"subset\.txt:2: expected a BIWI frame"),
+        ("03/frame_00001\n", r"subset\.txt:1: '03/frame_00001' is not a frame of the BIWI copy"),
+        ("# nothing\n\n", r"subset\.txt: lists no frames"),
+    ],
+)
+def test_a_bad_frames_file_names_the_file_and_line(tmp_path, text, message):
+    write_biwi_native(tmp_path, {"01/frame_00000": np.zeros(3), "02/frame_00001": np.ones(3)})
+    ds = read_biwi(tmp_path)
+    (tmp_path / "subset.txt").write_text(text)
+    with pytest.raises(InputError, match=message):
+        score_biwi(ds, {}, frames=tmp_path / "subset.txt")
+
+
+def test_a_frames_file_of_npz_indices(tmp_path):
+    write_biwi_npz(tmp_path / "b.npz", _angles(4, 5, 40.0))
+    ds = read_biwi(tmp_path / "b.npz")
+    (tmp_path / "f.txt").write_text("npz/00002\n0\n")
+    preds = {s.id: s.matrix for s in ds.samples}
+    res = score_biwi(ds, preds, frames=tmp_path / "f.txt")
+    assert [r["id"] for r in res.per_sample] == ["npz/00000", "npz/00002"]
+    (tmp_path / "f.txt").write_text("npz/00009\n")
+    with pytest.raises(InputError, match=r"f\.txt:1: 'npz/00009' is not a frame"):
+        score_biwi(ds, preds, frames=tmp_path / "f.txt")

@@ -52,6 +52,12 @@ def test_benchmark_pose(tmp_path, capsys):
     assert (out / "per_sample.csv").read_text().count("03/frame_") == 2
     assert main([*argv, "--predictions", str(tmp_path / "nope.json")]) == 1
     assert "nope.json: cannot read the predictions" in capsys.readouterr().err
+    (tmp_path / "subset.txt").write_text("03/frame_00002\n")
+    code = main([*argv, "--predictions", str(tmp_path), "--frames", str(tmp_path / "subset.txt")])
+    assert code == 0 and "frames 1, scored 1" in capsys.readouterr().out
+    (tmp_path / "subset.txt").write_text("03/frame_00002\n03/frame_00007\n")
+    code = main([*argv, "--predictions", str(tmp_path), "--frames", str(tmp_path / "subset.txt")])
+    assert code == 1 and "subset.txt:2: '03/frame_00007' is not a frame" in capsys.readouterr().err
 
 
 def test_benchmark_now_and_stirling(tmp_path, head, capsys):

@@ -107,7 +107,8 @@ def test_stirling_ground_truth_and_views(tmp_path, head):
         write_prediction(pred / q, stem, head)
     res = score_stirling(tmp_path / "st", pred)
     t = res.tables["3D-RMSE (mm), mean / std over images"]
-    assert t["all all"]["mean_mm"] < 1e-6 and t["all all"]["images"] == 2
+    # the landmark alignment alone: exact to the rounding of the files
+    assert t["all all"]["mean_mm"] < 1e-5 and t["all all"]["images"] == 2
     assert t["HQ frontal"]["images"] == 1 and t["LQ side"]["images"] == 1
     assert res.missing == [ids[2]]
     # a views file places an image the names do not
@@ -118,6 +119,53 @@ def test_stirling_ground_truth_and_views(tmp_path, head):
         tmp_path / "st", pred, views=read_views(tmp_path / "views.txt"), refine="none"
     )
     assert res.tables["3D-RMSE (mm), mean / std over images"]["LQ frontal"]["images"] == 1
+
+
+STIRLING_POOLED = "distances pooled over a row's images (mm): median / mean / std"
+
+
+def test_stirling_defaults_to_the_released_protocol_and_pools_the_distances(tmp_path, head):
+    """The released script's protocol by default (the 7-landmark alignment only, factor
+    1.2): a bumped chin is measured as the distances to the bumped mesh, computed here
+    directly; a row's median / mean / std pool its images' distances, and the per-image
+    3D-RMSE is each image's own."""
+    from dad3dheads.evaluations import SurfaceDistance, face_crop
+    from tests.evaluations.fabricate import STIRLING_SCAN_POSE, to_scan
+
+    ids = write_stirling(tmp_path / "st", head)
+    chin = head.vertices[:, 1] < head.landmarks[5, 1] - 0.01
+    bumped = head.vertices.copy()
+    bumped[chin, 2] += 0.003
+    pred = tmp_path / "pred"
+    for i, v in zip(ids[:2], (bumped, head.vertices), strict=True):
+        q, stem = i.split("/")
+        write_prediction(pred / q, stem, head, vertices=v)
+    R, t = STIRLING_SCAN_POSE
+    scan = to_scan(head.vertices, R, t)
+    crop = face_crop(to_scan(head.landmarks, R, t), 1.2).select(scan)
+    want = SurfaceDistance(to_scan(bumped, R, t), head.faces).distances(scan[crop])
+    assert 2.0 < want.max() <= 3.0 + 1e-9 and want.mean() > 0.05  # the bump is measured
+    res = score_stirling(tmp_path / "st", pred)
+    assert res.settings["refine"] == "none" and res.settings["crop_factor"] == 1.2
+    hq, lq = res.per_sample  # HQ: the bumped mesh, LQ: the ground truth
+    assert hq["rmse_mm"] == pytest.approx(np.sqrt((want**2).mean()), abs=1e-5)
+    assert lq["rmse_mm"] < 1e-5 and hq["refine_steps"] == lq["refine_steps"] == 0
+    pooled = res.tables[STIRLING_POOLED]
+    both = np.concatenate([want, np.zeros_like(want)])
+    row = pooled["all all"]
+    assert row["images"] == 2 and row["vertices"] == both.size
+    assert row["median_mm"] == pytest.approx(np.median(both), abs=1e-5)
+    assert row["mean_mm"] == pytest.approx(both.mean(), abs=1e-5)
+    assert row["std_mm"] == pytest.approx(both.std(), abs=1e-5)
+    assert pooled["HQ all"]["median_mm"] == pytest.approx(np.median(want), abs=1e-5)
+    assert pooled["HQ frontal"]["images"] == 1 and "HQ side" not in pooled
+    per_image = res.tables["3D-RMSE (mm), mean / std over images"]["all all"]
+    assert per_image["mean_mm"] == pytest.approx(hq["rmse_mm"] / 2, abs=1e-6)
+    assert set(res.curves) == {"all all", "HQ all", "LQ all"}
+    # the paper's rigid ICP, opt-in, moves the mesh toward the bumped scan region
+    rigid = score_stirling(tmp_path / "st", pred, refine="rigid")
+    assert rigid.per_sample[0]["refine_steps"] > 0
+    assert rigid.per_sample[0]["rmse_mm"] < hq["rmse_mm"]
 
 
 def test_stirling_subject_without_scan_is_listed(tmp_path, head):

@@ -81,6 +81,12 @@ def register(verbs: Any) -> None:
         help="protocol1: frames with a ground-truth angle beyond +-99 deg left out (default); "
         "raw: every frame",
     )
+    p.add_argument(
+        "--frames",
+        type=Path,
+        help="score only the frames this file lists, one a line: '<seq>/frame_<n>' or a path "
+        "ending in <seq>/frame_<n>_rgb.png (for a .npz: npz/<index>); e.g. a published subset",
+    )
     _common(p)
     p.set_defaults(func=run_pose)
 
@@ -114,11 +120,14 @@ def register(verbs: Any) -> None:
 
     s = verbs.add_parser(
         "stirling",
-        help="Stirling/ESRC (FG2018) face shape: 3D-RMSE after landmark alignment and ICP (mm)",
-        description="Feng et al.'s FG2018 protocol: each scan cropped about the face, the "
-        "predicted mesh aligned by its 7 landmarks then by rigid ICP, and the 3D-RMSE of the "
-        "cropped scan vertices to the mesh surface; mean and std over images per quality "
-        "(HQ / LQ) and view (frontal / side).",
+        help="Stirling/ESRC (FG2018) face shape: scan-to-mesh distances after the 7-landmark "
+        "alignment (mm)",
+        description="The released FG2018 script's protocol (Feng et al.): each scan cropped "
+        "about the face, the predicted mesh aligned by its 7 landmarks (--refine rigid adds "
+        "the paper's rigid ICP), and the distances of the cropped scan vertices to the mesh "
+        "surface; per quality (HQ / LQ) and view (frontal / side), the median, mean and std "
+        "of the distances pooled over the images (the paper's table), and the mean and std "
+        "of the per-image 3D-RMSE.",
     )
     s.add_argument("--dataset", type=Path, required=True, help="the Stirling/ESRC folder")
     s.add_argument(
@@ -128,7 +137,7 @@ def register(verbs: Any) -> None:
         help="PRED/<HQ|LQ>/<image>.obj|.ply with <image>.npy|.txt (7 landmarks)",
     )
     s.add_argument("--views", type=Path, help="lines '<image name> frontal|side'")
-    _shape_options(s, "rigid", 1.2, "the paper's")
+    _shape_options(s, "none", 1.2, "the released script's")
     _common(s)
     s.set_defaults(func=run_stirling)
 
@@ -160,7 +169,8 @@ def run_pose(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_output_folder(args.out)
     dataset = read_biwi(args.root)
-    res = score_biwi(dataset, read_biwi_predictions(args.predictions), args.protocol)
+    predictions = read_biwi_predictions(args.predictions)
+    res = score_biwi(dataset, predictions, args.protocol, frames=args.frames)
     return _finish(res, args)
 
 

@@ -18,7 +18,7 @@ from .biwi import (
     read_biwi,
     rotation_to_biwi_matrix,
 )
-from .biwi_score import read_biwi_predictions, score_biwi
+from .biwi_score import read_biwi_frames, read_biwi_predictions, score_biwi
 from .landmarks import NOW_LANDMARK_NAMES, NOW_LANDMARKS_68, landmarks_from_embedding
 from .meshio import Mesh, read_mesh
 from .now import NowLayout, read_image_list, score_now
@@ -46,6 +46,7 @@ __all__ = [
     "face_crop",
     "landmarks_from_embedding",
     "read_biwi",
+    "read_biwi_frames",
     "read_biwi_predictions",
     "read_image_list",
     "read_mesh",

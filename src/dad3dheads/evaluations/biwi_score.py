@@ -20,11 +20,24 @@ means over frames, overall and per sequence.
 an entry may instead give ``"pitch_yaw_roll_deg"`` (BIWI's own angles, for a
 method that outputs those) or ``"error"`` (no face found: counted as missing).
 npz samples are ``npz/<index>`` (5 digits).
+
+**Frames file** (``frames=``, ``--frames FILE``): the frames to score, for a
+published subset such as the 13,219 frames of the 300W-LP-trained papers. One
+frame a line, either its id as the report names it (``<seq>/frame_<n>``) or a
+path that ends in the frame's sequence folder and one of its files
+(``[.../hpdb/]<seq>/frame_<n>_rgb.png``, ``_pose.txt``, ``_depth.bin``; backslash
+separators too); sequence and frame numbers compare as numbers (``1/frame_3`` is
+``01/frame_00003``). For a pre-cropped ``.npz`` a line is ``npz/<index>`` or the
+index. Blank lines and lines starting with ``#`` are skipped. A line that names
+no frame of the copy, or one listed twice, is an error naming the file and the
+line; the frames are scored in the copy's order.
 """
 
 from __future__ import annotations
 
 import json
+import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +54,13 @@ from .biwi import (
 )
 from .report import EvaluationResult
 
-__all__ = ["BIWI_PROTOCOLS", "POSE_LIMIT_DEG", "read_biwi_predictions", "score_biwi"]
+__all__ = [
+    "BIWI_PROTOCOLS",
+    "POSE_LIMIT_DEG",
+    "read_biwi_frames",
+    "read_biwi_predictions",
+    "score_biwi",
+]
 
 BIWI_PROTOCOLS = ("protocol1", "raw")
 POSE_LIMIT_DEG = 99.0
@@ -51,6 +70,49 @@ PAPER_REFERENCE = (
     "DAD-3DHeads paper, annotation accuracy on BIWI: ||I - R1 R2^T||_F 0.149 and 6.04 deg "
     "for its annotations, 0.228 and 9.34 deg for img2pose"
 )
+
+
+_FRAME_LINE = re.compile(r"(?:^|/)([^/]+)/frame_(\d+)(?:_rgb\.png|_pose\.txt|_depth\.bin)?$")
+_NPZ_LINE = re.compile(r"^(?:npz/)?(\d+)$")
+
+
+def _frame_key(sequence: str, frame: str) -> tuple[str, int]:
+    return (str(int(sequence)) if sequence.isdigit() else sequence, int(frame))
+
+
+def read_biwi_frames(path: str | Path, dataset: BiwiDataset) -> BiwiDataset:
+    """``dataset`` restricted to the frames a frames file lists (module docstring)."""
+    p = Path(path)
+    lines = read_text(p, "the frames file").splitlines()
+    index: dict[Any, str]  # an npz index, or (sequence, frame number) -> sample id
+    if dataset.kind == "npz":
+        index = {s.image: s.id for s in dataset.samples if isinstance(s.image, int)}
+    else:
+        index = {_frame_key(*s.id.split("/frame_")): s.id for s in dataset.samples}
+    chosen: dict[str, int] = {}  # sample id -> the line that listed it
+    for n, line in enumerate(lines, 1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        if dataset.kind == "npz":
+            m = _NPZ_LINE.match(text)
+            key: Any = int(m.group(1)) if m else None
+            want = "'npz/<index>' or an index"
+        else:
+            m = _FRAME_LINE.search(text.replace("\\", "/"))
+            key = _frame_key(m.group(1), m.group(2)) if m else None
+            want = "'<seq>/frame_<n>' or a path ending in <seq>/frame_<n>_rgb.png"
+        if key is None:
+            raise InputError(f"{p}:{n}: expected a BIWI frame, {want}; got {text!r}")
+        if key not in index:
+            raise InputError(f"{p}:{n}: {text!r} is not a frame of the BIWI copy {dataset.source}")
+        sid = index[key]
+        if sid in chosen:
+            raise InputError(f"{p}:{n}: frame {sid} is listed twice (first on line {chosen[sid]})")
+        chosen[sid] = n
+    if not chosen:
+        raise InputError(f"{p}: lists no frames")
+    return replace(dataset, samples=[s for s in dataset.samples if s.id in chosen])
 
 
 def read_biwi_predictions(path: str | Path) -> dict[str, np.ndarray | str]:
@@ -128,10 +190,15 @@ def score_biwi(
     dataset: BiwiDataset,
     predictions: dict[str, np.ndarray | str],
     protocol: str = "protocol1",
+    frames: str | Path | None = None,
 ) -> EvaluationResult:
-    """Score the predicted rotations of a BIWI copy (module docstring)."""
+    """Score the predicted rotations of a BIWI copy, or of the frames a frames file lists
+    (module docstring)."""
     if protocol not in BIWI_PROTOCOLS:
         raise InputError(f"protocol must be one of {BIWI_PROTOCOLS}, got {protocol!r}")
+    known = {s.id for s in dataset.samples}
+    if frames is not None:
+        dataset = read_biwi_frames(frames, dataset)
     rows: list[dict[str, Any]] = []
     missing: list[str] = []
     excluded: list[dict[str, str]] = []
@@ -147,7 +214,7 @@ def score_biwi(
             missing.append(s.id)
             continue
         rows.append({"id": s.id, "sequence": s.sequence, **_row(s.matrix, pred)})
-    unknown = sorted(set(predictions) - {s.id for s in dataset.samples})
+    unknown = sorted(set(predictions) - known)
     per_seq = {
         seq: _means([r for r in rows if r["sequence"] == seq])
         for seq in sorted({r["sequence"] for r in rows})
@@ -158,6 +225,7 @@ def score_biwi(
             "protocol": protocol,
             "source": str(dataset.source),
             "kind": dataset.kind,
+            "frames": "all" if frames is None else f"{frames} ({len(dataset.samples)} frames)",
             "convention": "BIWI (Hopenet / FSA-Net formulas on M), M = R F",
         },
         tables={

@@ -20,21 +20,21 @@ part is placed by it, and any other only counts in its quality's ``all`` row.
 ``PRED/<HQ|LQ>/<image stem>.obj`` (or ``.ply``) with ``<image stem>.npy``
 (or ``.txt``), the 7 landmarks.
 
-**Evaluation** (:mod:`.shape`): the scan cropped to the paper's sphere,
-``radius = 1.2 (outer-eye distance + nose length) / 2`` about the face; the
-prediction aligned by the 7 landmarks (similarity, best orthogonal matrix, as
-the released ``compute_vertices_to_mesh_distances.py``), then by rigid ICP on
-the cropped scan (rotation and translation; the landmark scale kept;
-``refine="none"`` gives the released script's landmark-only alignment); the
-error of an image is the 3D-RMSE, ``sqrt(mean d^2)`` of the distances ``d`` from
-the cropped scan vertices to the aligned mesh surface, in mm (the scans' unit:
-the similarity absorbs the prediction's units, so nothing else normalises it).
-Rows report the mean and standard deviation of the per-image 3D-RMSE.
+**Evaluation** (:mod:`.shape`), by default the released FG2018 script's
+protocol (``compute_vertices_to_mesh_distances.py``, as fixed upstream in 2018):
+the scan cropped to the sphere ``radius = 1.2 (outer-eye distance + nose
+length) / 2`` about the face; the prediction aligned by its 7 landmarks only
+(similarity, best orthogonal matrix); the distances ``d`` from the cropped scan
+vertices to the aligned mesh surface, in mm (the scans' unit: the similarity
+absorbs the prediction's units, so nothing else normalises them).
+``refine="rigid"`` (the paper's text: rigid ICP on the cropped scan, the landmark
+scale kept) or ``"similarity"`` refines the alignment on the scan.
 
-The released script differs from the paper's text in its crop: a factor of
-1.5, and an "outer-eye distance" computed as the norm of the SUM of the two
-corners (``np.linalg.norm(p0 + p3)``, a typo for the difference). This module
-follows the paper (``crop_factor`` changes the factor; the typo is not copied).
+Two sets of figures per quality (HQ, LQ, all) and view (frontal, side, all): the
+per-image 3D-RMSE, ``sqrt(mean d^2)``, its mean and standard deviation over the
+images; and the median, mean and standard deviation of all the rows' distances
+pooled, the figures of the paper's table and of the RingNet line of papers (and
+of NoW's ``cumulative_errors.py``).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ from ..io import read_text
 from .landmarks import read_landmark_array, read_lnd
 from .meshio import read_mesh
 from .report import EvaluationResult
-from .shape import ShapeSettings, parallel_map, score_scan
+from .shape import ShapeSettings, distance_stats, parallel_map, score_scan
 
 __all__ = [
     "STIRLING_CROP_FACTOR",
@@ -173,7 +173,9 @@ class _Job:
     settings: ShapeSettings
 
 
-def _score_one(job: _Job) -> tuple[StirlingImage, dict[str, Any] | None, str]:
+def _score_one(
+    job: _Job,
+) -> tuple[StirlingImage, dict[str, Any] | None, np.ndarray | None, str]:
     try:
         scan = read_mesh(job.scan)
         mesh = read_mesh(job.mesh)
@@ -187,7 +189,7 @@ def _score_one(job: _Job) -> tuple[StirlingImage, dict[str, Any] | None, str]:
             str(job.mesh),
         )
     except InputError as exc:
-        return job.image, None, str(exc)
+        return job.image, None, None, str(exc)
     st = res.stats()
     row = {
         "rmse_mm": st["rmse"],
@@ -197,7 +199,7 @@ def _score_one(job: _Job) -> tuple[StirlingImage, dict[str, Any] | None, str]:
         "landmark_rms_mm": res.landmark_rms,
         "refine_steps": res.iterations,
     }
-    return job.image, row, ""
+    return job.image, row, res.distances.astype(np.float32), ""
 
 
 def _prediction(pred: Path, image: StirlingImage) -> tuple[Path | None, Path | None]:
@@ -217,7 +219,7 @@ def score_stirling(
     predictions: str | Path,
     *,
     views: dict[str, str] | None = None,
-    refine: str = "rigid",
+    refine: str = "none",
     crop_factor: float = STIRLING_CROP_FACTOR,
     workers: int = 1,
 ) -> EvaluationResult:
@@ -240,19 +242,28 @@ def score_stirling(
         scan, lnd = layout.scan(im.subject)
         jobs.append(_Job(im, scan, lnd, mesh, lmk, settings))
     rows = []
-    for im, row, err in parallel_map(_score_one, jobs, workers):
-        if row is None:
+    pooled: dict[tuple[str, str], list[np.ndarray]] = {}
+    for im, row, dist, err in parallel_map(_score_one, jobs, workers):
+        if row is None or dist is None:
             excluded.append({"id": im.id, "reason": err})
             continue
-        rows.append({"id": im.id, "quality": im.quality, "view": view_of(im, views) or "", **row})
+        view = view_of(im, views) or ""
+        rows.append({"id": im.id, "quality": im.quality, "view": view, **row})
+        pooled.setdefault((im.quality, view), []).append(dist)
+    groups = _groups(pooled)
     return EvaluationResult(
         benchmark="stirling",
         settings={
             "crop_factor": crop_factor,
             "refine": refine,
-            "error": "per-image 3D-RMSE (mm), mean and std over images",
+            "error": "per-image 3D-RMSE (mm), mean and std over images; and the median, "
+            "mean and std of a row's distances pooled over its images",
         },
-        tables={"3D-RMSE (mm), mean / std over images": _table(rows)},
+        tables={
+            # first: the figures the paper's table and RingNet-style papers report
+            "distances pooled over a row's images (mm): median / mean / std": _pooled_table(groups),
+            "3D-RMSE (mm), mean / std over images": _table(rows),
+        },
         per_sample=rows,
         counts={
             "images": len(images),
@@ -262,23 +273,57 @@ def score_stirling(
         },
         missing=missing,
         excluded=excluded,
+        curves={k: groups[k][1] for k in ("all all", "HQ all", "LQ all") if groups[k][1].size},
     )
+
+
+def _row_names() -> list[tuple[str, str]]:
+    return [(q, v) for q in (*QUALITIES, "all") for v in (*VIEWS, "all")]
+
+
+def _groups(pooled: dict[tuple[str, str], list[np.ndarray]]) -> dict[str, tuple[int, np.ndarray]]:
+    """Per table row (``"<quality> <view>"``): its images and their distances pooled."""
+    out = {}
+    for q, v in _row_names():
+        parts = [
+            d
+            for (quality, view), ds in pooled.items()
+            if (q == "all" or quality == q) and (v == "all" or view == v)
+            for d in ds
+        ]
+        dist = np.concatenate(parts) if parts else np.zeros(0, np.float32)
+        out[f"{q} {v}"] = (len(parts), dist)
+    return out
+
+
+def _pooled_table(groups: dict[str, tuple[int, np.ndarray]]) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for name, (count, dist) in groups.items():
+        if count or name.endswith(" all"):
+            st = distance_stats(dist)
+            out[name] = {
+                "median_mm": st["median"],
+                "mean_mm": st["mean"],
+                "std_mm": st["std"],
+                "images": count,
+                "vertices": int(dist.size),
+            }
+    return out
 
 
 def _table(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
-    for q in (*QUALITIES, "all"):
-        for v in (*VIEWS, "all"):
-            sel = [
-                float(r["rmse_mm"])
-                for r in rows
-                if (q == "all" or r["quality"] == q) and (v == "all" or r["view"] == v)
-            ]
-            if sel or v == "all":
-                a = np.asarray(sel)
-                out[f"{q} {v}"] = {
-                    "mean_mm": float(a.mean()) if a.size else float("nan"),
-                    "std_mm": float(a.std()) if a.size else float("nan"),
-                    "images": int(a.size),
-                }
+    for q, v in _row_names():
+        sel = [
+            float(r["rmse_mm"])
+            for r in rows
+            if (q == "all" or r["quality"] == q) and (v == "all" or r["view"] == v)
+        ]
+        if sel or v == "all":
+            a = np.asarray(sel)
+            out[f"{q} {v}"] = {
+                "mean_mm": float(a.mean()) if a.size else float("nan"),
+                "std_mm": float(a.std()) if a.size else float("nan"),
+                "images": int(a.size),
+            }
     return out
