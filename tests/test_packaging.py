@@ -30,8 +30,6 @@ EXTRA_MODULES = {
     "dad3dheads.annotate.server": "annotate",
     "dad3dheads.train": "train",
 }
-#: build-time code, never imported at run time (tools/build_openhead.py)
-BUILD_ONLY = {"dad3dheads.openhead.anny_source"}
 
 
 def _name(requirement: str) -> str:
@@ -100,7 +98,6 @@ def test_base_modules_import_without_any_extra():
         m.name
         for m in pkgutil.walk_packages(dad3dheads.__path__, "dad3dheads.")
         if not any(m.name == e or m.name.startswith(e + ".") for e in EXTRA_MODULES)
-        and m.name not in BUILD_ONLY
     )
     assert "dad3dheads.inference.predictor" in modules and "dad3dheads.cli.main" in modules
     code = f"""

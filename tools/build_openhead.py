@@ -2,6 +2,8 @@
 """Build the open head model shipped as src/dad3dheads/openhead/data/openhead.npz.
 
 Needs the build extra:  pip install -e ".[build-openhead]"   (anny==0.6.2)
+The build code is tools/openhead_build/, beside this script: never shipped nor
+imported at run time.
 
     python tools/build_openhead.py                       # the shipped build
     python tools/build_openhead.py --samples-per-group 8 --out /tmp/tiny.npz
@@ -21,11 +23,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from openhead_build.anny_source import AnnySource, extract  # tools/openhead_build
+from openhead_build.build import BuildSettings, build_model, content_hash
 
 from dad3dheads.headmodel import save_npz
 from dad3dheads.openhead import OPEN_MODEL_FILE
-from dad3dheads.openhead.anny_source import AnnySource, extract
-from dad3dheads.openhead.build import BuildSettings, build_model, content_hash
 
 
 def main() -> None:

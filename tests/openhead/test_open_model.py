@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from dad3dheads.headmodel import HeadModelLayer, assets_from_model, load_head_model
+from dad3dheads.headmodel.model import content_hash
 from dad3dheads.openhead import (
     AGE_GROUPS,
     GENDERS,
@@ -14,7 +15,6 @@ from dad3dheads.openhead import (
     load_open_model,
     sample_identity,
 )
-from dad3dheads.openhead.build import content_hash
 from tests.helpers import REPO
 
 # iBUG-68 left/right pairs (subject's right <-> left)
@@ -160,13 +160,69 @@ def test_appearance_colors(model):
     assert fuv.shape == model.faces.shape and uv.shape[1] == 2 and fuv.max() < len(uv)
 
 
-def test_anny_is_not_imported_at_run_time():
+#: the build-time modules (tools/openhead_build/), which left the package in issue 39
+BUILD_MODULES = (
+    "anny_source",
+    "build",
+    "rig",
+    "surface",
+    "topology",
+    "keypoint_regions",
+    "landmarks",
+)
+
+
+def test_the_build_code_is_not_in_the_package():
+    import pkgutil
+
+    import dad3dheads.openhead
+
+    shipped = {m.name for m in pkgutil.iter_modules(dad3dheads.openhead.__path__)}
+    assert shipped == {"appearance", "sheet"}, shipped
+    build = REPO / "tools" / "openhead_build"
+    assert all((build / f"{name}.py").is_file() for name in BUILD_MODULES)
+
+
+def test_the_runtime_never_imports_the_build_code_or_anny():
+    """The command line, a head-model load and the open model's appearance and sampler:
+    nothing of tools/ nor anny in ``sys.modules``."""
     code = (
-        "import sys, dad3dheads.openhead, dad3dheads.headmodel as h; h.load_head_model('open');"
-        "print('anny' in sys.modules)"
+        "import sys, numpy as np\n"
+        "import dad3dheads.cli.main\n"
+        "from dad3dheads.headmodel import load_head_model\n"
+        "from dad3dheads.openhead import sample_identity\n"
+        "from dad3dheads.openhead.appearance import vertex_colors\n"
+        "m = load_head_model('open')\n"
+        "sample_identity(m, 'young', 'female', 1, np.random.default_rng(0))\n"
+        "vertex_colors(m, tone=3)\n"
+        f"tools = {str(REPO / 'tools')!r}\n"
+        "bad = sorted(n for n, mod in list(sys.modules.items()) if n.split('.')[0] in "
+        "('anny', 'openhead_build', 'tools') or str(getattr(mod, '__file__', None))"
+        ".startswith(tools))\n"
+        "print(len(sys.modules), bad)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    count, bad = out.stdout.split(" ", 1)
+    assert int(count) > 100 and bad.strip() == "[]", out.stdout
+
+
+def test_the_build_code_imports_from_its_new_place():
+    """tools/openhead_build/ as tools/build_openhead.py imports it (its folder on the path)."""
+    code = (
+        "import sys; sys.path.insert(0, 'tools')\n"
+        "from openhead_build.build import BuildSettings, build_model, content_hash\n"
+        "from openhead_build.topology import add_topology\n"
+        "from dad3dheads.headmodel.model import content_hash as runtime_hash\n"
+        "from dad3dheads.openhead import load_open_model\n"
+        "m = load_open_model()\n"
+        "assert content_hash(m) == runtime_hash(m) == m.metadata['content_sha256']\n"
+        "print('anny' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO
+    )
+    assert out.stdout.strip() == "False"  # anny is imported only when extracting
 
 
 @pytest.mark.slow

@@ -1,7 +1,7 @@
 """The 68 landmarks of the open head model, chosen geometrically on its template.
 
 Chosen once on the template (the mean head) and stored in the model file (by
-:func:`dad3dheads.openhead.topology.add_topology`), so
+:func:`.topology.add_topology`), so
 :class:`~dad3dheads.headmodel.HeadAssets` serves this model exactly as it
 serves FLAME. Left/right pairs are constructed on the subject's right side
 (x < 0) and MIRRORED through the mesh's symmetric topology, so pairs are exact

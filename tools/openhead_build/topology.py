@@ -6,8 +6,8 @@ serves this model exactly as it serves FLAME:
 
 * named vertex sets (head, face, skin, eyeballs, cavities, neck, lips) from
   anny's face labels, the skinning weights and the MPFB region masks;
-* the 68 landmarks (:mod:`dad3dheads.openhead.landmarks`) and the 191
-  keypoints by region (:mod:`dad3dheads.openhead.keypoint_regions`);
+* the 68 landmarks (:mod:`.landmarks`) and the 191
+  keypoints by region (:mod:`.keypoint_regions`);
 * the UVs and the per-vertex MPFB masks that the procedural appearance
   (:mod:`dad3dheads.openhead.appearance`) paints with.
 """
@@ -19,12 +19,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..headmodel.assets import (
+from dad3dheads.headmodel.assets import (
     HeadAssets,
     LandmarkEmbedding,
     assets_to_extras,
 )
-from ..headmodel.model import HeadModelData
+from dad3dheads.headmodel.model import HeadModelData
+
 from .keypoint_regions import keypoint_regions_191
 from .landmarks import choose_landmarks
 from .surface import Point, SurfaceTools
@@ -116,7 +117,7 @@ def _vertex_sets(
 def _landmark_inputs(
     v: np.ndarray, labels: dict[str, np.ndarray], vertex_sets: dict[str, np.ndarray]
 ) -> dict[str, Any]:
-    """What :func:`~dad3dheads.openhead.landmarks.choose_landmarks` starts from.
+    """What :func:`~.landmarks.choose_landmarks` starts from.
 
     The centres locate the right eye's and the mouth's openings; the lips
     vertices give the outer lip border; the jaw contour is the frontal outline

@@ -3,7 +3,7 @@
 Only the build script imports this module, and ``anny`` (``pip install
 -e ".[build-openhead]"``) is imported inside its functions, never at run time.
 Everything is returned as plain float64 numpy arrays (:class:`AnnySource`) so
-that stage 2 (:mod:`dad3dheads.openhead.build`) is pure numpy.
+that stage 2 (:mod:`.build`) is pure numpy.
 
 Fixes applied on top of anny 0.6.2:
 
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from dad3dheads.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -4,7 +4,7 @@ Five FLAME-like joints (global / neck, head, jaw, both eyes): a regressor
 from the template's vertices to the joints, anny's skinning weights folded
 from its weighted bones onto the five joints (eyeballs rigid to their eye
 joint), and the jaw rotation that the ``jawOpen`` expression is relieved of
-(the rig's ``jaw_pose`` carries it). Pure numpy; :mod:`dad3dheads.openhead.build`
+(the rig's ``jaw_pose`` carries it). Pure numpy; :mod:`.build`
 calls these in order.
 """
 
@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..headmodel.model import FLAME_JOINT_NAMES
+from dad3dheads.headmodel.model import FLAME_JOINT_NAMES
+
 from .anny_source import AnnySource
 
 __all__ = [

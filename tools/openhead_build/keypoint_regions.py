@@ -2,7 +2,7 @@
 
 The authors' keypoints are grouped in named regions (brows, contour, eyes,
 forehead, lips, nose); this module builds each region on the template from
-the 68 landmarks (:mod:`dad3dheads.openhead.landmarks`) and the curves traced
+the 68 landmarks (:mod:`.landmarks`) and the curves traced
 while placing them, snapped to skin vertices, in the authors' region order.
 """
 

@@ -14,7 +14,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from ..errors import InputError
+from dad3dheads.errors import InputError
 
 __all__ = [
     "Point",
@@ -51,7 +51,7 @@ class SurfaceTools:
     @staticmethod
     def _mirror_map(reference: np.ndarray) -> np.ndarray:
         """Vertex -> its mirror-image vertex, found on a symmetric reference mesh."""
-        from ..headmodel.symmetry import mirror_map
+        from dad3dheads.headmodel.symmetry import mirror_map
 
         return mirror_map(reference)
 

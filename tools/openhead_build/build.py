@@ -14,12 +14,12 @@ seed). The steps, each documented where it happens:
    components draws a head of a given age group and gender;
 4. five FLAME-like joints and their regressor, skinning weights folded from
    anny's 36 weighted bones, eyeballs rigid to their eye joint
-   (:mod:`dad3dheads.openhead.rig`);
+   (:mod:`.rig`);
 5. the 52 FaceUnits expression shapes; ``jawOpen`` keeps only what the jaw
    joint cannot do (the rigid jaw rotation is carried by ``jaw_pose``);
    ``eyeLook*`` keep their eyelid motion, gaze is carried by ``eye_pose``;
 6. landmarks, vertex sets, keypoint regions and appearance
-   (:mod:`dad3dheads.openhead.topology`).
+   (:mod:`.topology`).
 """
 
 from __future__ import annotations
@@ -30,11 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from ..headmodel.model import FLAME_JOINT_NAMES, HeadModelData
+from dad3dheads.headmodel.model import FLAME_JOINT_NAMES, HeadModelData
 
 # the model's identity is computed by headmodel (as for FLAME); re-exported here for
 # tools/build_openhead.py, which stores it as metadata["content_sha256"]
-from ..headmodel.model import content_hash as content_hash
+from dad3dheads.headmodel.model import content_hash as content_hash
+
 from .anny_source import AnnySource
 from .rig import FLAME_PARENTS, JOINT_BONES, fold_weights, jaw_residual, joint_regressor
 
