@@ -1,12 +1,13 @@
 """Scoring speed against a bare orjson parse of the same files, and the .npz path.
 
 Usage: python benchmarks/score_speed.py [--samples 2746] [--keep DIR] [--repeat N]
-                                        [--compare-lists]
+                                        [--compare-lists] [--json-only]
 
 Builds a GT file and a noisy submission for ``--samples`` heads of the open
 model (4,570 vertices each; the test set has 2,746 images), then times, in
 the same run: (1) ``orjson.loads`` of both files (the floor issue 28 measures
-against; also with the cyclic GC paused, as the scorer reads them), (2) the
+against; also with the cyclic GC paused, as the scorer reads them, and
+``msgspec.json.decode`` GC-paused where msgspec is importable), (2) the
 full JSON scoring (read + validate + all metrics, 2 worker processes, as
 ``dad3d benchmark score`` does on 2 cores), (3) the same with the compact
 ``.npz`` files, and (4) the per-sample time of a naive port of the published
@@ -14,10 +15,13 @@ evaluator (its full N x N Z_n matrix and per-vertex Python loops) on a few
 samples, extrapolated. Each phase reports the peak memory of this process and
 its children together (proportional set size: pages shared after a fork count
 once) and how far it rose above the phase's start. ``--repeat N`` times the
-parse and the JSON scoring N times, alternating, and reports the fastest of
-each (on a shared machine, what others run slows some rounds). ``--compare-lists``
-also scores the submission as parsed (nested lists, as before issue 28) and
-checks that every per-sample metric is bit for bit the same.
+parses and the JSON scoring N times, alternating, and reports the median of
+each, and the fastest (on a shared machine, what others run slows some rounds;
+each round prints the load average). ``--compare-lists`` also scores the
+submission as parsed (nested lists, as before issue 28) and checks that every
+per-sample metric is bit for bit the same. ``--keep DIR`` writes the files
+there, and a later run with the same ``--keep`` and ``--samples`` reuses them.
+``--json-only`` leaves out (3) and (4).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import statistics
 import tempfile
 import threading
 import time
@@ -151,15 +156,25 @@ def measured(fn: Callable[[], Any]) -> Phase:
     return Phase(out, wall, max(peak[0], tree_pss()) / 1e9, start / 1e9)
 
 
-def bare_parse(paths: tuple[Path, ...], gc_on: bool = True) -> None:
-    """``orjson.loads`` of each file (read included, the values freed at once)."""
+def bare_parse(paths: tuple[Path, ...], gc_on: bool = True, loads: Any = orjson.loads) -> None:
+    """``loads`` of each file (read included, the values freed at once)."""
     if not gc_on:
         gc.disable()
     try:
         for p in paths:
-            orjson.loads(p.read_bytes())
+            loads(p.read_bytes())
     finally:
         gc.enable()
+
+
+def msgspec_loads() -> Any:
+    """``msgspec.json.decode``, or ``None`` where msgspec is not importable (it is no
+    dependency of the project: install it beside to compare)."""
+    try:
+        import msgspec
+    except ImportError:
+        return None
+    return msgspec.json.decode
 
 
 def naive_published(gt, entry, topo) -> None:
@@ -180,27 +195,38 @@ def naive_published(gt, entry, topo) -> None:
     torch.cdist(torch.tensor(world[topo.face_indices]), torch.tensor(aligned)).min(1)
 
 
-def time_json(gt_path: Path, sub_path: Path, topo: Topology, repeat: int) -> dict[str, Phase]:
-    """The fastest of ``repeat`` rounds of the bare parse, the GC-paused parse and the JSON
-    scoring, alternating; each round's times printed."""
-    rounds: dict[str, list[Phase]] = {"parse": [], "parse_nogc": [], "json": []}
+def time_json(gt_path: Path, sub_path: Path, topo: Topology, repeat: int) -> dict[str, list[Phase]]:
+    """``repeat`` rounds of the bare parse, the GC-paused parse (orjson, and msgspec where
+    importable) and the JSON scoring, alternating; each round's times printed."""
+    paths = (gt_path, sub_path)
+    runs: dict[str, Callable[[], Any]] = {
+        "parse": lambda: bare_parse(paths),
+        "parse_nogc": lambda: bare_parse(paths, gc_on=False),
+        "json": lambda: score(
+            load_ground_truth(gt_path), load_submission(sub_path), topo, workers=2
+        ),
+    }
+    if (decode := msgspec_loads()) is not None:
+        runs["msgspec_nogc"] = lambda: bare_parse(paths, gc_on=False, loads=decode)
+    rounds: dict[str, list[Phase]] = {name: [] for name in runs}
     for k in range(repeat):
-        rounds["parse"].append(measured(lambda: bare_parse((gt_path, sub_path))))
-        rounds["parse_nogc"].append(measured(lambda: bare_parse((gt_path, sub_path), gc_on=False)))
-        rounds["json"].append(
-            measured(
-                lambda: score(
-                    load_ground_truth(gt_path), load_submission(sub_path), topo, workers=2
-                )
-            )
+        for name, run in runs.items():
+            rounds[name].append(measured(run))
+        times = {name: phases[-1].wall for name, phases in rounds.items()}
+        also = ""
+        if "msgspec_nogc" in times:
+            also = f", msgspec GC paused {times['msgspec_nogc']:.1f} s"
+        print(
+            f"round {k + 1}: parse {times['parse']:.1f} s, GC paused {times['parse_nogc']:.1f} s"
+            f"{also}, score (JSON) {times['json']:.1f} s = {times['json'] / times['parse']:.2f} x; "
+            f"load average {os.getloadavg()[0]:.2f}",
+            flush=True,
         )
-        if repeat > 1:
-            parse, nogc, full = (rounds[n][-1].wall for n in rounds)
-            print(
-                f"round {k + 1}: parse {parse:.1f} s, GC paused {nogc:.1f} s, score (JSON) "
-                f"{full:.1f} s = {full / parse:.2f} x; load average {os.getloadavg()[0]:.2f}"
-            )
-    return {name: min(phases, key=lambda p: p.wall) for name, phases in rounds.items()}
+    return rounds
+
+
+def median(phases: list[Phase]) -> float:
+    return statistics.median(p.wall for p in phases)
 
 
 def time_npz(folder: Path, gt_path: Path, sub_path: Path, topo: Topology) -> Phase:
@@ -235,40 +261,56 @@ def main() -> None:
     ap.add_argument("--keep", type=Path)
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--compare-lists", action="store_true")
+    ap.add_argument("--json-only", action="store_true")
     args = ap.parse_args()
     topo = Topology.from_assets(assets_from_model(load_head_model("open")), "open")
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         t = time.perf_counter()
-        gt_path, sub_path = build(args.samples, topo, folder)
+        marker = folder / "samples.txt"
+        gt_path, sub_path = folder / "gt.json", folder / "sub.json"
+        if not (marker.exists() and marker.read_text() == str(args.samples) and sub_path.exists()):
+            gt_path, sub_path = build(args.samples, topo, folder)
+            marker.write_text(str(args.samples))
         size = (gt_path.stat().st_size + sub_path.stat().st_size) / 1e9
         print(
-            f"{args.samples} samples; GT + submission JSON {size:.2f} GB (built in "
-            f"{time.perf_counter() - t:.0f} s); load average {os.getloadavg()[0]:.2f}"
+            f"{args.samples} samples; GT + submission JSON {size:.2f} GB (ready in "
+            f"{time.perf_counter() - t:.0f} s); load average {os.getloadavg()[0]:.2f}",
+            flush=True,
         )
-        best = time_json(gt_path, sub_path, topo, max(1, args.repeat))
-        npz = time_npz(folder, gt_path, sub_path, topo)
-        same = None
+        rounds = time_json(gt_path, sub_path, topo, max(1, args.repeat))
+        npz = naive = same = None
+        full = min(rounds["json"], key=lambda p: p.wall)
+        if not args.json_only:
+            npz = time_npz(folder, gt_path, sub_path, topo)
+            naive = time_naive(folder / "gt.npz", sub_path, topo)
         if args.compare_lists:
-            same = same_as_lists(gt_path, sub_path, topo, best["json"].out)
-        naive = time_naive(folder / "gt.npz", sub_path, topo)
-    parse, nogc, full = best["parse"], best["parse_nogc"], best["json"]
-    print(f"bare orjson parse of both files: {parse.wall:6.1f} s  ({parse.memory()})")
-    print(f"  the same with the GC paused:   {nogc.wall:6.1f} s")
+            same = same_as_lists(gt_path, sub_path, topo, full.out)
+    parse, nogc, js = (median(rounds[n]) for n in ("parse", "parse_nogc", "json"))
+    fastest = {name: min(p.wall for p in phases) for name, phases in rounds.items()}
+    print(f"medians of {len(rounds['json'])} rounds (fastest in brackets):")
+    print(f"bare orjson parse of both files: {parse:6.1f} s [{fastest['parse']:.1f}]")
+    print(f"  the same with the GC paused:   {nogc:6.1f} s [{fastest['parse_nogc']:.1f}]")
+    if "msgspec_nogc" in rounds:
+        ms = median(rounds["msgspec_nogc"])
+        print(f"  msgspec, GC paused:            {ms:6.1f} s [{fastest['msgspec_nogc']:.1f}]")
     print(
-        f"dad3d score (JSON):              {full.wall:6.1f} s  = {full.wall / parse.wall:.2f} x "
-        f"the parse, {full.wall / nogc.wall:.2f} x the GC-paused one  ({full.memory()})"
+        f"dad3d score (JSON):              {js:6.1f} s [{fastest['json']:.1f}] = "
+        f"{js / parse:.2f} x the parse, {js / nogc:.2f} x the GC-paused one  "
+        f"(fastest round: {full.memory()}; the bare parse: {rounds['parse'][0].memory()})"
     )
-    print(f"dad3d score (.npz):              {npz.wall:6.1f} s  ({npz.memory()})")
-    print(
-        f"naive published-style loop:      {naive:6.2f} s per sample "
-        f"(~{naive * args.samples / 60:.0f} min for {args.samples})"
-    )
-    agree = all(
-        abs((full.out.overall[k] or 0) - (npz.out.overall[k] or 0)) < 1e-4 for k in full.out.overall
-    )
-    print(f"check: JSON and .npz overall agree: {agree}")
+    if npz is not None and naive is not None:
+        print(f"dad3d score (.npz):              {npz.wall:6.1f} s  ({npz.memory()})")
+        print(
+            f"naive published-style loop:      {naive:6.2f} s per sample "
+            f"(~{naive * args.samples / 60:.0f} min for {args.samples})"
+        )
+        agree = all(
+            abs((full.out.overall[k] or 0) - (npz.out.overall[k] or 0)) < 1e-4
+            for k in full.out.overall
+        )
+        print(f"check: JSON and .npz overall agree: {agree}")
     if same is not None:
         print(f"check: JSON scores bit for bit those of the parsed lists: {same}")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")

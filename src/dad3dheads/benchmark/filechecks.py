@@ -9,12 +9,12 @@ refusal is a :class:`SubmissionError` naming the file, id and field.
 
 from __future__ import annotations
 
+import gc
 import json
-import os
 import re
 from collections import Counter
-from collections.abc import Iterable
-from contextlib import suppress
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager, suppress
 from itertools import chain
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .fastjson import gc_paused
 
 __all__ = [
     "MAX_COORDINATE",
@@ -30,11 +29,11 @@ __all__ = [
     "as_float64",
     "check_values",
     "count_json_keys",
+    "gc_paused",
     "key_count",
     "numeric_array",
     "parse_json",
     "parse_json_bytes",
-    "read_buffer",
     "read_bytes",
     "refuse_duplicate_ids",
     "refuse_ragged",
@@ -53,6 +52,24 @@ class SubmissionError(InputError):
     """A malformed file or entry (the message names the file, id and field)."""
 
 
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """Pause the cyclic garbage collector (as it was before, afterwards).
+
+    For parsing: JSON values hold no reference cycles, and reference counting frees
+    them. A test-set file parses into tens of millions of lists and floats; with the
+    collector running, each collection of the oldest generation walks them all again,
+    a third of the parse or more.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def read_bytes(path: Path) -> bytes:
     try:
         return path.read_bytes()
@@ -60,25 +77,8 @@ def read_bytes(path: Path) -> bytes:
         raise SubmissionError(f"{path}: cannot read ({exc.strerror})") from exc
 
 
-def read_buffer(path: Path) -> bytearray:
-    """The file's bytes in a mutable buffer, read once (the parts of a parse in
-    :mod:`~dad3dheads.benchmark.fastjson` mark their ends in place)."""
-    try:
-        with path.open("rb") as f:
-            buf = bytearray(os.fstat(f.fileno()).st_size)
-            got = 0
-            with memoryview(buf) as view:
-                while got < len(buf) and (n := f.readinto(view[got:])):
-                    got += n
-            del buf[got:]
-            buf += f.read()  # a file that grew meanwhile, or one without a size (a pipe)
-            return buf
-    except OSError as exc:
-        raise SubmissionError(f"{path}: cannot read ({exc.strerror})") from exc
-
-
 def parse_json_bytes(data: bytes | bytearray, path: Path) -> Any:
-    """The JSON value of ``data`` (the cyclic GC paused: see :func:`.fastjson.gc_paused`)."""
+    """The JSON value of ``data``, parsed with the cyclic GC paused (:func:`gc_paused`)."""
     try:
         import orjson
 

@@ -23,24 +23,21 @@ from __future__ import annotations
 import json
 from contextlib import suppress
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..io import NPY_ERRORS
-from .fastjson import gc_paused, parse_in_parts
 from .filechecks import (
     MAX_COORDINATE,
     SubmissionError,
     as_float64,
     check_values,
-    count_json_keys,
-    key_count,
+    gc_paused,
     numeric_array,
     parse_json_bytes,
-    read_buffer,
+    read_bytes,
     refuse_duplicate_ids,
     refuse_ragged,
     refuse_repeated_keys,
@@ -138,32 +135,21 @@ def load_submission(path: str | Path) -> dict[str, Any]:
     """``{item_id: entry}`` from a JSON or ``.npz`` submission (validated lazily).
 
     A JSON entry's prediction fields come as float64 arrays where they convert
-    (:func:`_entry_arrays`); large files are parsed in parts on several cores
-    (:func:`~dad3dheads.benchmark.fastjson.parse_in_parts`), with the same result.
+    (:func:`_entry_arrays`), each entry's parsed lists freed as it is converted.
     """
     path = Path(path)
     if path.suffix == ".npz":
         return _load_submission_npz(path)
-    data = read_buffer(path)
+    data = read_bytes(path)
+    raw = parse_json_bytes(data, path)
+    if not isinstance(raw, dict):
+        raise SubmissionError(f"{path}: expected a JSON object {{item_id: prediction}}")
+    refuse_repeated_keys(data, raw, path)
+    del data
     with gc_paused():
-        parsed = parse_in_parts(data, _submission_part, extra=count_json_keys)
-        if parsed is not None:
-            parts, text_keys = parsed
-            merged: dict[str, Any] = {}
-            for entries, _ in parts:
-                merged.update(entries)
-            # an id in two parts, or a repeated key: the whole text names them
-            if len(merged) == sum(len(e) for e, _ in parts) and text_keys == sum(
-                keys for _, keys in parts
-            ):
-                return merged
-        raw = parse_json_bytes(data, path)
-        if not isinstance(raw, dict):
-            raise SubmissionError(f"{path}: expected a JSON object {{item_id: prediction}}")
-        refuse_repeated_keys(data, raw, path)
         for key, entry in raw.items():
             raw[key] = _entry_arrays(entry)
-        return raw
+    return raw
 
 
 def _entry_arrays(entry: Any) -> Any:
@@ -185,17 +171,6 @@ def _entry_arrays(entry: Any) -> Any:
         with suppress(Exception):
             out[key] = as_float64(out[key])
     return out
-
-
-def _submission_part(part: Any) -> tuple[dict[str, Any], int]:
-    """A parsed part of a submission object: its entries (:func:`_entry_arrays`) and the
-    keys it holds (what :func:`refuse_repeated_keys` compares with the text's)."""
-    if not isinstance(part, dict):
-        raise SubmissionError("not an object")  # the whole text is read again
-    keys = key_count(part)
-    for key, entry in part.items():
-        part[key] = _entry_arrays(entry)
-    return part, keys
 
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
@@ -309,33 +284,20 @@ _GT_NPZ = {
 
 
 def load_ground_truth(path: str | Path) -> list[GroundTruth]:
-    """GT entries from the published JSON or the ``.npz`` form (validated, each id once).
-
-    Large JSON files are parsed in parts on several cores
-    (:func:`~dad3dheads.benchmark.fastjson.parse_in_parts`), with the same result.
-    """
+    """GT entries from the published JSON or the ``.npz`` form (validated, each id once)."""
     path = Path(path)
     if path.suffix == ".npz":
         return _load_ground_truth_npz(path)
-    data = read_buffer(path)
+    raw = parse_json_bytes(read_bytes(path), path)
+    if not isinstance(raw, list):
+        raise SubmissionError(f"{path}: expected a JSON list of GT entries")
+    gt = []
     with gc_paused():
-        parsed = parse_in_parts(data, partial(_gt_part, path=path))
-        if parsed is not None:
-            gt = [g for part in parsed[0] for g in part]
-            refuse_duplicate_ids([g.id for g in gt], path)
-            return gt
-        raw = parse_json_bytes(data, path)
-        if not isinstance(raw, list):
-            raise SubmissionError(f"{path}: expected a JSON list of GT entries")
-        return ground_truth_from_entries(raw, path)
-
-
-def _gt_part(part: Any, path: Path) -> list[GroundTruth]:
-    """The validated entries of a parsed part of a GT list (an entry's position in its
-    part only shows in a message, and any refusal has the whole text read again)."""
-    if not isinstance(part, list):
-        raise SubmissionError("not a list")
-    return [_gt_entry(r, k, path) for k, r in enumerate(part)]
+        for k, entry in enumerate(raw):
+            gt.append(_gt_entry(entry, k, path))
+            raw[k] = None  # its parsed lists freed once converted
+    refuse_duplicate_ids([g.id for g in gt], path)
+    return gt
 
 
 def _load_ground_truth_npz(path: Path) -> list[GroundTruth]:
