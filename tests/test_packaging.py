@@ -28,6 +28,7 @@ OPTIONAL = PYPROJECT["project"]["optional-dependencies"]
 #: modules that import an extra's packages at import time, by design
 EXTRA_MODULES = {
     "dad3dheads.annotate.server": "annotate",
+    "dad3dheads.annotate.uploads": "annotate",
     "dad3dheads.train": "train",
 }
 

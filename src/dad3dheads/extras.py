@@ -31,7 +31,7 @@ __all__ = ["EXTRAS", "MissingExtraError", "missing_modules", "require"]
 #: extra -> the top-level modules it provides, as imported
 EXTRAS: dict[str, tuple[str, ...]] = {
     "train": ("lightning", "yaml"),
-    "annotate": ("fastapi", "starlette", "pydantic", "uvicorn", "psycopg"),
+    "annotate": ("fastapi", "starlette", "pydantic", "uvicorn", "python_multipart", "psycopg"),
     "synth": ("skimage",),
 }
 
