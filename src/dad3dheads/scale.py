@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import sys
 from collections.abc import Iterator, Sequence
@@ -66,12 +67,13 @@ def start_ray(address: str = "local", workers: int | None = None) -> None:
 
     if ray.is_initialized():
         return
-    quiet: dict[str, Any] = {"include_dashboard": False, "configure_logging": False}
+    # dad3d's own progress bar and messages on stderr; Ray's only when something is wrong
+    quiet: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.ERROR}
     if address == "local":
         ray.init(num_cpus=workers or os.cpu_count() or 1, **quiet)
     else:
         try:
-            ray.init(address=address, configure_logging=False)
+            ray.init(address=address, logging_level=logging.ERROR)
         except (ConnectionError, ValueError, RuntimeError) as exc:
             raise InputError(f"--ray {address}: cannot reach a Ray cluster there ({exc})") from None
 
@@ -237,6 +239,7 @@ def _run_groups(
     """Each group's statuses, as the actors finish them."""
     import ray.data
 
+    logging.getLogger("ray.data").setLevel(logging.ERROR)
     ctx = ray.data.DataContext.get_current()
     ctx.enable_progress_bars = False
     ctx.print_on_execution_start = False

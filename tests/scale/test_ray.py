@@ -198,4 +198,4 @@ def test_a_killed_ray_run_finishes_the_rest_without_redoing_an_image(tmp_path):
     for name in done:
         for f in (f"{name}.json", f"{name}_0.obj", f"{name}_overlay.png"):
             assert after[f] == before[f], f"{f} was written again"
-    assert len(list(out.glob("*.json"))) == 16
+    assert len(list(out.glob("face_*.json"))) == 16

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -32,5 +33,6 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config, args.overrides)
     best = fit(cfg, resume=args.resume, progress=not args.no_progress)
-    print(f"best checkpoint: {best}")
+    if os.environ.get("LOCAL_RANK", "0") == "0" and os.environ.get("NODE_RANK", "0") == "0":
+        print(f"best checkpoint: {best}")  # once, not by every DDP process
     return 0

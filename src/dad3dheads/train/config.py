@@ -143,6 +143,9 @@ class TrainerConfig(Settings):
     devices: Any = "auto"  # as Lightning takes it: "auto", a count or a list of ids
     num_nodes: Annotated[Int, Field(ge=1)] = 1
     strategy: str = "auto"
+    # BatchNorm statistics over the global batch, not each process's share (several
+    # GPUs: torch's SyncBatchNorm runs on CUDA only; docs/scale.md)
+    sync_batchnorm: Bool = False
     precision: str = "32-true"
     out_dir: str = "runs/mobile"
     # the seed of everything random in a run (the random boxes: with the epoch)

@@ -24,6 +24,7 @@ from .cache import (
 )
 from .config import ExperimentConfig, real_files
 from .module import load_assets
+from .sampling import EpochBatches, RankShare
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +41,7 @@ class DAD3DDataModule(L.LightningDataModule):
         head, self.assets = load_assets(cfg)
         self._cache: dict[str, CachedSplit] = {}
         self._train_set: DAD3DHeadsDataset | None = None  # data.cache false: random boxes
+        self._batches: RankShare | None = None  # the training batches of this process
         self.head = head
         self.mirror: tuple[Tensor, Tensor] | None = None
         d = cfg.data
@@ -67,6 +69,8 @@ class DAD3DDataModule(L.LightningDataModule):
         false; the module calls it as each epoch starts)."""
         if self._train_set is not None:
             self._train_set.set_epoch(epoch)
+        if self._batches is not None:
+            self._batches.set_epoch(epoch)
 
     def _cached(self, split: str) -> CachedSplit:
         if split not in self._cache:
@@ -137,20 +141,26 @@ class DAD3DDataModule(L.LightningDataModule):
             ds = self._train_set = self._dataset(d.train_split, True)
             if self.trainer is not None:  # the epoch a resumed run starts at
                 self.set_epoch(self.trainer.current_epoch)
+        # each process its share of the same global batches (train/sampling.py)
+        world = self.trainer.world_size if self.trainer is not None else 1
+        rank = self.trainer.global_rank if self.trainer is not None else 0
+        seed = self.cfg.trainer.seed
         if d.real_train:  # mixed batches: a fixed share of 2D-only real photos in each
             real = self._real_files(d.real_train)
             k = round(d.real_share * d.batch_size)
-            mixed = MixedBatchSampler(len(ds), len(real), d.batch_size, k, self.cfg.trainer.seed)
+            mixed = MixedBatchSampler(len(ds), len(real), d.batch_size, k, seed)
+            self._batches = RankShare(mixed, world, rank)
             return torch.utils.data.DataLoader(
-                CachedSplit.concat([ds, real]), batch_sampler=mixed, num_workers=0
+                CachedSplit.concat([ds, real]), batch_sampler=self._batches, num_workers=0
             )
+        self._batches = RankShare(EpochBatches(len(ds), d.batch_size, seed), world, rank)
+        if self.trainer is not None:
+            self._batches.set_epoch(self.trainer.current_epoch)
         # workers are started again each epoch, so that they see the epoch of set_epoch
         return torch.utils.data.DataLoader(
             ds,
-            batch_size=d.batch_size,
-            shuffle=True,
+            batch_sampler=self._batches,
             num_workers=0 if d.cache else d.num_workers,
-            drop_last=True,
         )
 
     def val_dataloader(self) -> Any:

@@ -271,13 +271,22 @@ def fit(cfg: ExperimentConfig, resume: str | Path | None = None, progress: bool 
         devices=t.devices,
         num_nodes=t.num_nodes,
         strategy=t.strategy,
+        sync_batchnorm=t.sync_batchnorm,
         precision=t.precision,  # type: ignore[arg-type]
         default_root_dir=out,
         callbacks=callbacks,
         logger=loggers,
         log_every_n_steps=t.log_every_n_steps,
         enable_progress_bar=progress,
+        # the data module gives each process its share of the global batches itself
+        # (train/sampling.py): the same batches for any number of processes
+        use_distributed_sampler=False,
     )
+    if t.sync_batchnorm and isinstance(trainer.accelerator, L.pytorch.accelerators.CPUAccelerator):
+        raise InputError(
+            "trainer.sync_batchnorm=true needs GPUs (torch's SyncBatchNorm runs on CUDA "
+            "only); on the CPU each process normalises its own share of the batch"
+        )
     check_training_batches(cfg, trainer.num_devices * trainer.num_nodes)
 
     L.seed_everything(cfg.trainer.seed, workers=True)
