@@ -11,7 +11,7 @@ train      Lightning, PyYAML                                ``dad3d train``
 annotate   FastAPI, Starlette, uvicorn, psycopg             ``dad3d annotate serve``, a
                                                             PostgreSQL store
 synth      scikit-image (its public-domain photos)          ``dad3d synth``, ``dad3d demo``
-scale      Ray (Ray Data: pyarrow, pandas)                  ``--ray`` of ``dad3d predict``
+scale      Ray, with Ray Data                               ``--ray`` of ``dad3d predict``
                                                             and ``predict-dataset``
 ========== ================================================ ===============================
 
@@ -35,7 +35,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "train": ("lightning", "yaml"),
     "annotate": ("fastapi", "starlette", "uvicorn", "python_multipart", "psycopg"),
     "synth": ("skimage",),
-    "scale": ("ray", "pyarrow", "pandas"),
+    "scale": ("ray",),
 }
 
 

@@ -280,6 +280,7 @@ def predict_ray(
     from .inference.batch import output_names
     from .io import collect_images
 
+    require("scale", "--ray (dad3dheads.scale)")
     if workers < 1:
         raise InputError(f"workers must be at least 1, got {workers}")
     spec = spec or PredictorSpec(settings={"torch_threads": 1, "device": "cpu"})
@@ -388,6 +389,7 @@ def predict_dataset_ray(
     from .inference.dataset import write_submission
     from .inference.default_model import resolve_checkpoint
 
+    require("scale", "--ray (dad3dheads.scale)")
     if workers < 1:
         raise InputError(f"workers must be at least 1, got {workers}")
     ckpt = str(resolve_checkpoint(checkpoint))

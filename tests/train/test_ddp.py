@@ -132,15 +132,15 @@ def test_ddp_on_two_cpu_processes_trains_as_one_process_of_the_global_batch(tmp_
     split = root / "DAD-3DHeadsDataset" / "train" / "train.json"
     (head,) = json.loads(split.read_text())
     split.write_text(json.dumps([{**head, "item_id": f"copy_{k:02d}"} for k in range(16)]))
-    one = _train(root, tmp_path / "one", 4, 1)
+    # one process on one thread and on two: only the order of float sums differs, and
+    # training (Adam's first steps go by the gradients' signs) carries that along
+    one = _train(root, tmp_path / "one", 4, 1, threads=1)
+    threads = _train(root, tmp_path / "two_threads", 4, 1, threads=2)
     ddp = _train(root, tmp_path / "ddp", 2, 2)
-    # the same run on one thread: only the order of float sums differs, and training
-    # (Adam's first steps go by the gradients' signs) carries that difference along
-    threads = _train(root, tmp_path / "one_thread", 4, 1, threads=1)
     # the weights the runs started from (train/fit.py: seeded, then the module made)
     cfg = load_config(None, _args(root, tmp_path / "x", 4, 1)[1:-1])
     L.seed_everything(cfg.trainer.seed)
     start = DAD3DLightning(cfg.to_dict(), init_pretrained=True).state_dict()
     moved, noise, gap = _distance(one, start), _distance(threads, one), _distance(ddp, one)
-    assert moved > 0 and noise < 0.5 * moved, (noise, moved)
-    assert gap <= max(2 * noise, 1e-3 * moved), (gap, noise, moved)
+    assert moved > 0 and 0 < noise < 0.5 * moved, (noise, moved)
+    assert gap <= 2 * noise, (gap, noise, moved)
