@@ -71,8 +71,9 @@ def steady_rate(out: Path) -> float:
 
 
 def same_json(a: Path, b: Path) -> bool:
-    names = sorted(p.name for p in a.glob("*.json"))
-    return names == sorted(p.name for p in b.glob("*.json")) and all(
+    # the photos' JSON files (not the Ray run's record, .dad3d-ray.json)
+    names = sorted(p.name for p in a.glob("face_*.json"))
+    return names == sorted(p.name for p in b.glob("face_*.json")) and all(
         (a / n).read_bytes() == (b / n).read_bytes() for n in names
     )
 
