@@ -58,6 +58,11 @@ __all__ = [
 MANIFEST = ".dad3d-ray.json"
 
 
+def _sha256(path: Path) -> str:
+    """A checkpoint's content hash: what a run record names its model by."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def start_ray(address: str = "local", workers: int | None = None) -> None:
     """Connect to the Ray cluster at ``address`` (``ray://HOST:10001``, ``HOST:6379`` or
     ``auto``), or with ``"local"`` start one on this machine with ``workers`` CPUs
@@ -110,10 +115,8 @@ class PredictorSpec:
         (``OUT/.dad3d-ray.json``)."""
         from .inference.default_model import resolve_checkpoint
 
-        path = Path(resolve_checkpoint(self.checkpoint or "default"))
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
         return {
-            "checkpoint_sha256": digest,
+            "checkpoint_sha256": _sha256(Path(resolve_checkpoint(self.checkpoint or "default"))),
             "settings": json.loads(json.dumps(asdict(self)["settings"], default=str)),
             "score_threshold": self.score_threshold,
         }
@@ -124,7 +127,7 @@ class RayReport:
     """A Ray run's outcome.
 
     Attributes:
-        written: per image (or dataset part) predicted now: ``{"input", "heads",
+        written: per image predicted now: ``{"input", "heads",
             "files"}``.
         skipped: the inputs found already written (resume).
         failed: ``{"input", "error"}`` per image that could not be predicted.
@@ -207,7 +210,7 @@ class _PhotoWorker:
         for group in batch["group"]:
             items = json.loads(str(group))
             files = [Path(p) for p, _, _, _ in items]
-            statuses = []
+            statuses: list[dict[str, Any]] = []
             for r in predict_files(
                 self.predictor,
                 files,
@@ -218,7 +221,7 @@ class _PhotoWorker:
                 batch_size=self.batch_size,
                 shown=[s for _, _, s, _ in items],
             ):
-                given = next(g for p, _, _, g in items if Path(p) == r.path)
+                given = items[len(statuses)][3]  # predict_files yields in the files' order
                 if r.prediction is None:
                     statuses.append({"input": given, "error": str(r.error)})
                 else:
@@ -351,9 +354,7 @@ class _DatasetWorker:
                 **self.options,
             )
             atomic_write_bytes(self.parts / f"part-{number:06d}.json", orjson.dumps(sub))
-            results.append(
-                json.dumps([{"input": f"part {number}", "heads": len(sub), "files": []}])
-            )
+            results.append(json.dumps([{"part": number, "samples": len(sub)}]))
         return {"status": results}
 
 
@@ -400,7 +401,7 @@ def predict_dataset_ray(
     parts = out_path.with_name(out_path.name + ".parts")
     settings = {"batch_size": batch_size, "backend": backend, "onnx": onnx, **options}
     identity = {
-        "checkpoint_sha256": hashlib.sha256(Path(ckpt).read_bytes()).hexdigest(),
+        "checkpoint_sha256": _sha256(Path(ckpt)),
         "dataset": str(dataset_dir.resolve()),
         "split": split,
         "samples": n,
@@ -420,10 +421,9 @@ def predict_dataset_ray(
         groups = [
             json.dumps([k, list(range(k * batch_size, min((k + 1) * batch_size, n)))]) for k in todo
         ]
-        opts = {"batch_size": batch_size, "backend": backend, "onnx": onnx, **options}
-        args = (ckpt, str(dataset_dir), split, str(parts), opts)
+        args = (ckpt, str(dataset_dir), split, str(parts), settings)
         for statuses in _run_groups(_DatasetWorker, groups, args, workers):
-            bar.update(sum(int(s["heads"]) for s in statuses))
+            bar.update(sum(int(s["samples"]) for s in statuses))
     bar.close()
     sub: dict[str, Any] = {}
     for k in numbers:

@@ -245,7 +245,7 @@ def run_predict(args: argparse.Namespace) -> int:
     if args.ray:
         if videos:
             raise InputError(f"{videos[0][0]}: a video; --ray predicts photos (omit --ray)")
-        return _predict_on_ray(args, spec)
+        return _predict_on_ray(args, spec, files, names)
     predictor = spec.build()
     written: list[dict[str, Any]] = []
     failed: list[dict[str, str]] = []
@@ -285,20 +285,39 @@ def run_predict(args: argparse.Namespace) -> int:
         done, bad = run_videos(args, predictor, videos, say)
         written.extend(done)
         failed.extend(bad)
+    return _summary(args, files, names, written, failed)
+
+
+def _summary(
+    args: argparse.Namespace,
+    files: list[Path],
+    names: list[str],
+    written: list[dict[str, Any]],
+    failed: list[dict[str, str]],
+    skipped: list[str] | None = None,
+) -> int:
+    """What a run wrote, on stdout (JSON with ``--json``); the exit status. ``skipped``:
+    the inputs a resumed ``--ray`` run found already written."""
     if args.json:
-        print(json.dumps({"out": str(args.out), "written": written, "failed": failed}, indent=2))
+        done: dict[str, Any] = {"out": str(args.out), "written": written}
+        if skipped is not None:
+            done["skipped"] = skipped
+        print(json.dumps({**done, "failed": failed}, indent=2))
     else:
         renamed = [(f, n) for f, n in zip(files, names, strict=True) if n != f.stem]
         for f, n in renamed:
             print(f"{f} -> {args.out / n}.json (its stem is shared by another input)")
         print(
             f"wrote {len(written)} predictions to {args.out}"
+            + (f"; {len(skipped)} already there" if skipped else "")
             + (f"; {len(failed)} failed" if failed else "")
         )
     return 1 if failed else 0
 
 
-def _predict_on_ray(args: argparse.Namespace, spec: Any) -> int:
+def _predict_on_ray(
+    args: argparse.Namespace, spec: Any, files: list[Path], names: list[str]
+) -> int:
     from ..scale import predict_ray
 
     report = predict_ray(
@@ -314,25 +333,7 @@ def _predict_on_ray(args: argparse.Namespace, spec: Any) -> int:
     )
     for f in report.failed:
         print(f"dad3d predict: error: {f['error']}", file=sys.stderr)
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "out": str(args.out),
-                    "written": report.written,
-                    "skipped": report.skipped,
-                    "failed": report.failed,
-                },
-                indent=2,
-            )
-        )
-    else:
-        print(
-            f"wrote {len(report.written)} predictions to {args.out}"
-            + (f"; {len(report.skipped)} already there" if report.skipped else "")
-            + (f"; {len(report.failed)} failed" if report.failed else "")
-        )
-    return 1 if report.failed else 0
+    return _summary(args, files, names, report.written, report.failed, report.skipped)
 
 
 def run_predict_dataset(args: argparse.Namespace) -> int:
